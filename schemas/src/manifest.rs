@@ -1,0 +1,63 @@
+//! `run.toml`: the fully resolved configuration of an `irlab run`, enough to rerun it, with
+//! provenance (trainer, affordances, versions) and what the run measured.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunManifest {
+    /// The command that reruns this experiment.
+    pub rerun: String,
+    pub experiment: ExperimentParams,
+    pub affordances: Provenance,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub trainer: Option<Provenance>,
+    pub execution: Execution,
+    pub versions: Versions,
+}
+
+/// Every parameter of an experiment, resolved (no defaults left to guess).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExperimentParams {
+    pub method: String,
+    pub runs: u64,
+    pub episodes: u32,
+    pub seed: u64,
+    pub alpha: f64,
+    pub gamma: f64,
+    pub epsilon: f64,
+    pub max_steps: u32,
+    /// `irl` only.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub feedback: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub consistency: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub decay: Option<f64>,
+}
+
+/// Where an input (trainer table, affordance model) came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Provenance {
+    /// `oracle`, `default`, `learned`, or a file path.
+    pub source: String,
+    /// CRC-32 of the file body, hex; absent for the oracle.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub checksum: Option<String>,
+    /// A short human-readable account (training seed and episodes, model cache path, …).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub detail: Option<String>,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Execution {
+    pub threads: usize,
+    pub batch: usize,
+    pub env_steps: u64,
+    pub wall_seconds: f64,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Versions {
+    pub irlab: String,
+    pub trainer_format: u32,
+}

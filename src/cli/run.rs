@@ -1,0 +1,260 @@
+//! `irlab run`: one experiment on this machine's cores.
+
+use super::{LearningArgs, input_error, parse_method};
+use crate::engine::parallel::{DEFAULT_BATCH, run_threads};
+use crate::engine::{Experiment, Method};
+use crate::inputs::{self, ResolvedAffordances, TrainerChoice};
+use crate::output::{self, AtomicFile};
+use crate::params::{ExperimentSpec, check_runs, defaults};
+use crate::results::{self, RunRecords, Tallies};
+use anyhow::Context;
+use irlab_schemas::files::TRAINER_VERSION;
+use irlab_schemas::manifest::{Execution, ExperimentParams, RunManifest, Versions};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct RunArgs {
+    /// rl (classic SARSA), aff (SARSA over the afforded actions) or irl (aff with a trainer's advice).
+    #[arg(long, value_parser = parse_method)]
+    pub method: Method,
+    /// Independent runs, each with a fresh Q-table and its own random stream.
+    #[arg(long, default_value_t = defaults::RUNS)]
+    pub runs: u64,
+    /// Episodes per run.
+    #[arg(long, default_value_t = defaults::EPISODES)]
+    pub episodes: u32,
+    /// Seed of the experiment; run r draws from a stream derived from (seed, r).
+    #[arg(long, default_value_t = defaults::SEED)]
+    pub seed: u64,
+    #[command(flatten)]
+    pub learning: LearningArgs,
+    /// irl: probability of feedback L, in [0, 1] [default: 0.5].
+    #[arg(long, allow_negative_numbers = true)]
+    pub feedback: Option<f64>,
+    /// irl: consistency C of the trainer, in [0, 1] [default: 1].
+    #[arg(long, allow_negative_numbers = true)]
+    pub consistency: Option<f64>,
+    /// irl: decay η of L per episode, in (0, 1] [default: 1, constant L].
+    #[arg(long, allow_negative_numbers = true)]
+    pub decay: Option<f64>,
+    /// irl: trainer file from `irlab train-trainer` [default: the embedded default trainer].
+    #[arg(long)]
+    pub trainer: Option<PathBuf>,
+    /// Threads [default: the number of cores].
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Environments each thread steps in lockstep.
+    #[arg(long, default_value_t = DEFAULT_BATCH)]
+    pub batch: usize,
+    /// Also write runs.csv: every episode of every run.
+    #[arg(long)]
+    pub per_run: bool,
+    /// Output directory (must not hold results yet, unless --force).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Overwrite results in a non-empty output directory.
+    #[arg(long)]
+    pub force: bool,
+}
+
+impl RunArgs {
+    fn spec(&self) -> ExperimentSpec {
+        ExperimentSpec {
+            method: self.method,
+            episodes: self.episodes,
+            seed: self.seed,
+            alpha: self.learning.alpha,
+            gamma: self.learning.gamma,
+            epsilon: self.learning.epsilon,
+            max_steps: self.learning.max_steps,
+            feedback: self.feedback,
+            consistency: self.consistency,
+            decay: self.decay,
+        }
+    }
+}
+
+/// The number of threads to use when the user does not say.
+pub fn default_threads() -> usize {
+    std::thread::available_parallelism().map_or(1, |n| n.get())
+}
+
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let spec = args.spec();
+    spec.validate().map_err(|e| input_error(e.as_flag()))?;
+    check_runs(args.runs).map_err(|e| input_error(e.as_flag()))?;
+    if args.trainer.is_some() && spec.method != Method::Irl {
+        return Err(input_error(format!(
+            "--trainer applies only to --method irl (this run is {})",
+            spec.method
+        )));
+    }
+    let threads = args.threads.unwrap_or_else(default_threads);
+    if threads == 0 {
+        return Err(input_error("--threads 0: must be at least 1"));
+    }
+    if args.batch == 0 {
+        return Err(input_error("--batch 0: must be at least 1"));
+    }
+    output::prepare_dir(&args.out, args.force).map_err(input_error)?;
+
+    let affordances = ResolvedAffordances::oracle();
+    let trainer = match spec.method {
+        Method::Irl => {
+            let choice = args
+                .trainer
+                .clone()
+                .map_or(TrainerChoice::Default, TrainerChoice::File);
+            Some(inputs::resolve_trainer(&choice, &affordances).map_err(input_error)?)
+        }
+        _ => None,
+    };
+    let exp = spec
+        .build(
+            affordances.affordances,
+            trainer.as_ref().map(|t| t.trainer.q()),
+        )
+        .map_err(|e| input_error(e.as_flag()))?;
+    warn_dead_ends(&exp);
+
+    let start = Instant::now();
+    let parts = run_threads(&exp, 0..args.runs, threads, args.batch, || {
+        (
+            Tallies::new(exp.episodes),
+            args.per_run.then(RunRecords::default),
+        )
+    });
+    let wall_seconds = start.elapsed().as_secs_f64();
+    let mut tallies = Tallies::new(exp.episodes);
+    let mut records = RunRecords::default();
+    for (t, r) in parts {
+        tallies.merge(&t);
+        if let Some(r) = r {
+            records.records.extend(r.records);
+        }
+    }
+    let env_steps: u64 = tallies.episodes.iter().map(|t| t.steps).sum();
+
+    write_episodes(&args.out.join("episodes.csv"), &tallies)?;
+    if args.per_run {
+        output::write_csv(
+            &args.out.join("runs.csv"),
+            &results::RUN_COLUMNS,
+            records.into_rows().map(|r| results::run_cells(&r)),
+        )?;
+    }
+    let (feedback, consistency, decay) = match spec.method {
+        Method::Irl => {
+            let (l, c, eta) = spec.feedback_params();
+            (Some(l), Some(c), Some(eta))
+        }
+        _ => (None, None, None),
+    };
+    let manifest = RunManifest {
+        rerun: rerun_command(&args, threads),
+        experiment: ExperimentParams {
+            method: spec.method.name().into(),
+            runs: args.runs,
+            episodes: spec.episodes,
+            seed: spec.seed,
+            alpha: spec.alpha,
+            gamma: spec.gamma,
+            epsilon: spec.epsilon,
+            max_steps: spec.max_steps,
+            feedback,
+            consistency,
+            decay,
+        },
+        affordances: affordances.provenance.clone(),
+        trainer: trainer.map(|t| t.provenance),
+        execution: Execution {
+            threads,
+            batch: args.batch,
+            env_steps,
+            wall_seconds,
+        },
+        versions: Versions {
+            irlab: env!("CARGO_PKG_VERSION").into(),
+            trainer_format: TRAINER_VERSION,
+        },
+    };
+    write_toml(&args.out.join("run.toml"), &manifest)?;
+    eprintln!(
+        "{}: {} runs × {} episodes, {} env-steps in {:.3} s ({:.1} M steps/s); results in {}",
+        spec.method,
+        args.runs,
+        spec.episodes,
+        env_steps,
+        wall_seconds,
+        env_steps as f64 / wall_seconds.max(1e-9) / 1e6,
+        args.out.display()
+    );
+    Ok(())
+}
+
+/// Logs the states where the agent has no afforded action (episodes end there, truncated).
+pub fn warn_dead_ends(exp: &Experiment) {
+    let dead = exp.dead_ends();
+    if !dead.is_empty() {
+        tracing::warn!(
+            states = ?dead,
+            "the affordances allow no action in these states; episodes that reach one end as truncated"
+        );
+    }
+}
+
+/// Writes `episodes.csv` from merged tallies.
+pub fn write_episodes(path: &Path, tallies: &Tallies) -> anyhow::Result<()> {
+    output::write_csv(
+        path,
+        &results::EPISODE_COLUMNS,
+        tallies.rows().map(|r| results::episode_cells(&r)),
+    )?;
+    Ok(())
+}
+
+/// Writes a TOML file atomically.
+pub fn write_toml(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    let text = toml::to_string_pretty(value).context("encoding the manifest")?;
+    let mut file = AtomicFile::create(path)?;
+    file.write_all(text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    file.commit()?;
+    Ok(())
+}
+
+fn rerun_command(args: &RunArgs, threads: usize) -> String {
+    let mut cmd = format!(
+        "irlab run --method {} --runs {} --episodes {} --seed {} --alpha {} --gamma {} --epsilon {} --max-steps {}",
+        args.method,
+        args.runs,
+        args.episodes,
+        args.seed,
+        args.learning.alpha,
+        args.learning.gamma,
+        args.learning.epsilon,
+        args.learning.max_steps
+    );
+    for (flag, value) in [
+        ("feedback", args.feedback),
+        ("consistency", args.consistency),
+        ("decay", args.decay),
+    ] {
+        if let Some(v) = value {
+            cmd.push_str(&format!(" --{flag} {v}"));
+        }
+    }
+    if let Some(t) = &args.trainer {
+        cmd.push_str(&format!(" --trainer {}", t.display()));
+    }
+    if args.per_run {
+        cmd.push_str(" --per-run");
+    }
+    cmd.push_str(&format!(
+        " --threads {threads} --out {}",
+        args.out.display()
+    ));
+    cmd
+}

@@ -1,0 +1,365 @@
+//! The learning engines: what an experiment is, what one episode produces, and the exact draw
+//! schedule that makes every engine give the same results for the same seed.
+//!
+//! # Draw schedule (shared by every engine)
+//! A run's stream (`rng::run_stream`) is consumed in this order and nowhere else:
+//! 1. 360 draws initialise Q(s, a) for the 45 acting states in order s = 0..45, a = 0..8, each
+//!    `unit_f32(draw)`; rows of dead-end states (no afforded action) are then set to 0, and the
+//!    final and failed rows are 0.
+//! 2. Every action choice — the first action of an episode and each a_{t+1} — consumes one draw
+//!    `x`: ε coin from `high(x)`, random afforded action from `low(x)`, greedy otherwise. With
+//!    `irl` it consumes a second draw `y`: feedback coin L from `high(y)`, consistency coin C from
+//!    `low(y)`. The first action of an episode draws `y` too and ignores it (never advised).
+//! 3. On entering a terminal or dead-end state no a_{t+1} is chosen: the update's target is r.
+//!
+//! Batch engines follow this schedule by choosing "the next action" on every step and, when the
+//! step ended the episode, reusing that same `x` for the first action of the next episode.
+
+pub mod batch;
+pub mod parallel;
+pub mod reference;
+
+use crate::affordances::Affordances;
+use crate::rng::{Chance, high, low, pick_index};
+use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL};
+use crate::trainer::AdvicePolicy;
+use std::fmt;
+
+/// The paper's three methods (SPEC.md §2).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// Classic SARSA over all 8 actions (Algorithms 1, 2).
+    Rl,
+    /// SARSA over the afforded actions A_s (Algorithm 3).
+    Aff,
+    /// SARSA over A_s with a frozen trainer's advice (Algorithms 4, 5).
+    Irl,
+}
+
+impl Method {
+    pub const ALL: [Method; 3] = [Method::Rl, Method::Aff, Method::Irl];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Method::Rl => "rl",
+            Method::Aff => "aff",
+            Method::Irl => "irl",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Method> {
+        Method::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// Whether the method restricts choices to the afforded actions.
+    pub const fn uses_affordances(self) -> bool {
+        !matches!(self, Method::Rl)
+    }
+}
+
+impl fmt::Display for Method {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum Outcome {
+    /// Entered the final state.
+    Success = 0,
+    /// Entered the failed state.
+    Failure = 1,
+    /// Stopped after `max_steps` actions, or in a state with no afforded action.
+    Truncated = 2,
+}
+
+impl Outcome {
+    pub const fn name(self) -> &'static str {
+        match self {
+            Outcome::Success => "success",
+            Outcome::Failure => "failure",
+            Outcome::Truncated => "truncated",
+        }
+    }
+
+    /// The collected reward of an episode of `steps` actions with this outcome, in hundredths.
+    /// It follows from eq. 6: every action but a terminal one earns −0.01.
+    pub const fn reward_centi(self, steps: u32) -> i64 {
+        let steps = steps as i64;
+        match self {
+            Outcome::Success => 100 - (steps - 1),
+            Outcome::Failure => -100 - (steps - 1),
+            Outcome::Truncated => -steps,
+        }
+    }
+}
+
+/// What one episode of one run produced.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct EpisodeRecord {
+    /// Actions taken.
+    pub steps: u32,
+    pub outcome: Outcome,
+    /// Actions replaced by the trainer's advice.
+    pub advised: u32,
+}
+
+/// Receives results as engines produce them, in no particular order of runs.
+pub trait Sink {
+    fn episode(&mut self, run: u64, episode: u32, record: EpisodeRecord);
+    /// A run finished all its episodes; `q` is its final table, `REGULAR_STATES × ACTIONS`.
+    fn run_finished(&mut self, _run: u64, _q: &[f32]) {}
+}
+
+/// Learning rates of SARSA (eq. 5) and the exploration rate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Learning {
+    pub alpha: f32,
+    pub gamma: f32,
+    pub epsilon: f64,
+}
+
+/// The trainer's involvement in `irl`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Advice {
+    /// L at the first episode.
+    pub feedback: f64,
+    /// C.
+    pub consistency: f64,
+    /// η: L is multiplied by it after every episode (eq. 9).
+    pub decay: f64,
+    /// What the trainer advises in each state.
+    pub policy: AdvicePolicy,
+}
+
+impl Advice {
+    /// L for every episode, by repeated multiplication as eq. 9 writes it.
+    pub fn feedback_schedule(&self, episodes: u32) -> Vec<f64> {
+        let mut l = self.feedback;
+        (0..episodes)
+            .map(|_| {
+                let now = l;
+                l *= self.decay;
+                now
+            })
+            .collect()
+    }
+}
+
+/// A fully checked experiment: what every run does. Build it with `ExperimentSpec::build`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Experiment {
+    pub method: Method,
+    pub episodes: u32,
+    pub seed: u64,
+    pub max_steps: u32,
+    pub learning: Learning,
+    /// A_s for `aff` and `irl`; `rl` ignores it.
+    pub affordances: Affordances,
+    /// Present exactly for `irl`.
+    pub advice: Option<Advice>,
+}
+
+impl Experiment {
+    /// The action set an agent of this experiment chooses from in `state`.
+    pub fn choice_mask(&self, state: u8) -> u8 {
+        match self.method {
+            Method::Rl => 0xff,
+            Method::Aff | Method::Irl => self.affordances.mask(state),
+        }
+    }
+
+    /// Acting states where the agent has nothing to choose from.
+    pub fn dead_ends(&self) -> Vec<u8> {
+        match self.method {
+            Method::Rl => Vec::new(),
+            Method::Aff | Method::Irl => self.affordances.dead_ends(),
+        }
+    }
+}
+
+/// Rows of a Q-table in the engines: the 46 regular states, the failed state, one pad row.
+pub const Q_ROWS: usize = 48;
+/// f32 values per Q-table.
+pub const Q_LEN: usize = Q_ROWS * ACTIONS;
+
+/// The experiment compiled into flat per-state tables that the batch kernels read.
+#[derive(Debug, Clone)]
+pub struct Tables {
+    pub next: [u8; Q_ROWS * ACTIONS],
+    pub reward: [f32; Q_ROWS],
+    /// Terminal or dead end: entering it ends the episode and the update's target is r.
+    pub stop: [bool; Q_ROWS],
+    pub mask: [u8; Q_ROWS],
+    pub count: [u32; Q_ROWS],
+    /// The afforded actions of each state in code order, padded with 0.
+    pub actions: [[u8; ACTIONS]; Q_ROWS],
+    pub explore: Chance,
+    pub alpha: f32,
+    pub gamma: f32,
+    pub max_steps: u32,
+    pub episodes: u32,
+    pub seed: u64,
+    pub advice: Option<AdviceTables>,
+}
+
+/// The trainer's part of `Tables`.
+#[derive(Debug, Clone)]
+pub struct AdviceTables {
+    /// The feedback coin of every episode.
+    pub feedback: Vec<Chance>,
+    pub consistency: Chance,
+    pub best: [u8; Q_ROWS],
+    pub worst: [u8; Q_ROWS],
+}
+
+impl Tables {
+    pub fn new(exp: &Experiment) -> Tables {
+        let mut next = [0u8; Q_ROWS * ACTIONS];
+        let mut reward = [0f32; Q_ROWS];
+        let mut stop = [false; Q_ROWS];
+        let mut mask = [0u8; Q_ROWS];
+        let mut count = [0u32; Q_ROWS];
+        let mut actions = [[0u8; ACTIONS]; Q_ROWS];
+        for s in 0..Q_ROWS {
+            reward[s] = task::reward(s as u8);
+            if s < ACTING_STATES {
+                for a in 0..ACTIONS {
+                    next[s * ACTIONS + a] = task::next_state(s as u8, a as u8);
+                }
+                mask[s] = exp.choice_mask(s as u8);
+                for a in (0..ACTIONS as u8).filter(|a| mask[s] >> a & 1 == 1) {
+                    actions[s][count[s] as usize] = a;
+                    count[s] += 1;
+                }
+                stop[s] = mask[s] == 0;
+            } else {
+                stop[s] = true;
+            }
+        }
+        debug_assert!(stop[FINAL as usize] && stop[FAILED as usize]);
+        let advice = exp.advice.as_ref().map(|advice| {
+            let mut best = [0u8; Q_ROWS];
+            let mut worst = [0u8; Q_ROWS];
+            best[..ACTING_STATES].copy_from_slice(advice.policy.best());
+            worst[..ACTING_STATES].copy_from_slice(advice.policy.worst());
+            AdviceTables {
+                feedback: advice
+                    .feedback_schedule(exp.episodes)
+                    .into_iter()
+                    .map(Chance::new)
+                    .collect(),
+                consistency: Chance::new(advice.consistency),
+                best,
+                worst,
+            }
+        });
+        Tables {
+            next,
+            reward,
+            stop,
+            mask,
+            count,
+            actions,
+            explore: Chance::new(exp.learning.epsilon),
+            alpha: exp.learning.alpha,
+            gamma: exp.learning.gamma,
+            max_steps: exp.max_steps,
+            episodes: exp.episodes,
+            seed: exp.seed,
+            advice,
+        }
+    }
+
+    /// ε-greedy choice in `state` over its action set from draw `x` (the schedule's rule 2).
+    #[inline(always)]
+    pub fn choose(&self, row: &[f32], state: usize, x: u64) -> u8 {
+        let random = self.actions[state][pick_index(low(x), self.count[state]) as usize];
+        let greedy = greedy(row, self.mask[state]);
+        if self.explore.hits(high(x)) {
+            random
+        } else {
+            greedy
+        }
+    }
+}
+
+/// argmax of `row` over the actions in `mask`, ties to the lowest code; 0 for an empty mask.
+#[inline(always)]
+pub fn greedy(row: &[f32], mask: u8) -> u8 {
+    let mut best = 0u8;
+    let mut best_q = f32::NEG_INFINITY;
+    for (a, &q) in row[..ACTIONS].iter().enumerate() {
+        let q = if mask >> a & 1 == 1 {
+            q
+        } else {
+            f32::NEG_INFINITY
+        };
+        if q > best_q {
+            best_q = q;
+            best = a as u8;
+        }
+    }
+    best
+}
+
+/// One SARSA update (eq. 5): `q += α (target − q)`.
+#[inline(always)]
+pub fn sarsa(q: f32, target: f32, alpha: f32) -> f32 {
+    q + alpha * (target - q)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn greedy_takes_the_lowest_code_among_ties() {
+        let row = [0.5, 0.9, 0.9, 0.1, 0.9, 0.0, 0.0, 0.0];
+        assert_eq!(greedy(&row, 0xff), 1);
+        assert_eq!(greedy(&row, 0b1111_1100), 2);
+        assert_eq!(greedy(&row, 0b0000_1001), 0);
+        assert_eq!(greedy(&row, 0b0000_1000), 3);
+        assert_eq!(greedy(&[0.0; 8], 0), 0);
+    }
+
+    #[test]
+    fn sarsa_update_by_hand() {
+        // Q = 0.5, r = -0.01, γ Q' = 0.9 × 0.8: 0.5 + 0.3 × (-0.01 + 0.72 - 0.5) = 0.563.
+        let target = -0.01f32 + 0.9 * 0.8;
+        assert!((sarsa(0.5, target, 0.3) - 0.563).abs() < 1e-6);
+        // Terminal: target is the reward alone.
+        assert!((sarsa(0.2, 1.0, 0.3) - 0.44).abs() < 1e-6);
+    }
+
+    #[test]
+    fn reward_of_an_episode_follows_from_outcome_and_length() {
+        assert_eq!(Outcome::Success.reward_centi(15), 86);
+        assert_eq!(Outcome::Failure.reward_centi(1), -100);
+        assert_eq!(Outcome::Failure.reward_centi(3), -102);
+        assert_eq!(Outcome::Truncated.reward_centi(10_000), -10_000);
+    }
+
+    #[test]
+    fn choose_explores_with_probability_epsilon_and_otherwise_is_greedy() {
+        let exp = crate::params::ExperimentSpec {
+            method: Method::Aff,
+            ..Default::default()
+        }
+        .build(crate::affordances::Affordances::oracle(), None)
+        .unwrap();
+        let t = Tables::new(&exp);
+        // State 0 affords get sponge (0), go left (5), go right (6).
+        assert_eq!(&t.actions[0][..t.count[0] as usize], &[0, 5, 6]);
+        let row = [0.1, 0.9, 0.9, 0.9, 0.9, 0.2, 0.3, 0.9];
+        // high(x) ≥ ε·2³² → greedy over A_0 = go right.
+        let greedy_x = (u32::MAX as u64) << 32;
+        assert_eq!(t.choose(&row, 0, greedy_x), 6);
+        // high(x) = 0 → explore; low(x) picks the index into [0, 5, 6].
+        assert_eq!(t.choose(&row, 0, 0), 0);
+        assert_eq!(t.choose(&row, 0, 0x0000_0000_8000_0000), 5);
+        assert_eq!(t.choose(&row, 0, 0x0000_0000_ffff_ffff), 6);
+    }
+}

@@ -1,0 +1,18 @@
+//! irlab: interactive reinforcement-learning experiments on the table-cleaning task of SPEC.md.
+//!
+//! Layers, from the bottom: `task` (the environment), `rng` (streams and random decisions),
+//! `engine` (SARSA in a scalar reference and a struct-of-arrays batch engine), `results`
+//! (exact aggregation), `trainer` and `affordances` (the inputs of the methods), `params` (the
+//! one place parameters are checked), and `cli` on top.
+
+pub mod affordances;
+pub mod cli;
+pub mod engine;
+pub mod fileformat;
+pub mod inputs;
+pub mod output;
+pub mod params;
+pub mod results;
+pub mod rng;
+pub mod task;
+pub mod trainer;

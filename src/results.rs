@@ -1,0 +1,354 @@
+//! Aggregating episodes over runs with exact integer sums, and the statistics of `episodes.csv`.
+//!
+//! A tally holds only integers: counts of outcomes, sums and sums of squares of steps and of the
+//! reward in hundredths (the reward of an episode follows exactly from its outcome and length).
+//! Tallies merge by addition, so the aggregate — and every byte of `episodes.csv` — is the same
+//! however runs were split over threads, batches, jobs or workers.
+
+use crate::engine::{EpisodeRecord, Outcome, Sink};
+use irlab_schemas::rows::{EpisodeRow, RunRow};
+use statrs::distribution::{ContinuousCDF, StudentsT};
+
+/// Integer sums over the runs of one episode.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct EpisodeTally {
+    pub runs: u64,
+    pub successes: u64,
+    pub failures: u64,
+    pub truncations: u64,
+    pub steps: u64,
+    pub steps_sq: u128,
+    pub success_steps: u64,
+    pub reward_centi: i64,
+    pub reward_centi_sq: u128,
+    pub advised: u64,
+}
+
+impl EpisodeTally {
+    pub fn add(&mut self, record: &EpisodeRecord) {
+        let steps = record.steps as u64;
+        let reward = record.outcome.reward_centi(record.steps);
+        self.runs += 1;
+        match record.outcome {
+            Outcome::Success => {
+                self.successes += 1;
+                self.success_steps += steps;
+            }
+            Outcome::Failure => self.failures += 1,
+            Outcome::Truncated => self.truncations += 1,
+        }
+        self.steps += steps;
+        self.steps_sq += (steps as u128) * (steps as u128);
+        self.reward_centi += reward;
+        self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
+        self.advised += record.advised as u64;
+    }
+
+    pub fn merge(&mut self, other: &EpisodeTally) {
+        self.runs += other.runs;
+        self.successes += other.successes;
+        self.failures += other.failures;
+        self.truncations += other.truncations;
+        self.steps += other.steps;
+        self.steps_sq += other.steps_sq;
+        self.success_steps += other.success_steps;
+        self.reward_centi += other.reward_centi;
+        self.reward_centi_sq += other.reward_centi_sq;
+        self.advised += other.advised;
+    }
+
+    /// The `episodes.csv` row of this tally; `episode` is 1-based.
+    pub fn row(&self, episode: u32) -> EpisodeRow {
+        let n = self.runs;
+        let rate = |k: u64| k as f64 / n as f64;
+        let steps = Moments::new(n, self.steps as i128, self.steps_sq, 1.0);
+        let reward = Moments::new(n, self.reward_centi as i128, self.reward_centi_sq, 100.0);
+        EpisodeRow {
+            episode,
+            runs: n,
+            success_rate: rate(self.successes),
+            failure_rate: rate(self.failures),
+            truncated_rate: rate(self.truncations),
+            mean_steps: steps.mean,
+            std_steps: steps.std,
+            ci95_steps: steps.ci95,
+            mean_steps_success: (self.successes > 0)
+                .then(|| self.success_steps as f64 / self.successes as f64),
+            mean_reward: reward.mean,
+            std_reward: reward.std,
+            ci95_reward: reward.ci95,
+            advice_rate: if self.steps == 0 {
+                0.0
+            } else {
+                self.advised as f64 / self.steps as f64
+            },
+        }
+    }
+}
+
+/// Mean, sample standard deviation and 95 % confidence half-width from exact integer sums of
+/// values scaled by `scale`.
+struct Moments {
+    mean: f64,
+    std: Option<f64>,
+    ci95: Option<f64>,
+}
+
+impl Moments {
+    fn new(n: u64, sum: i128, sum_sq: u128, scale: f64) -> Moments {
+        let mean = sum as f64 / n as f64 / scale;
+        if n < 2 {
+            return Moments {
+                mean,
+                std: None,
+                ci95: None,
+            };
+        }
+        // n Σx² − (Σx)² is exact and non-negative (Cauchy–Schwarz).
+        let numerator = (n as u128) * sum_sq - sum.unsigned_abs().pow(2);
+        let variance = numerator as f64 / (n as f64 * (n - 1) as f64);
+        let std = variance.sqrt() / scale;
+        let ci95 = t_quantile_975(n - 1) * std / (n as f64).sqrt();
+        Moments {
+            mean,
+            std: Some(std),
+            ci95: Some(ci95),
+        }
+    }
+}
+
+/// The 97.5 % quantile of Student's t with `dof` degrees of freedom.
+fn t_quantile_975(dof: u64) -> f64 {
+    StudentsT::new(0.0, 1.0, dof as f64)
+        .expect("positive degrees of freedom")
+        .inverse_cdf(0.975)
+}
+
+/// Per-episode tallies of one experiment (or one part of it).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Tallies {
+    pub episodes: Vec<EpisodeTally>,
+}
+
+impl Tallies {
+    pub fn new(episodes: u32) -> Tallies {
+        Tallies {
+            episodes: vec![EpisodeTally::default(); episodes as usize],
+        }
+    }
+
+    pub fn merge(&mut self, other: &Tallies) {
+        for (mine, theirs) in self.episodes.iter_mut().zip(&other.episodes) {
+            mine.merge(theirs);
+        }
+    }
+
+    pub fn rows(&self) -> impl Iterator<Item = EpisodeRow> + '_ {
+        self.episodes
+            .iter()
+            .enumerate()
+            .map(|(e, tally)| tally.row(e as u32 + 1))
+    }
+}
+
+impl Sink for Tallies {
+    fn episode(&mut self, _run: u64, episode: u32, record: EpisodeRecord) {
+        self.episodes[episode as usize].add(&record);
+    }
+}
+
+/// Every episode of every run, for `runs.csv`.
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
+pub struct RunRecords {
+    pub records: Vec<(u64, u32, EpisodeRecord)>,
+}
+
+impl RunRecords {
+    /// Sorted by run, then episode.
+    pub fn into_rows(mut self) -> impl Iterator<Item = RunRow> {
+        self.records
+            .sort_unstable_by_key(|&(run, episode, _)| (run, episode));
+        self.records
+            .into_iter()
+            .map(|(run, episode, record)| RunRow {
+                run,
+                episode: episode + 1,
+                steps: record.steps,
+                outcome: record.outcome.name().into(),
+                reward: record.outcome.reward_centi(record.steps) as f64 / 100.0,
+                advised: record.advised,
+            })
+    }
+}
+
+impl Sink for RunRecords {
+    fn episode(&mut self, run: u64, episode: u32, record: EpisodeRecord) {
+        self.records.push((run, episode, record));
+    }
+}
+
+/// Both aggregates at once.
+impl<A: Sink, B: Sink> Sink for (A, B) {
+    fn episode(&mut self, run: u64, episode: u32, record: EpisodeRecord) {
+        self.0.episode(run, episode, record);
+        self.1.episode(run, episode, record);
+    }
+    fn run_finished(&mut self, run: u64, q: &[f32]) {
+        self.0.run_finished(run, q);
+        self.1.run_finished(run, q);
+    }
+}
+
+/// An aggregate that may be switched off.
+impl<S: Sink> Sink for Option<S> {
+    fn episode(&mut self, run: u64, episode: u32, record: EpisodeRecord) {
+        if let Some(sink) = self {
+            sink.episode(run, episode, record);
+        }
+    }
+    fn run_finished(&mut self, run: u64, q: &[f32]) {
+        if let Some(sink) = self {
+            sink.run_finished(run, q);
+        }
+    }
+}
+
+/// Formats a float for the CSV files: the shortest text that reads back as the same value.
+pub fn format_f64(v: f64) -> String {
+    format!("{v}")
+}
+
+fn format_opt(v: Option<f64>) -> String {
+    v.map(format_f64).unwrap_or_default()
+}
+
+/// Column names of `episodes.csv`.
+pub const EPISODE_COLUMNS: [&str; 13] = [
+    "episode",
+    "runs",
+    "success_rate",
+    "failure_rate",
+    "truncated_rate",
+    "mean_steps",
+    "std_steps",
+    "ci95_steps",
+    "mean_steps_success",
+    "mean_reward",
+    "std_reward",
+    "ci95_reward",
+    "advice_rate",
+];
+
+/// The cells of an `episodes.csv` row in column order.
+pub fn episode_cells(row: &EpisodeRow) -> [String; 13] {
+    [
+        row.episode.to_string(),
+        row.runs.to_string(),
+        format_f64(row.success_rate),
+        format_f64(row.failure_rate),
+        format_f64(row.truncated_rate),
+        format_f64(row.mean_steps),
+        format_opt(row.std_steps),
+        format_opt(row.ci95_steps),
+        format_opt(row.mean_steps_success),
+        format_f64(row.mean_reward),
+        format_opt(row.std_reward),
+        format_opt(row.ci95_reward),
+        format_f64(row.advice_rate),
+    ]
+}
+
+/// Column names of `runs.csv`.
+pub const RUN_COLUMNS: [&str; 6] = ["run", "episode", "steps", "outcome", "reward", "advised"];
+
+pub fn run_cells(row: &RunRow) -> [String; 6] {
+    [
+        row.run.to_string(),
+        row.episode.to_string(),
+        row.steps.to_string(),
+        row.outcome.clone(),
+        format_f64(row.reward),
+        row.advised.to_string(),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    fn record(steps: u32, outcome: Outcome) -> EpisodeRecord {
+        EpisodeRecord {
+            steps,
+            outcome,
+            advised: steps / 2,
+        }
+    }
+
+    #[test]
+    fn statistics_match_the_textbook_formulas() {
+        let records = [
+            record(15, Outcome::Success),
+            record(20, Outcome::Success),
+            record(3, Outcome::Failure),
+            record(40, Outcome::Truncated),
+        ];
+        let mut t = EpisodeTally::default();
+        records.iter().for_each(|r| t.add(r));
+        let row = t.row(1);
+        assert_eq!(row.runs, 4);
+        assert_eq!(row.success_rate, 0.5);
+        assert_eq!(row.failure_rate, 0.25);
+        assert_eq!(row.mean_steps, 19.5);
+        assert_eq!(row.mean_steps_success, Some(17.5));
+        let steps = [15.0, 20.0, 3.0, 40.0];
+        let mean: f64 = steps.iter().sum::<f64>() / 4.0;
+        let var = steps.iter().map(|s| (s - mean).powi(2)).sum::<f64>() / 3.0;
+        assert_relative_eq!(row.std_steps.unwrap(), var.sqrt(), max_relative = 1e-12);
+        // t(0.975, 3) = 3.182446305284263
+        assert_relative_eq!(
+            row.ci95_steps.unwrap(),
+            3.182446305284263 * var.sqrt() / 2.0,
+            max_relative = 1e-9
+        );
+        let rewards = [0.86, 0.81, -1.02, -0.40];
+        let mean_r: f64 = rewards.iter().sum::<f64>() / 4.0;
+        assert_relative_eq!(row.mean_reward, mean_r, max_relative = 1e-12);
+        let var_r = rewards.iter().map(|s| (s - mean_r).powi(2)).sum::<f64>() / 3.0;
+        assert_relative_eq!(row.std_reward.unwrap(), var_r.sqrt(), max_relative = 1e-12);
+        assert_relative_eq!(row.advice_rate, (7 + 10 + 1 + 20) as f64 / 78.0);
+    }
+
+    #[test]
+    fn a_single_run_has_no_spread_and_no_success_mean_without_success() {
+        let mut t = EpisodeTally::default();
+        t.add(&record(5, Outcome::Failure));
+        let row = t.row(1);
+        assert_eq!(
+            (row.std_steps, row.ci95_steps, row.mean_steps_success),
+            (None, None, None)
+        );
+        assert_eq!(episode_cells(&row)[8], "");
+    }
+
+    #[test]
+    fn merging_in_any_grouping_gives_the_same_tally() {
+        let records: Vec<_> = (1..50)
+            .map(|i| {
+                record(
+                    i * 7 % 31 + 1,
+                    [Outcome::Success, Outcome::Failure][i as usize % 2],
+                )
+            })
+            .collect();
+        let mut all = EpisodeTally::default();
+        records.iter().for_each(|r| all.add(r));
+        let mut parts = [EpisodeTally::default(); 3];
+        for (i, r) in records.iter().enumerate() {
+            parts[i % 3].add(r);
+        }
+        let mut merged = EpisodeTally::default();
+        parts.iter().rev().for_each(|p| merged.merge(p));
+        assert_eq!(merged, all);
+    }
+}

@@ -1,0 +1,320 @@
+//! The trainer of interactive RL: an `aff` agent trained for a while, then frozen (SPEC.md §2).
+//! Training it, checking that its greedy policy solves the task in 15 actions, saving and loading
+//! its Q-table, and turning the table into advice (Algorithm 4).
+
+use crate::affordances::Affordances;
+use crate::engine::{EpisodeRecord, Method, Sink, greedy, parallel};
+use crate::fileformat::{self, FileError, Kind};
+use crate::params::{ExperimentSpec, ParamError};
+use crate::task::{self, ACTING_STATES, ACTIONS, FINAL, REGULAR_STATES};
+use irlab_schemas::files::{TRAINER_MAGIC, TRAINER_VERSION, TrainerFile, TrainerTraining};
+use std::path::Path;
+
+const KIND: Kind = Kind {
+    magic: TRAINER_MAGIC,
+    version: TRAINER_VERSION,
+    name: "trainer",
+};
+
+/// The seed of the embedded default trainer (used when an `irl` experiment names none).
+pub const DEFAULT_SEED: u64 = 20_170_101;
+/// Episodes the default trainer is trained for, as in the paper.
+pub const DEFAULT_EPISODES: u32 = 1000;
+/// Length of the shortest solution; the trainer's greedy policy must match it.
+pub const SHORTEST_SOLUTION: u32 = 15;
+
+/// A frozen trainer Q-table with its provenance.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trainer {
+    q: Vec<f32>,
+    training: TrainerTraining,
+    checksum: u32,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum TrainerError {
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error("{path} holds a table of {states} states × {actions} actions; a trainer has 46 × 8")]
+    Shape {
+        path: String,
+        states: u32,
+        actions: u32,
+    },
+    #[error("{0}")]
+    Params(#[from] ParamError),
+    #[error(
+        "the trained agent (seed {seed}, {episodes} episodes) is not a usable trainer: its greedy policy {problem}; train longer (--episodes) or with another --seed"
+    )]
+    NotSolved {
+        seed: u64,
+        episodes: u32,
+        problem: String,
+    },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+struct FinalTable(Vec<f32>);
+
+impl Sink for FinalTable {
+    fn episode(&mut self, _run: u64, _episode: u32, _record: EpisodeRecord) {}
+    fn run_finished(&mut self, _run: u64, q: &[f32]) {
+        self.0 = q.to_vec();
+    }
+}
+
+impl Trainer {
+    /// Trains run 0 of an `aff` experiment with these parameters and checks its greedy policy.
+    pub fn train(
+        affordances: Affordances,
+        affordances_name: &str,
+        spec: &ExperimentSpec,
+    ) -> Result<Trainer, TrainerError> {
+        let spec = ExperimentSpec {
+            method: Method::Aff,
+            ..spec.clone()
+        };
+        let exp = spec.build(affordances, None)?;
+        let mut table = FinalTable(Vec::new());
+        parallel::run_serial(&exp, 0..1, &mut table);
+        let training = TrainerTraining {
+            method: Method::Aff.name().into(),
+            episodes: spec.episodes,
+            seed: spec.seed,
+            run: 0,
+            alpha: spec.alpha,
+            gamma: spec.gamma,
+            epsilon: spec.epsilon,
+            max_steps: spec.max_steps,
+            affordances: affordances_name.into(),
+        };
+        let trainer = Trainer::from_parts(table.0, training);
+        if let Err(problem) = trainer.check_solves(&affordances) {
+            return Err(TrainerError::NotSolved {
+                seed: spec.seed,
+                episodes: spec.episodes,
+                problem,
+            });
+        }
+        Ok(trainer)
+    }
+
+    /// The embedded default trainer for these affordances.
+    pub fn default_for(
+        affordances: Affordances,
+        affordances_name: &str,
+    ) -> Result<Trainer, TrainerError> {
+        let spec = ExperimentSpec {
+            episodes: DEFAULT_EPISODES,
+            seed: DEFAULT_SEED,
+            ..ExperimentSpec::default()
+        };
+        Trainer::train(affordances, affordances_name, &spec)
+    }
+
+    fn from_parts(q: Vec<f32>, training: TrainerTraining) -> Trainer {
+        let mut trainer = Trainer {
+            q,
+            training,
+            checksum: 0,
+        };
+        trainer.checksum = fileformat::checksum_of_image(&trainer.encode());
+        trainer
+    }
+
+    /// Q(s, a) of the 46 regular states, row-major.
+    pub fn q(&self) -> &[f32] {
+        &self.q
+    }
+
+    pub fn training(&self) -> &TrainerTraining {
+        &self.training
+    }
+
+    /// CRC-32 of the file body: identifies the trainer in manifests.
+    pub fn checksum(&self) -> u32 {
+        self.checksum
+    }
+
+    /// Follows the greedy policy over A_s from the initial state; `Ok` iff it reaches the final
+    /// state in exactly the shortest number of actions.
+    pub fn check_solves(&self, affordances: &Affordances) -> Result<(), String> {
+        let mut state = task::INITIAL;
+        let mut path = Vec::new();
+        while state != FINAL {
+            if path.len() as u32 >= SHORTEST_SOLUTION {
+                return Err(format!(
+                    "does not reach the final state within {SHORTEST_SOLUTION} actions ({})",
+                    names(&path)
+                ));
+            }
+            let s = state as usize;
+            let action = greedy(
+                &self.q[s * ACTIONS..(s + 1) * ACTIONS],
+                affordances.mask(state),
+            );
+            path.push(action);
+            state = task::next_state(state, action);
+            if state == task::FAILED {
+                return Err(format!(
+                    "fails after {} actions ({})",
+                    path.len(),
+                    names(&path)
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    fn encode(&self) -> Vec<u8> {
+        fileformat::encode(
+            KIND,
+            &TrainerFile {
+                states: REGULAR_STATES as u32,
+                actions: ACTIONS as u32,
+                training: self.training.clone(),
+                q: self.q.clone(),
+            },
+        )
+    }
+
+    /// Writes the trainer file atomically (temporary name, then rename).
+    pub fn save(&self, path: &Path) -> Result<(), TrainerError> {
+        crate::output::write_atomic(path, &self.encode()).map_err(|source| TrainerError::Write {
+            path: path.display().to_string(),
+            source,
+        })
+    }
+
+    pub fn load(path: &Path) -> Result<Trainer, TrainerError> {
+        let (file, checksum): (TrainerFile, u32) = fileformat::read(KIND, path)?;
+        if file.states != REGULAR_STATES as u32
+            || file.actions != ACTIONS as u32
+            || file.q.len() != REGULAR_STATES * ACTIONS
+        {
+            return Err(TrainerError::Shape {
+                path: path.display().to_string(),
+                states: file.states,
+                actions: file.actions,
+            });
+        }
+        Ok(Trainer {
+            q: file.q,
+            training: file.training,
+            checksum,
+        })
+    }
+}
+
+fn names(actions: &[u8]) -> String {
+    actions
+        .iter()
+        .map(|&a| task::Action::ALL[a as usize].name())
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// What the trainer advises in each acting state (Algorithm 4): the best and the worst afforded
+/// action by its Q-values, ties to the lowest code. Derived from a trainer table that stays where
+/// it is (a file, or another process's shared memory); 90 bytes, not a copy of the table.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct AdvicePolicy {
+    best: [u8; ACTING_STATES],
+    worst: [u8; ACTING_STATES],
+}
+
+impl AdvicePolicy {
+    /// `q` is a trainer table (46 × 8, row-major), `affordances` the apprentice's A_s.
+    pub fn new(q: &[f32], affordances: &Affordances) -> AdvicePolicy {
+        assert!(
+            q.len() >= ACTING_STATES * ACTIONS,
+            "trainer table too short"
+        );
+        let mut best = [0u8; ACTING_STATES];
+        let mut worst = [0u8; ACTING_STATES];
+        for s in 0..ACTING_STATES {
+            let row = &q[s * ACTIONS..(s + 1) * ACTIONS];
+            let mask = affordances.mask(s as u8);
+            best[s] = greedy(row, mask);
+            let mut lowest = f32::INFINITY;
+            for a in (0..ACTIONS).filter(|a| mask >> a & 1 == 1) {
+                if row[a] < lowest {
+                    lowest = row[a];
+                    worst[s] = a as u8;
+                }
+            }
+        }
+        AdvicePolicy { best, worst }
+    }
+
+    pub fn best(&self) -> &[u8; ACTING_STATES] {
+        &self.best
+    }
+
+    pub fn worst(&self) -> &[u8; ACTING_STATES] {
+        &self.worst
+    }
+
+    /// Algorithm 4 for one state given the consistency coin.
+    pub fn advise(&self, state: u8, consistent: bool) -> u8 {
+        if consistent {
+            self.best[state as usize]
+        } else {
+            self.worst[state as usize]
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_trainer_solves_the_task_in_fifteen_actions() {
+        let trainer = Trainer::default_for(Affordances::oracle(), "oracle").unwrap();
+        trainer.check_solves(&Affordances::oracle()).unwrap();
+    }
+
+    #[test]
+    fn an_untrained_agent_is_refused_with_a_clear_message() {
+        let spec = ExperimentSpec {
+            episodes: 1,
+            seed: 3,
+            ..ExperimentSpec::default()
+        };
+        let err = Trainer::train(Affordances::oracle(), "oracle", &spec).unwrap_err();
+        let msg = err.to_string();
+        assert!(msg.contains("greedy policy"), "{msg}");
+        assert!(msg.contains("--episodes"), "{msg}");
+    }
+
+    #[test]
+    fn advice_policy_best_and_worst_ties_to_lowest() {
+        let mut q = vec![0f32; REGULAR_STATES * ACTIONS];
+        // State 0 affords 0, 5, 6.
+        q[0] = 0.5;
+        q[5] = 0.5;
+        q[6] = 0.2;
+        q[1] = 9.0; // not afforded: never advised
+        let p = AdvicePolicy::new(&q, &Affordances::oracle());
+        assert_eq!(p.advise(0, true), 0);
+        assert_eq!(p.advise(0, false), 6);
+        q[6] = 0.5;
+        let p = AdvicePolicy::new(&q, &Affordances::oracle());
+        assert_eq!((p.advise(0, true), p.advise(0, false)), (0, 0));
+    }
+
+    #[test]
+    fn save_and_load_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.bin");
+        let trainer = Trainer::default_for(Affordances::oracle(), "oracle").unwrap();
+        trainer.save(&path).unwrap();
+        let back = Trainer::load(&path).unwrap();
+        assert_eq!(back, trainer);
+    }
+}
