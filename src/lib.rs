@@ -6,6 +6,7 @@
 //! one place parameters are checked), and `cli` on top.
 
 pub mod affordances;
+pub mod bench;
 pub mod cli;
 pub mod engine;
 pub mod fileformat;

@@ -10,18 +10,32 @@ fn main() -> ExitCode {
             return ExitCode::SUCCESS;
         }
         Err(err) => {
+            // One line: clap's message up to its first blank line, without the usage block.
             let rendered = err.render().to_string();
-            let first = rendered.lines().next().unwrap_or("invalid arguments");
-            eprintln!("irlab: {}", first.trim_start_matches("error: "));
+            let message: Vec<&str> = rendered
+                .lines()
+                .take_while(|l| !l.trim().is_empty())
+                .map(str::trim)
+                .collect();
+            eprintln!("irlab: {}", message.join(" ").trim_start_matches("error: "));
             return ExitCode::from(2);
         }
     };
     irlab::cli::init_logging();
     match irlab::cli::run(cli) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(err) if is_broken_pipe(&err) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("irlab: {err:#}");
             ExitCode::from(irlab::cli::exit_code(&err))
         }
     }
+}
+
+/// Output piped into a program that stopped reading (`irlab env | head`) is not an error.
+fn is_broken_pipe(err: &anyhow::Error) -> bool {
+    err.chain().any(|e| {
+        e.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }

@@ -1,6 +1,7 @@
 //! The `irlab` command line: argument definitions and one function per subcommand. `main` only
 //! parses, calls `run` and turns the error into a message and an exit code.
 
+mod bench;
 mod env;
 mod run;
 mod train_trainer;
@@ -55,6 +56,8 @@ enum Command {
     TrainTrainer(train_trainer::TrainTrainerArgs),
     /// Show the task: its states and the transition table.
     Env(env::EnvArgs),
+    /// Measure engine throughput, implementations side by side.
+    Bench(bench::BenchArgs),
 }
 
 /// Runs the parsed command line.
@@ -63,6 +66,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => run::run(args),
         Command::TrainTrainer(args) => train_trainer::run(args),
         Command::Env(args) => env::run(args),
+        Command::Bench(args) => bench::run(args),
     }
 }
 

@@ -1,0 +1,316 @@
+//! The `irlab` binary: outputs, and clear errors with exit code 2 for bad input.
+
+use crate::common::{irlab, stderr};
+use std::fs;
+
+fn out_dir() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
+}
+
+#[test]
+fn run_writes_episodes_runs_and_manifest() {
+    let dir = out_dir();
+    let out = dir.path().join("r");
+    let o = irlab(&[
+        "run",
+        "--method",
+        "irl",
+        "--runs",
+        "7",
+        "--episodes",
+        "12",
+        "--per-run",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let episodes = fs::read_to_string(out.join("episodes.csv")).unwrap();
+    let mut lines = episodes.lines();
+    assert_eq!(
+        lines.next().unwrap(),
+        "episode,runs,success_rate,failure_rate,truncated_rate,mean_steps,std_steps,ci95_steps,mean_steps_success,mean_reward,std_reward,ci95_reward,advice_rate"
+    );
+    assert_eq!(lines.count(), 12);
+    let runs = fs::read_to_string(out.join("runs.csv")).unwrap();
+    assert_eq!(runs.lines().count(), 1 + 7 * 12);
+    assert!(runs.starts_with("run,episode,steps,outcome,reward,advised\n0,1,"));
+    let manifest: toml::Table = fs::read_to_string(out.join("run.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert_eq!(manifest["experiment"]["feedback"].as_float(), Some(0.5));
+    assert_eq!(manifest["trainer"]["source"].as_str(), Some("default"));
+    // No temporary files are left behind.
+    let mut names: Vec<_> = fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["episodes.csv", "run.toml", "runs.csv"]);
+}
+
+#[test]
+fn per_run_rows_aggregate_to_the_episode_rows() {
+    let dir = out_dir();
+    let out = dir.path().join("r");
+    let o = irlab(&[
+        "run",
+        "--method",
+        "rl",
+        "--runs",
+        "9",
+        "--episodes",
+        "30",
+        "--per-run",
+        "--threads",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut runs = csv::Reader::from_path(out.join("runs.csv")).unwrap();
+    let mut steps = [0u64; 30];
+    let mut failures = [0u64; 30];
+    for row in runs.deserialize::<irlab_schemas::rows::RunRow>() {
+        let row = row.unwrap();
+        steps[row.episode as usize - 1] += row.steps as u64;
+        failures[row.episode as usize - 1] += (row.outcome == "failure") as u64;
+    }
+    let mut eps = csv::Reader::from_path(out.join("episodes.csv")).unwrap();
+    for row in eps.deserialize::<irlab_schemas::rows::EpisodeRow>() {
+        let row = row.unwrap();
+        let e = row.episode as usize - 1;
+        assert_eq!(row.mean_steps, steps[e] as f64 / 9.0);
+        assert_eq!(row.failure_rate, failures[e] as f64 / 9.0);
+    }
+}
+
+#[test]
+fn the_same_command_gives_the_same_bytes_whatever_the_threads() {
+    let dir = out_dir();
+    let a = dir.path().join("a");
+    let b = dir.path().join("b");
+    for (out, threads) in [(&a, "1"), (&b, "3")] {
+        let o = irlab(&[
+            "run",
+            "--method",
+            "aff",
+            "--runs",
+            "20",
+            "--episodes",
+            "50",
+            "--threads",
+            threads,
+            "--batch",
+            "6",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    assert_eq!(
+        fs::read(a.join("episodes.csv")).unwrap(),
+        fs::read(b.join("episodes.csv")).unwrap()
+    );
+}
+
+fn assert_bad_input(args: &[&str], expected: &[&str]) {
+    let o = irlab(args);
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "{args:?}: not one line: {err}"
+    );
+    for e in expected {
+        assert!(err.contains(e), "{args:?}: {err:?} lacks {e:?}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn bad_values_exit_with_code_2_and_one_line() {
+    let dir = out_dir();
+    let out = dir.path().join("r");
+    let out = out.to_str().unwrap();
+    let base = |extra: &[&'static str]| {
+        let mut v: Vec<&str> = vec!["run", "--out", out];
+        v.extend_from_slice(extra);
+        for flag in ["--runs", "--episodes"] {
+            if !extra.contains(&flag) {
+                v.extend([flag, "2"]);
+            }
+        }
+        v
+    };
+    let cases: &[(&[&str], &[&str])] = &[
+        (
+            &["--method", "irl", "--feedback", "1.5"],
+            &["--feedback 1.5", "[0, 1]"],
+        ),
+        (
+            &["--method", "irl", "--consistency", "-0.1"],
+            &["--consistency -0.1", "[0, 1]"],
+        ),
+        (
+            &["--method", "irl", "--decay", "0"],
+            &["--decay 0", "(0, 1]"],
+        ),
+        (&["--method", "irl", "--decay", "1.2"], &["--decay 1.2"]),
+        (
+            &["--method", "aff", "--alpha", "0"],
+            &["--alpha 0", "(0, 1]"],
+        ),
+        (&["--method", "aff", "--alpha", "1.5"], &["--alpha 1.5"]),
+        (&["--method", "aff", "--gamma", "-1"], &["--gamma -1"]),
+        (&["--method", "aff", "--epsilon", "2"], &["--epsilon 2"]),
+        (&["--method", "aff", "--epsilon", "nan"], &["--epsilon NaN"]),
+        (&["--method", "aff", "--max-steps", "0"], &["--max-steps 0"]),
+        (&["--method", "aff", "--runs", "0"], &["--runs 0"]),
+        (&["--method", "aff", "--episodes", "0"], &["--episodes 0"]),
+        (&["--method", "aff", "--threads", "0"], &["--threads 0"]),
+        (
+            &["--method", "aff", "--feedback", "0.5"],
+            &["--feedback 0.5", "irl"],
+        ),
+        (&["--method", "sarsa"], &["sarsa", "rl, aff, irl"]),
+        (&["--method", "aff", "--runs", "many"], &["many"]),
+        (
+            &["--method", "rl", "--trainer", "x.bin"],
+            &["--trainer", "irl"],
+        ),
+    ];
+    for (extra, expected) in cases {
+        assert_bad_input(&base(extra), expected);
+    }
+    assert!(
+        !dir.path().join("r").exists(),
+        "nothing written for bad input"
+    );
+}
+
+#[test]
+fn an_output_directory_with_results_is_refused_unless_forced() {
+    let dir = out_dir();
+    let out = dir.path().join("r");
+    let args = [
+        "run",
+        "--method",
+        "aff",
+        "--runs",
+        "2",
+        "--episodes",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    assert!(irlab(&args).status.success());
+    assert_bad_input(&args, &["already holds results", "--force"]);
+    let mut forced = args.to_vec();
+    forced.push("--force");
+    assert!(irlab(&forced).status.success());
+}
+
+#[test]
+fn bad_trainer_files_are_refused_clearly() {
+    let dir = out_dir();
+    let good = dir.path().join("trainer.bin");
+    let o = irlab(&["train-trainer", "--out", good.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let bytes = fs::read(&good).unwrap();
+
+    let truncated = dir.path().join("truncated.bin");
+    fs::write(&truncated, &bytes[..bytes.len() / 2]).unwrap();
+    let corrupted = dir.path().join("corrupted.bin");
+    let mut c = bytes.clone();
+    c[40] ^= 1;
+    fs::write(&corrupted, &c).unwrap();
+    let version = dir.path().join("version.bin");
+    let mut v = bytes.clone();
+    v[8] = 99;
+    fs::write(&version, &v).unwrap();
+    let other = dir.path().join("other.bin");
+    fs::write(&other, b"episode,runs\n1,2\n").unwrap();
+    let missing = dir.path().join("missing.bin");
+
+    for (file, expected) in [
+        (&truncated, "truncated"),
+        (&corrupted, "corrupted"),
+        (&version, "version 99"),
+        (&other, "not an irlab trainer file"),
+        (&missing, "cannot read"),
+    ] {
+        let out = dir.path().join("out");
+        assert_bad_input(
+            &[
+                "run",
+                "--method",
+                "irl",
+                "--runs",
+                "2",
+                "--episodes",
+                "2",
+                "--trainer",
+                file.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            &[file.to_str().unwrap(), expected],
+        );
+    }
+    // The good file works, and the run records it.
+    let out = dir.path().join("ok");
+    let o = irlab(&[
+        "run",
+        "--method",
+        "irl",
+        "--runs",
+        "2",
+        "--episodes",
+        "2",
+        "--trainer",
+        good.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let manifest = fs::read_to_string(out.join("run.toml")).unwrap();
+    assert!(manifest.contains(good.to_str().unwrap()));
+}
+
+#[test]
+fn a_trainer_that_does_not_solve_the_task_is_refused() {
+    let dir = out_dir();
+    let path = dir.path().join("t.bin");
+    let o = irlab(&[
+        "train-trainer",
+        "--episodes",
+        "2",
+        "--out",
+        path.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("15 actions") || stderr(&o).contains("fails after"));
+    assert!(!path.exists());
+}
+
+#[test]
+fn env_lists_every_pair_as_csv() {
+    let o = irlab(&["env", "--format", "csv"]);
+    assert!(o.status.success());
+    let text = String::from_utf8(o.stdout).unwrap();
+    let rows: Vec<&str> = text.lines().skip(1).collect();
+    assert_eq!(rows.len(), 360);
+    assert_eq!(
+        rows.iter()
+            .filter(|r| r.split(',').nth(2) == Some("-1"))
+            .count(),
+        247
+    );
+    assert!(rows.contains(&"0,0,1,get sponge,"));
+    assert!(rows.contains(&"4,4,-1,go home,the cup carried home is lost"));
+    let o = irlab(&["env"]);
+    let text = String::from_utf8(o.stdout).unwrap();
+    assert!(text.contains("both sides dirty; cup on the left side; hand at home holding nothing"));
+}

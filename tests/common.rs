@@ -1,0 +1,87 @@
+//! Helpers shared by the integration tests.
+
+use irlab::affordances::Affordances;
+use irlab::engine::{EpisodeRecord, Experiment, Method, Sink};
+use irlab::params::ExperimentSpec;
+use irlab::trainer::Trainer;
+use std::collections::BTreeMap;
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+/// Every episode and final table of every run, keyed for comparison.
+#[derive(Debug, Default, Clone, PartialEq)]
+pub struct Everything {
+    pub episodes: BTreeMap<(u64, u32), EpisodeRecord>,
+    pub tables: BTreeMap<u64, Vec<f32>>,
+}
+
+impl Sink for Everything {
+    fn episode(&mut self, run: u64, episode: u32, record: EpisodeRecord) {
+        assert!(
+            self.episodes.insert((run, episode), record).is_none(),
+            "run {run} episode {episode} reported twice"
+        );
+    }
+    fn run_finished(&mut self, run: u64, q: &[f32]) {
+        assert!(self.tables.insert(run, q.to_vec()).is_none());
+    }
+}
+
+impl Everything {
+    pub fn merge(parts: Vec<Everything>) -> Everything {
+        let mut all = Everything::default();
+        for p in parts {
+            all.episodes.extend(p.episodes);
+            all.tables.extend(p.tables);
+        }
+        all
+    }
+
+    /// Mean over runs of the mean steps of episodes `first..=last` (1-based), and its standard
+    /// error over runs.
+    pub fn mean_steps(&self, first: u32, last: u32) -> (f64, f64) {
+        let mut per_run: BTreeMap<u64, f64> = BTreeMap::new();
+        for (&(run, ep), rec) in &self.episodes {
+            if ep + 1 >= first && ep < last {
+                *per_run.entry(run).or_default() += rec.steps as f64 / (last - first + 1) as f64;
+            }
+        }
+        mean_and_se(per_run.values().copied())
+    }
+}
+
+/// Mean and standard error of the mean of a sample.
+pub fn mean_and_se(values: impl Iterator<Item = f64>) -> (f64, f64) {
+    let v: Vec<f64> = values.collect();
+    let n = v.len() as f64;
+    let mean = v.iter().sum::<f64>() / n;
+    let var = v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0);
+    (mean, (var / n).sqrt())
+}
+
+/// The default trainer, trained once per test process.
+pub fn trainer() -> &'static Trainer {
+    static TRAINER: OnceLock<Trainer> = OnceLock::new();
+    TRAINER.get_or_init(|| Trainer::default_for(Affordances::oracle(), "oracle").unwrap())
+}
+
+/// Builds an experiment with oracle affordances (and the default trainer for irl).
+pub fn experiment(spec: ExperimentSpec) -> Experiment {
+    experiment_with(spec, Affordances::oracle())
+}
+
+pub fn experiment_with(spec: ExperimentSpec, affordances: Affordances) -> Experiment {
+    let q = (spec.method == Method::Irl).then(|| trainer().q());
+    spec.build(affordances, q).unwrap()
+}
+
+pub fn irlab(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_irlab"))
+        .args(args)
+        .output()
+        .expect("irlab runs")
+}
+
+pub fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}

@@ -1,0 +1,171 @@
+//! The batch engine against the scalar reference, and the seeding guarantees.
+
+use crate::common::{Everything, experiment, experiment_with};
+use irlab::affordances::Affordances;
+use irlab::engine::parallel::run_threads;
+use irlab::engine::{Experiment, Method, reference};
+use irlab::params::ExperimentSpec;
+use irlab::results::Tallies;
+use irlab::task::ORACLE_MASKS;
+
+fn reference_all(exp: &Experiment, runs: std::ops::Range<u64>) -> Everything {
+    let mut all = Everything::default();
+    for run in runs {
+        reference::run(exp, run, &mut all);
+    }
+    all
+}
+
+fn batch_all(
+    exp: &Experiment,
+    runs: std::ops::Range<u64>,
+    threads: usize,
+    batch: usize,
+) -> Everything {
+    Everything::merge(run_threads(exp, runs, threads, batch, Everything::default))
+}
+
+fn experiments() -> Vec<(&'static str, Experiment)> {
+    // Affordances that forbid a correct action in a few states make dead ends and unsolvable
+    // episodes, which end as truncated: the engines must agree there too.
+    let mut crippled = ORACLE_MASKS;
+    crippled[17] = 0;
+    crippled[3] &= !(1 << 6);
+    vec![
+        (
+            "rl",
+            experiment(ExperimentSpec {
+                method: Method::Rl,
+                episodes: 400,
+                ..Default::default()
+            }),
+        ),
+        (
+            "aff",
+            experiment(ExperimentSpec {
+                method: Method::Aff,
+                episodes: 150,
+                seed: 9,
+                ..Default::default()
+            }),
+        ),
+        (
+            "irl",
+            experiment(ExperimentSpec {
+                method: Method::Irl,
+                episodes: 100,
+                feedback: Some(0.5),
+                consistency: Some(0.7),
+                decay: Some(0.95),
+                ..Default::default()
+            }),
+        ),
+        (
+            "aff, truncated at 40 steps, high learning rate",
+            experiment(ExperimentSpec {
+                method: Method::Aff,
+                episodes: 60,
+                max_steps: 40,
+                alpha: 0.9,
+                epsilon: 0.3,
+                ..Default::default()
+            }),
+        ),
+        (
+            "irl with dead ends",
+            experiment_with(
+                ExperimentSpec {
+                    method: Method::Irl,
+                    episodes: 60,
+                    max_steps: 500,
+                    consistency: Some(0.3),
+                    ..Default::default()
+                },
+                Affordances::from_masks(crippled),
+            ),
+        ),
+    ]
+}
+
+#[test]
+fn batch_engine_equals_the_reference_bit_for_bit() {
+    for (name, exp) in experiments() {
+        let expected = reference_all(&exp, 0..24);
+        assert_eq!(expected.episodes.len(), 24 * exp.episodes as usize);
+        for (threads, batch) in [(1, 1), (1, 5), (1, 64), (2, 3), (3, 8)] {
+            let got = batch_all(&exp, 0..24, threads, batch);
+            assert!(
+                got == expected,
+                "{name}: batch engine ({threads} threads, batch {batch}) differs from the reference"
+            );
+        }
+    }
+}
+
+#[test]
+fn the_special_cases_are_exercised() {
+    let exps = experiments();
+    let all = reference_all(&exps[3].1, 0..24);
+    assert!(
+        all.episodes
+            .values()
+            .any(|r| r.outcome == irlab::engine::Outcome::Truncated && r.steps == 40)
+    );
+    let all = reference_all(&exps[4].1, 0..24);
+    assert!(
+        all.episodes
+            .values()
+            .any(|r| r.outcome == irlab::engine::Outcome::Truncated && r.steps < 500),
+        "no episode ended in a dead end"
+    );
+    assert!(all.episodes.values().any(|r| r.advised > 0));
+}
+
+#[test]
+fn a_run_depends_only_on_seed_and_run_index() {
+    let exp = experiment(ExperimentSpec {
+        method: Method::Irl,
+        episodes: 20,
+        consistency: Some(0.6),
+        ..Default::default()
+    });
+    let big = batch_all(&exp, 0..1000, 2, 64);
+    let small = batch_all(&exp, 0..100, 1, 7);
+    for (&(run, ep), rec) in &small.episodes {
+        assert_eq!(big.episodes[&(run, ep)], *rec, "run {run} episode {ep}");
+    }
+    let middle = batch_all(&exp, 40..60, 3, 2);
+    for (&(run, ep), rec) in &middle.episodes {
+        assert_eq!(big.episodes[&(run, ep)], *rec);
+    }
+    let other_seed = experiment(ExperimentSpec {
+        seed: 2,
+        method: Method::Irl,
+        episodes: 20,
+        consistency: Some(0.6),
+        ..Default::default()
+    });
+    assert_ne!(
+        batch_all(&other_seed, 0..100, 1, 7).episodes,
+        small.episodes
+    );
+}
+
+#[test]
+fn tallies_do_not_depend_on_threads_or_batch_size() {
+    let exp = experiment(ExperimentSpec {
+        method: Method::Rl,
+        episodes: 200,
+        ..Default::default()
+    });
+    let tally = |threads, batch| {
+        let mut all = Tallies::new(exp.episodes);
+        for part in run_threads(&exp, 0..300, threads, batch, || Tallies::new(exp.episodes)) {
+            all.merge(&part);
+        }
+        all
+    };
+    let one = tally(1, 64);
+    assert_eq!(one, tally(2, 5));
+    assert_eq!(one, tally(3, 300));
+}
