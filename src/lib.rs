@@ -5,15 +5,18 @@
 //! (exact aggregation), `trainer` and `affordances` (the inputs of the methods), `params` (the
 //! one place parameters are checked), and `cli` on top.
 
+pub mod advisor;
 pub mod affordances;
 pub mod bench;
 pub mod cli;
 pub mod engine;
 pub mod fileformat;
 pub mod inputs;
+pub mod ipc;
 pub mod output;
 pub mod params;
 pub mod results;
 pub mod rng;
+pub mod sweep;
 pub mod task;
 pub mod trainer;

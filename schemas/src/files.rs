@@ -37,3 +37,16 @@ pub struct TrainerTraining {
     /// Which affordances the trainer learned with ("oracle", or a model's checksum).
     pub affordances: String,
 }
+
+/// One record of a sweep's journal (`journal.bin`): a completed job, runs `run_start..run_end`
+/// of point `point`, summed per episode.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JournalEntry {
+    pub point: u32,
+    pub run_start: u64,
+    pub run_end: u64,
+    pub env_steps: u64,
+    pub engine_seconds: f64,
+    /// One element per episode, in order.
+    pub episodes: Vec<crate::ipc::EpisodeSums>,
+}

@@ -4,6 +4,7 @@
 mod bench;
 mod env;
 mod run;
+pub mod sweep;
 mod train_trainer;
 
 use crate::engine::Method;
@@ -27,13 +28,39 @@ pub fn input_error(message: impl fmt::Display) -> anyhow::Error {
     InputError(message.to_string()).into()
 }
 
-/// Exit code for an error: 2 for bad input, 1 for anything else.
+/// A command stopped by SIGINT or SIGTERM: exit code 130. The message says what was kept.
+#[derive(Debug)]
+pub struct Interrupted(pub String);
+
+impl fmt::Display for Interrupted {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for Interrupted {}
+
+/// Exit code for an error: 2 for bad input, 130 for an interruption, 1 for anything else.
 pub fn exit_code(err: &anyhow::Error) -> u8 {
     if err.downcast_ref::<InputError>().is_some() {
         2
+    } else if err.downcast_ref::<Interrupted>().is_some() {
+        130
     } else {
         1
     }
+}
+
+/// Writes a TOML file atomically.
+pub fn write_toml(path: &std::path::Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    use anyhow::Context;
+    use std::io::Write;
+    let text = toml::to_string_pretty(value).context("encoding a manifest")?;
+    let mut file = crate::output::AtomicFile::create(path)?;
+    file.write_all(text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    file.commit()?;
+    Ok(())
 }
 
 #[derive(Debug, Parser)]
@@ -45,11 +72,11 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
 )]
 pub struct Cli {
     #[command(subcommand)]
-    command: Command,
+    pub command: Command,
 }
 
 #[derive(Debug, Subcommand)]
-enum Command {
+pub enum Command {
     /// Run one experiment: many independent runs of one method, aggregated per episode.
     Run(run::RunArgs),
     /// Train a trainer for interactive RL and save its frozen Q-table.
@@ -58,6 +85,12 @@ enum Command {
     Env(env::EnvArgs),
     /// Measure engine throughput, implementations side by side.
     Bench(bench::BenchArgs),
+    /// Run a parameter sweep on worker processes over shared memory.
+    Sweep(sweep::SweepArgs),
+    /// Work for a running sweep (the coordinator starts these; start more by hand to help).
+    Worker(sweep::WorkerArgs),
+    /// Publish a trainer table for an experiment from a process of its own.
+    Advisor(sweep::AdvisorArgs),
 }
 
 /// Runs the parsed command line.
@@ -67,6 +100,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::TrainTrainer(args) => train_trainer::run(args),
         Command::Env(args) => env::run(args),
         Command::Bench(args) => bench::run(args),
+        Command::Sweep(args) => sweep::sweep(args),
+        Command::Worker(args) => sweep::worker(args),
+        Command::Advisor(args) => sweep::advisor(args),
     }
 }
 
@@ -92,12 +128,15 @@ pub struct LearningArgs {
     pub max_steps: u32,
 }
 
-/// Log lines to stderr, filtered by `RUST_LOG` (default: warnings and errors).
+/// Log lines to stderr, filtered by `RUST_LOG` (default: irlab's progress and warnings, and
+/// errors of the libraries beneath).
 pub fn init_logging() {
+    use std::io::IsTerminal;
     let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn"));
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("error,irlab=info"));
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::stderr().is_terminal())
         .try_init();
 }

@@ -1,16 +1,15 @@
 //! `irlab run`: one experiment on this machine's cores.
 
+use super::write_toml;
 use super::{LearningArgs, input_error, parse_method};
 use crate::engine::parallel::{DEFAULT_BATCH, run_threads};
 use crate::engine::{Experiment, Method};
 use crate::inputs::{self, ResolvedAffordances, TrainerChoice};
-use crate::output::{self, AtomicFile};
+use crate::output;
 use crate::params::{ExperimentSpec, check_runs, defaults};
 use crate::results::{self, RunRecords, Tallies};
-use anyhow::Context;
 use irlab_schemas::files::TRAINER_VERSION;
 use irlab_schemas::manifest::{Execution, ExperimentParams, RunManifest, Versions};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -212,16 +211,6 @@ pub fn write_episodes(path: &Path, tallies: &Tallies) -> anyhow::Result<()> {
         &results::EPISODE_COLUMNS,
         tallies.rows().map(|r| results::episode_cells(&r)),
     )?;
-    Ok(())
-}
-
-/// Writes a TOML file atomically.
-pub fn write_toml(path: &Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
-    let text = toml::to_string_pretty(value).context("encoding the manifest")?;
-    let mut file = AtomicFile::create(path)?;
-    file.write_all(text.as_bytes())
-        .with_context(|| format!("writing {}", path.display()))?;
-    file.commit()?;
     Ok(())
 }
 

@@ -1,1 +1,29 @@
-fn main() {}
+//! `irlab-worker --attach DIR`: the sweep worker as an executable of its own, for launchers that
+//! start workers themselves (a batch scheduler, a service manager). It runs the same loop as
+//! `irlab worker --attach DIR`: ask the sweep's coordinator for jobs, step them, send results.
+
+use clap::Parser;
+use std::process::ExitCode;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "irlab-worker",
+    version,
+    about = "Work for a running irlab sweep"
+)]
+struct Args {
+    #[command(flatten)]
+    worker: irlab::cli::sweep::WorkerArgs,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse();
+    irlab::cli::init_logging();
+    match irlab::cli::sweep::worker(args.worker) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("irlab-worker: {err:#}");
+            ExitCode::from(irlab::cli::exit_code(&err))
+        }
+    }
+}

@@ -1,0 +1,166 @@
+//! Shared-memory messages of the sweep server (iceoryx2). Every type is `#[repr(C)]`, holds no
+//! pointers, and carries a `type_name` so that separately built programs agree on it. Integers
+//! are little-endian native; `f64` is IEEE 754 binary64.
+//!
+//! Services of one experiment (names relative to the experiment's iceoryx2 prefix):
+//!
+//! | service | pattern | payload |
+//! |---|---|---|
+//! | `irlab/work` | request-response | request `[EpisodeSums]` with header `WorkerReport`, response `Assignment` |
+//! | `irlab/coordinator-wake` | event | workers notify after every request |
+//! | `irlab/worker-wake` | event | the coordinator notifies after every response |
+//! | `irlab/trainer/<checksum>` | publish-subscribe | `[f32]` trainer table with header `TrainerHeader` |
+
+use iceoryx2::prelude::ZeroCopySend;
+
+/// What a job asks a worker to do: runs `run_start..run_end` of one point of a sweep.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("IrlabJobSpec")]
+#[repr(C)]
+pub struct JobSpec {
+    /// Identifies the sweep plan; a worker refuses jobs of another plan.
+    pub plan_hash: u64,
+    /// Point id (0-based, as in points.csv).
+    pub point: u32,
+    /// Method: 0 = rl, 1 = aff, 2 = irl.
+    pub method: u32,
+    /// First run of the job (0-based).
+    pub run_start: u64,
+    /// One past the last run.
+    pub run_end: u64,
+    /// Seed of the experiment.
+    pub seed: u64,
+    pub episodes: u32,
+    pub max_steps: u32,
+    pub alpha: f64,
+    pub gamma: f64,
+    pub epsilon: f64,
+    /// irl: L, C and η (ignored for other methods).
+    pub feedback: f64,
+    pub consistency: f64,
+    pub decay: f64,
+    /// CRC-32 of the trainer table to use (irl), naming the service `irlab/trainer/<hex>`.
+    pub trainer_checksum: u32,
+    /// Environments the worker steps in lockstep.
+    pub batch: u32,
+    /// A_s of the 45 acting states, bit a set iff action a is afforded (then 3 bytes padding).
+    pub masks: [u8; 48],
+}
+
+/// The coordinator's answer to a `WorkerReport`.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("IrlabAssignment")]
+#[repr(C)]
+pub struct Assignment {
+    /// `ASSIGN_JOB`: do `job`; `ASSIGN_STOP`: no more work, exit.
+    pub kind: u32,
+    pub _pad: u32,
+    pub job: JobSpec,
+}
+
+pub const ASSIGN_JOB: u32 = 0;
+pub const ASSIGN_STOP: u32 = 1;
+
+/// Header of every request a worker sends.
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("IrlabWorkerReport")]
+#[repr(C)]
+pub struct WorkerReport {
+    /// The worker's process id.
+    pub worker: u64,
+    /// `REPORT_READY`: no result, give me work; `REPORT_DONE`: the payload holds the results of
+    /// `job`; `REPORT_FAILED`: `job` could not be run, `message` says why.
+    pub kind: u32,
+    /// Length of `message` in bytes (UTF-8).
+    pub message_len: u32,
+    pub plan_hash: u64,
+    pub point: u32,
+    pub _pad: u32,
+    pub run_start: u64,
+    pub run_end: u64,
+    /// Env-steps the job took.
+    pub env_steps: u64,
+    /// Seconds of engine time the job took.
+    pub engine_seconds: f64,
+    pub message: [u8; 256],
+}
+
+impl Default for WorkerReport {
+    fn default() -> Self {
+        WorkerReport {
+            worker: 0,
+            kind: REPORT_READY,
+            message_len: 0,
+            plan_hash: 0,
+            point: 0,
+            _pad: 0,
+            run_start: 0,
+            run_end: 0,
+            env_steps: 0,
+            engine_seconds: 0.0,
+            message: [0; 256],
+        }
+    }
+}
+
+pub const REPORT_READY: u32 = 0;
+pub const REPORT_DONE: u32 = 1;
+pub const REPORT_FAILED: u32 = 2;
+
+impl WorkerReport {
+    pub fn set_message(&mut self, text: &str) {
+        let mut end = text.len().min(self.message.len());
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.message[..end].copy_from_slice(&text.as_bytes()[..end]);
+        self.message_len = end as u32;
+    }
+
+    pub fn message(&self) -> String {
+        let len = (self.message_len as usize).min(self.message.len());
+        String::from_utf8_lossy(&self.message[..len]).into_owned()
+    }
+}
+
+/// Exact integer sums over the runs of a job for one episode. 128-bit sums of squares are split
+/// into low and high 64-bit halves. The journal stores the same values.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
+)]
+#[type_name("IrlabEpisodeSums")]
+#[repr(C)]
+pub struct EpisodeSums {
+    pub runs: u64,
+    pub successes: u64,
+    pub failures: u64,
+    pub truncations: u64,
+    /// Σ actions.
+    pub steps: u64,
+    /// Σ actions², low and high halves.
+    pub steps_sq_lo: u64,
+    pub steps_sq_hi: u64,
+    /// Σ actions over successful runs.
+    pub success_steps: u64,
+    /// Σ reward in hundredths.
+    pub reward_centi: i64,
+    /// Σ (reward in hundredths)², low and high halves.
+    pub reward_centi_sq_lo: u64,
+    pub reward_centi_sq_hi: u64,
+    /// Σ advised actions.
+    pub advised: u64,
+}
+
+/// Header of the published trainer table.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("IrlabTrainerHeader")]
+#[repr(C)]
+pub struct TrainerHeader {
+    /// CRC-32 of the trainer file body.
+    pub checksum: u32,
+    /// Rows (46) and columns (8) of the row-major table.
+    pub states: u32,
+    pub actions: u32,
+    /// Process id of the publisher.
+    pub publisher: u32,
+}

@@ -1,0 +1,296 @@
+//! iceoryx2 set-up shared by every process of one experiment: an isolated configuration derived
+//! from the experiment's output directory, the services and how they are sized, and cleanup of
+//! what crashed processes leave behind.
+//!
+//! Every process that names the same output directory (`--out DIR`, `--attach DIR`) derives the
+//! same iceoryx2 prefix and root path from the directory's canonical path, and no other
+//! experiment uses them: two sweeps on one machine never see each other's services.
+
+use anyhow::{Context, anyhow};
+use iceoryx2::node::NodeView;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{
+    event::PortFactory as EventFactory, publish_subscribe::PortFactory as PubSubFactory,
+    request_response::PortFactory as RequestResponseFactory,
+};
+use irlab_schemas::ipc::{Assignment, EpisodeSums, TrainerHeader, WorkerReport};
+use std::path::{Path, PathBuf};
+
+/// The most worker processes (spawned and attached together) one experiment's services admit.
+pub const MAX_WORKERS: usize = 64;
+/// Room for the coordinator, advisors and tools beside the workers.
+const MAX_NODES: usize = MAX_WORKERS + 16;
+
+/// Event id workers send on the coordinator's wake service.
+pub const EVENT_REQUEST: usize = 1;
+/// Event id iceoryx2 sends when it finds a dead notifier (a crashed worker or coordinator).
+pub const EVENT_NOTIFIER_DEAD: usize = 2;
+/// Event id the coordinator sends on the workers' wake service.
+pub const EVENT_RESPONSE: usize = 3;
+
+pub type Ipc = ipc::Service;
+pub type WorkService = RequestResponseFactory<Ipc, [EpisodeSums], WorkerReport, Assignment, ()>;
+pub type TrainerService = PubSubFactory<Ipc, [f32], TrainerHeader>;
+pub type WakeService = EventFactory<Ipc>;
+
+/// Whether process `pid` exists (a process of any user; zombies count as existing).
+pub fn process_exists(pid: u64) -> bool {
+    // SAFETY: signal 0 only checks for existence and permission.
+    let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
+/// The node name of the coordinator of an experiment.
+pub const COORDINATOR_NODE: &str = "irlab-coordinator";
+
+/// Where one experiment's shared-memory files live.
+#[derive(Debug, Clone)]
+pub struct Scope {
+    /// Short id derived from the output directory.
+    pub id: String,
+    pub dir: PathBuf,
+    pub config: Config,
+    pub root: PathBuf,
+}
+
+impl Scope {
+    /// The scope of the experiment writing to `dir` (which must exist).
+    pub fn for_dir(dir: &Path) -> anyhow::Result<Scope> {
+        let canonical = dir
+            .canonicalize()
+            .with_context(|| format!("cannot resolve {}", dir.display()))?;
+        let id = format!(
+            "{:08x}",
+            crc32fast::hash(canonical.as_os_str().as_encoded_bytes())
+        );
+        let root = std::env::temp_dir().join(format!("irlab-{id}"));
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(format!("irlab_{id}_").as_bytes())
+            .map_err(|e| anyhow!("iceoryx2 prefix: {e:?}"))?;
+        let mut root_str = root.display().to_string();
+        root_str.push('/');
+        config.global.set_root_path(
+            &iceoryx2::prelude::Path::new(root_str.as_bytes())
+                .map_err(|e| anyhow!("iceoryx2 root path {root_str}: {e:?}"))?,
+        );
+        Ok(Scope {
+            id,
+            dir: canonical,
+            config,
+            root,
+        })
+    }
+
+    /// A node of this scope, named for what the process is.
+    ///
+    /// SIGINT and SIGTERM are held back while the node is created: iceoryx2 installs its own
+    /// handlers then, and a signal arriving halfway would kill the process with a half-made
+    /// node that no one can clean up. A signal held back is delivered right after, to
+    /// iceoryx2's handler, and the process stops at its next wait.
+    pub fn node(&self, name: &str) -> anyhow::Result<Node<Ipc>> {
+        let node_name = NodeName::new(name).map_err(|e| anyhow!("node name {name}: {e:?}"))?;
+        let _held = HeldSignals::new();
+        NodeBuilder::new()
+            .name(&node_name)
+            .config(&self.config)
+            .create::<Ipc>()
+            .map_err(|e| anyhow!("cannot create the iceoryx2 node {name}: {e:?}"))
+    }
+
+    /// Removes what dead processes of this scope left behind; returns the names of the nodes
+    /// cleaned up.
+    pub fn clean_dead_nodes(&self) -> Vec<String> {
+        let mut dead = Vec::new();
+        let _ = Node::<Ipc>::list(&self.config, |state| {
+            if let NodeState::Dead(view) = state {
+                let name = view
+                    .details()
+                    .as_ref()
+                    .map(|d| d.name().to_string())
+                    .unwrap_or_default();
+                if view.try_remove_stale_resources().is_ok() {
+                    dead.push(name);
+                }
+            }
+            CallbackProgression::Continue
+        });
+        dead
+    }
+
+    /// The live node named `name`, if there is one; a dead one is cleaned up on the way.
+    pub fn live_node_id(&self, name: &str) -> Option<u128> {
+        let mut found = None;
+        let _ = Node::<Ipc>::list(&self.config, |state| {
+            let named = |d: &Option<iceoryx2::node::NodeDetails>| {
+                d.as_ref().is_some_and(|d| d.name().as_str() == name)
+            };
+            match state {
+                NodeState::Alive(view) if named(view.details()) => {
+                    found = Some(view.id().value());
+                }
+                NodeState::Dead(view) if named(view.details()) => {
+                    let _ = view.try_remove_stale_resources();
+                }
+                _ => {}
+            }
+            CallbackProgression::Continue
+        });
+        found
+    }
+
+    /// Names of the live nodes of this scope.
+    pub fn live_nodes(&self) -> Vec<String> {
+        let mut alive = Vec::new();
+        let _ = Node::<Ipc>::list(&self.config, |state| {
+            if let NodeState::Alive(view) = state {
+                alive.push(
+                    view.details()
+                        .as_ref()
+                        .map(|d| d.name().to_string())
+                        .unwrap_or_default(),
+                );
+            }
+            CallbackProgression::Continue
+        });
+        alive
+    }
+
+    /// Shared-memory files of this scope still present in /dev/shm, and files under the root.
+    pub fn leftover_files(&self) -> Vec<PathBuf> {
+        let prefix = format!("irlab_{}_", self.id);
+        let mut files: Vec<PathBuf> = std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+            .map(|e| e.path())
+            .collect();
+        collect_files(&self.root, &mut files);
+        files
+    }
+
+    /// Tidies up after the last process of the scope: removes the per-domain node counter that
+    /// iceoryx2 keeps in /dev/shm, and the root directory's empty folders. Does nothing to what
+    /// live processes (an attached advisor, say) still use.
+    pub fn tidy(&self) {
+        if self.live_nodes().is_empty() {
+            // SAFETY: no process of this scope is alive; the scope is ours alone.
+            let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Ipc>(&self.config) };
+        }
+        remove_empty_dirs(&self.root);
+    }
+}
+
+/// SIGINT and SIGTERM blocked on this thread until dropped.
+struct HeldSignals {
+    previous: libc::sigset_t,
+}
+
+impl HeldSignals {
+    fn new() -> HeldSignals {
+        // SAFETY: sigset_t is plain data; the calls only change this thread's signal mask.
+        unsafe {
+            let mut set: libc::sigset_t = std::mem::zeroed();
+            let mut previous: libc::sigset_t = std::mem::zeroed();
+            libc::sigemptyset(&mut set);
+            libc::sigaddset(&mut set, libc::SIGINT);
+            libc::sigaddset(&mut set, libc::SIGTERM);
+            libc::pthread_sigmask(libc::SIG_BLOCK, &set, &mut previous);
+            HeldSignals { previous }
+        }
+    }
+}
+
+impl Drop for HeldSignals {
+    fn drop(&mut self) {
+        // SAFETY: restores the mask saved above.
+        unsafe {
+            libc::pthread_sigmask(libc::SIG_SETMASK, &self.previous, std::ptr::null_mut());
+        }
+    }
+}
+
+fn collect_files(dir: &Path, out: &mut Vec<PathBuf>) {
+    for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        let path = entry.path();
+        if path.is_dir() {
+            collect_files(&path, out);
+        } else {
+            out.push(path);
+        }
+    }
+}
+
+fn remove_empty_dirs(dir: &Path) {
+    for entry in std::fs::read_dir(dir).into_iter().flatten().flatten() {
+        if entry.path().is_dir() {
+            remove_empty_dirs(&entry.path());
+        }
+    }
+    let _ = std::fs::remove_dir(dir);
+}
+
+fn service_name(name: &str) -> anyhow::Result<ServiceName> {
+    ServiceName::new(name).map_err(|e| anyhow!("service name {name}: {e:?}"))
+}
+
+/// The job service; `max_episodes` sizes the first result buffers (they grow if needed).
+pub fn work_service(node: &Node<Ipc>) -> anyhow::Result<WorkService> {
+    node.service_builder(&service_name("irlab/work")?)
+        .request_response::<[EpisodeSums], Assignment>()
+        .request_user_header::<WorkerReport>()
+        .max_clients(MAX_WORKERS)
+        .max_servers(1)
+        .max_nodes(MAX_NODES)
+        .max_active_requests_per_client(2)
+        .max_response_buffer_size(2)
+        .enable_safe_overflow_for_requests(false)
+        .enable_safe_overflow_for_responses(false)
+        .open_or_create()
+        .map_err(|e| anyhow!("cannot open the job service: {e:?}"))
+}
+
+/// The event service that wakes the coordinator (`coordinator`) or the workers (`worker`).
+pub fn wake_service(node: &Node<Ipc>, whom: &str) -> anyhow::Result<WakeService> {
+    node.service_builder(&service_name(&format!("irlab/{whom}-wake"))?)
+        .event()
+        .max_listeners(MAX_NODES)
+        .max_notifiers(MAX_NODES)
+        .max_nodes(MAX_NODES)
+        .notifier_dead_event(EventId::new(EVENT_NOTIFIER_DEAD))
+        .open_or_create()
+        .map_err(|e| anyhow!("cannot open the {whom} wake-up service: {e:?}"))
+}
+
+/// The service that shares the trainer table with checksum `checksum`.
+pub fn trainer_service(node: &Node<Ipc>, checksum: u32) -> anyhow::Result<TrainerService> {
+    node.service_builder(&service_name(&format!("irlab/trainer/{checksum:08x}"))?)
+        .publish_subscribe::<[f32]>()
+        .user_header::<TrainerHeader>()
+        .history_size(1)
+        .subscriber_max_buffer_size(1)
+        .subscriber_max_borrowed_samples(1)
+        .max_publishers(1)
+        .max_subscribers(MAX_NODES)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| anyhow!("cannot open the trainer service {checksum:08x}: {e:?}"))
+}
+
+/// A notifier that sends `event` on `service`.
+pub fn notifier(service: &WakeService, event: usize) -> anyhow::Result<Notifier<Ipc>> {
+    service
+        .notifier_builder()
+        .default_event_id(EventId::new(event))
+        .create()
+        .map_err(|e| anyhow!("cannot create a notifier: {e:?}"))
+}
+
+pub fn listener(service: &WakeService) -> anyhow::Result<Listener<Ipc>> {
+    service
+        .listener_builder()
+        .create()
+        .map_err(|e| anyhow!("cannot create a listener: {e:?}"))
+}

@@ -1,0 +1,972 @@
+//! The sweep coordinator: plans the sweep, resumes from its journal, serves jobs to worker
+//! processes over iceoryx2, journals and aggregates their results, replaces workers that die,
+//! and writes the outputs. It sleeps on a WaitSet between events, so the cores stay with the
+//! workers.
+
+use super::journal::Journal;
+use super::plan::{self, SweepPlan};
+use super::{JobKey, job_spec, remaining_jobs, tally_of, worker};
+use crate::advisor::{Publication, TrainerPublisher};
+use crate::cli::{Interrupted, input_error};
+use crate::inputs::{self, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
+use crate::ipc::{self, EVENT_RESPONSE, Ipc, MAX_WORKERS, Scope};
+use crate::output::{self, write_csv};
+use crate::results::{self, Tallies};
+use anyhow::{Context, anyhow, bail};
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+use irlab_schemas::files::JournalEntry;
+use irlab_schemas::ipc::{
+    ASSIGN_JOB, ASSIGN_STOP, Assignment, EpisodeSums, REPORT_DONE, REPORT_FAILED, REPORT_READY,
+    WorkerReport,
+};
+use serde::Serialize;
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
+use std::io::IsTerminal;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::time::{Duration, Instant};
+
+/// Files a sweep writes into its output directory.
+pub const JOURNAL: &str = "journal.bin";
+pub const EPISODES: &str = "episodes.csv";
+pub const POINTS: &str = "points.csv";
+pub const RESOLVED: &str = "sweep.toml";
+pub const MANIFEST: &str = "manifest.toml";
+const LOCK: &str = ".lock";
+const OUTPUTS: [&str; 5] = [JOURNAL, EPISODES, POINTS, RESOLVED, MANIFEST];
+
+/// How often the coordinator wakes without an event to check on its workers.
+const TICK: Duration = Duration::from_millis(100);
+/// How long finished or interrupted workers get to exit before they are killed.
+const GRACE: Duration = Duration::from_secs(5);
+
+/// What `irlab sweep` was asked to do.
+#[derive(Debug, Clone)]
+pub struct SweepOptions {
+    pub file: PathBuf,
+    pub out: PathBuf,
+    /// Worker processes to start.
+    pub workers: usize,
+    pub resume: bool,
+    pub force: bool,
+    /// Runs per job (overrides the sweep file's `job_runs`).
+    pub job_runs: Option<u64>,
+    /// Environments per worker batch.
+    pub batch: usize,
+    /// The executable to start workers with (default: this one, `irlab worker`).
+    pub worker_exe: Option<PathBuf>,
+}
+
+/// What a finished sweep did.
+#[derive(Debug, Clone, Serialize)]
+pub struct SweepSummary {
+    pub points: usize,
+    pub runs: u64,
+    pub jobs: usize,
+    pub jobs_from_journal: usize,
+    pub env_steps: u64,
+    pub engine_seconds: f64,
+    pub wall_seconds: f64,
+    pub workers_started: usize,
+    pub workers_replaced: usize,
+}
+
+/// The manifest of a sweep (`manifest.toml`).
+#[derive(Debug, Serialize)]
+struct Manifest<'a> {
+    name: &'a str,
+    plan_hash: String,
+    seed: u64,
+    runs_per_point: u64,
+    job_runs: u64,
+    batch: usize,
+    workers: usize,
+    rerun: String,
+    summary: &'a SweepSummary,
+    workers_seen: Vec<WorkerRecord>,
+    trainers: Vec<irlab_schemas::manifest::Provenance>,
+    affordances: irlab_schemas::manifest::Provenance,
+    versions: irlab_schemas::manifest::Versions,
+}
+
+/// What one worker process did for the sweep (this coordinator's part of it).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct WorkerRecord {
+    pub pid: u64,
+    /// Started by the coordinator (else attached by hand).
+    pub spawned: bool,
+    pub jobs: u64,
+    pub env_steps: u64,
+}
+
+/// The default job size: enough jobs for every worker to stay busy, none tiny.
+pub fn default_job_runs(runs: u64, points: usize, workers: usize) -> u64 {
+    let jobs_wanted = (4 * workers as u64).div_ceil(points.max(1) as u64).max(1);
+    runs.div_ceil(jobs_wanted).clamp(1, 25)
+}
+
+/// Runs a sweep to completion.
+pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
+    let start = Instant::now();
+    let plan = plan::load(&opts.file).map_err(input_error)?;
+    if opts.workers == 0 || opts.workers > MAX_WORKERS {
+        return Err(input_error(format!(
+            "--workers {}: must be between 1 and {MAX_WORKERS}",
+            opts.workers
+        )));
+    }
+    if opts.batch == 0 {
+        return Err(input_error("--batch 0: must be at least 1"));
+    }
+    let job_runs = opts
+        .job_runs
+        .or(plan.job_runs)
+        .unwrap_or_else(|| default_job_runs(plan.runs, plan.points.len(), opts.workers));
+    if job_runs == 0 {
+        return Err(input_error("--job-runs 0: must be at least 1"));
+    }
+    prepare_out(&opts.out, opts.resume, opts.force)?;
+    let _lock = lock(&opts.out)?;
+
+    let affordances = ResolvedAffordances::oracle();
+    let trainers = resolve_trainers(&plan, &affordances)?;
+    let plan_hash = plan.hash();
+    let journal_path = opts.out.join(JOURNAL);
+    let (journal, entries) = if opts.resume && journal_path.exists() {
+        Journal::resume(&journal_path, plan_hash).map_err(input_error)?
+    } else {
+        (
+            Journal::create(&journal_path, plan_hash).map_err(input_error)?,
+            Vec::new(),
+        )
+    };
+    output::write_atomic(&opts.out.join(RESOLVED), plan.resolved_toml().as_bytes())
+        .with_context(|| format!("writing {}", opts.out.join(RESOLVED).display()))?;
+    write_points(&opts.out.join(POINTS), &plan)?;
+
+    let mut results = Results::new(&plan);
+    let jobs_from_journal = entries.len();
+    for entry in &entries {
+        results.add(entry)?;
+    }
+    let mut queue = VecDeque::new();
+    for point in &plan.points {
+        queue.extend(remaining_jobs(
+            point.id,
+            plan.runs,
+            &results.done[point.id as usize],
+            job_runs,
+        ));
+    }
+    let jobs_to_run = queue.len();
+    let mut started = 0;
+    let mut replaced = 0;
+    let mut workers_seen = Vec::new();
+    if !queue.is_empty() {
+        let mut server = Coordinator::start(ServerSetup {
+            opts,
+            plan: &plan,
+            plan_hash,
+            trainers: &trainers,
+            affordances: &affordances,
+            queue,
+            results,
+            journal,
+            total_runs: plan.runs * plan.points.len() as u64,
+        })?;
+        let outcome = server.serve();
+        started = server.workers_started;
+        replaced = server.workers_replaced;
+        workers_seen = server.worker_records();
+        results = server.finish(outcome)?;
+    }
+
+    let mut all = Tallies::new(0);
+    let mut rows = Vec::new();
+    for point in &plan.points {
+        let tallies = &results.tallies[point.id as usize];
+        for row in tallies.rows() {
+            let mut cells = vec![point.id.to_string()];
+            cells.extend(results::episode_cells(&row));
+            rows.push(cells);
+        }
+        all.episodes.extend(tallies.episodes.iter().copied());
+    }
+    let mut header = vec!["point"];
+    header.extend(results::EPISODE_COLUMNS);
+    write_csv(&opts.out.join(EPISODES), &header, rows)?;
+
+    let summary = SweepSummary {
+        points: plan.points.len(),
+        runs: plan.runs * plan.points.len() as u64,
+        jobs: jobs_to_run + jobs_from_journal,
+        jobs_from_journal,
+        env_steps: all.episodes.iter().map(|t| t.steps).sum(),
+        engine_seconds: results.engine_seconds,
+        wall_seconds: start.elapsed().as_secs_f64(),
+        workers_started: started,
+        workers_replaced: replaced,
+    };
+    let manifest = Manifest {
+        name: &plan.name,
+        plan_hash: format!("{plan_hash:016x}"),
+        seed: plan.seed,
+        runs_per_point: plan.runs,
+        job_runs,
+        batch: opts.batch,
+        workers: opts.workers,
+        rerun: format!(
+            "irlab sweep {} --out {} --workers {}",
+            opts.file.display(),
+            opts.out.display(),
+            opts.workers
+        ),
+        summary: &summary,
+        workers_seen,
+        trainers: trainers.values().map(|t| t.provenance.clone()).collect(),
+        affordances: affordances.provenance.clone(),
+        versions: irlab_schemas::manifest::Versions {
+            irlab: env!("CARGO_PKG_VERSION").into(),
+            trainer_format: irlab_schemas::files::TRAINER_VERSION,
+        },
+    };
+    crate::cli::write_toml(&opts.out.join(MANIFEST), &manifest)?;
+    Ok(summary)
+}
+
+/// Checks the output directory: new or empty; with `--resume` a sweep's; with `--force` its
+/// results are removed first.
+fn prepare_out(dir: &Path, resume: bool, force: bool) -> anyhow::Result<()> {
+    if resume && force {
+        return Err(input_error(
+            "--resume and --force contradict each other; pick one",
+        ));
+    }
+    if dir.is_dir() && std::fs::read_dir(dir)?.next().is_some() {
+        if resume {
+            if !dir.join(JOURNAL).exists() {
+                return Err(input_error(format!(
+                    "--resume: {} holds no sweep journal ({JOURNAL}) to resume",
+                    dir.display()
+                )));
+            }
+            return Ok(());
+        }
+        if force {
+            for name in OUTPUTS {
+                let path = dir.join(name);
+                if path.exists() {
+                    std::fs::remove_file(&path)
+                        .with_context(|| format!("removing {}", path.display()))?;
+                }
+            }
+            return Ok(());
+        }
+        return Err(input_error(format!(
+            "output directory {} is not empty; use --resume to finish the sweep in it, --force to start over, or another --out",
+            dir.display()
+        )));
+    }
+    if resume {
+        return Err(input_error(format!(
+            "--resume: {} holds no sweep to resume",
+            dir.display()
+        )));
+    }
+    output::prepare_dir(dir, false).map_err(input_error)
+}
+
+/// An exclusive lock on the output directory for the coordinator's life.
+fn lock(dir: &Path) -> anyhow::Result<std::fs::File> {
+    let path = dir.join(LOCK);
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .truncate(false)
+        .write(true)
+        .open(&path)
+        .with_context(|| format!("opening {}", path.display()))?;
+    match file.try_lock() {
+        Ok(()) => Ok(file),
+        Err(std::fs::TryLockError::WouldBlock) => Err(input_error(format!(
+            "another irlab sweep is writing to {}",
+            dir.display()
+        ))),
+        Err(std::fs::TryLockError::Error(e)) => {
+            Err(anyhow!(e).context(format!("locking {}", path.display())))
+        }
+    }
+}
+
+fn resolve_trainers(
+    plan: &SweepPlan,
+    affordances: &ResolvedAffordances,
+) -> anyhow::Result<BTreeMap<TrainerKey, ResolvedTrainer>> {
+    let mut trainers = BTreeMap::new();
+    for point in &plan.points {
+        let Some(choice) = &point.trainer else {
+            continue;
+        };
+        if let std::collections::btree_map::Entry::Vacant(slot) =
+            trainers.entry(TrainerKey(choice.clone()))
+        {
+            let trainer = inputs::resolve_trainer(choice, affordances)
+                .map_err(|e| input_error(format!("point {}: {e}", point.id)))?;
+            slot.insert(trainer);
+        }
+    }
+    Ok(trainers)
+}
+
+/// Orders trainer choices for maps.
+#[derive(Debug, Clone, PartialEq, Eq)]
+struct TrainerKey(TrainerChoice);
+
+impl PartialOrd for TrainerKey {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for TrainerKey {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        let rank = |c: &TrainerChoice| match c {
+            TrainerChoice::Default => (0, PathBuf::new()),
+            TrainerChoice::File(p) => (1, p.clone()),
+        };
+        rank(&self.0).cmp(&rank(&other.0))
+    }
+}
+
+fn write_points(path: &Path, plan: &SweepPlan) -> anyhow::Result<()> {
+    let Some(first) = plan.points.first() else {
+        return Ok(());
+    };
+    let mut header = vec!["point"];
+    header.extend(first.columns().iter().map(|(k, _)| *k));
+    let rows = plan.points.iter().map(|p| {
+        let mut cells = vec![p.id.to_string()];
+        cells.extend(p.columns().into_iter().map(|(_, v)| v));
+        cells
+    });
+    write_csv(path, &header, rows)?;
+    Ok(())
+}
+
+/// Aggregated results so far.
+struct Results {
+    tallies: Vec<Tallies>,
+    done: Vec<Vec<Range<u64>>>,
+    done_keys: HashSet<JobKey>,
+    engine_seconds: f64,
+    runs_done: u64,
+    steps_done: u64,
+    episodes: Vec<u32>,
+}
+
+impl Results {
+    fn new(plan: &SweepPlan) -> Results {
+        Results {
+            tallies: plan
+                .points
+                .iter()
+                .map(|p| Tallies::new(p.spec.episodes))
+                .collect(),
+            done: vec![Vec::new(); plan.points.len()],
+            done_keys: HashSet::new(),
+            engine_seconds: 0.0,
+            runs_done: 0,
+            steps_done: 0,
+            episodes: plan.points.iter().map(|p| p.spec.episodes).collect(),
+        }
+    }
+
+    /// Adds a completed job. Refuses one that does not fit the plan.
+    fn add(&mut self, entry: &JournalEntry) -> anyhow::Result<()> {
+        let point = entry.point as usize;
+        let key = JobKey {
+            point: entry.point,
+            runs: entry.run_start..entry.run_end,
+        };
+        if point >= self.tallies.len()
+            || entry.episodes.len() != self.episodes[point] as usize
+            || entry
+                .episodes
+                .iter()
+                .any(|e| e.runs != entry.run_end - entry.run_start)
+        {
+            bail!("results for {key} do not fit the plan");
+        }
+        let overlaps = self.done[point]
+            .iter()
+            .any(|r| r.start < entry.run_end && entry.run_start < r.end);
+        if overlaps {
+            bail!("results for {key} overlap results already recorded");
+        }
+        let tallies = Tallies {
+            episodes: entry.episodes.iter().map(tally_of).collect(),
+        };
+        self.tallies[point].merge(&tallies);
+        self.done[point].push(key.runs.clone());
+        self.runs_done += entry.run_end - entry.run_start;
+        self.steps_done += entry.env_steps;
+        self.engine_seconds += entry.engine_seconds;
+        self.done_keys.insert(key);
+        Ok(())
+    }
+}
+
+struct ServerSetup<'a> {
+    opts: &'a SweepOptions,
+    plan: &'a SweepPlan,
+    plan_hash: u64,
+    trainers: &'a BTreeMap<TrainerKey, ResolvedTrainer>,
+    affordances: &'a ResolvedAffordances,
+    queue: VecDeque<JobKey>,
+    results: Results,
+    journal: Journal,
+    total_runs: u64,
+}
+
+type Request = ActiveRequest<Ipc, [EpisodeSums], WorkerReport, Assignment, ()>;
+
+/// A worker process this coordinator started. Dropping it stops the process, so that no early
+/// return or panic of the coordinator leaves workers behind.
+struct Spawned {
+    child: Child,
+    pid: u32,
+}
+
+impl Drop for Spawned {
+    fn drop(&mut self) {
+        if matches!(self.child.try_wait(), Ok(None)) {
+            terminate(self.pid);
+            let deadline = Instant::now() + GRACE;
+            while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(5));
+            }
+            let _ = self.child.kill();
+            let _ = self.child.wait();
+        }
+    }
+}
+
+/// Asks a worker to stop: it abandons its job and leaves shared memory tidy.
+fn terminate(pid: u32) {
+    // SAFETY: plain signal delivery to a child we started.
+    unsafe {
+        libc::kill(pid as libc::pid_t, libc::SIGTERM);
+    }
+}
+
+/// Why serving stopped.
+enum Ending {
+    Complete,
+    Interrupted,
+    Failed(anyhow::Error),
+}
+
+type JobServer = iceoryx2::port::server::Server<Ipc, [EpisodeSums], WorkerReport, Assignment, ()>;
+
+/// The serving coordinator: its shared-memory ports, the jobs out, and the workers it started.
+struct Coordinator<'a> {
+    setup: ServerSetup<'a>,
+    scope: Scope,
+    node: Node<Ipc>,
+    server: JobServer,
+    wake_workers: Notifier<Ipc>,
+    /// Taken by `serve` for its WaitSet; put back afterwards.
+    wake_me: Option<iceoryx2::port::listener::Listener<Ipc>>,
+    publishers: Vec<TrainerPublisher>,
+    trainer_of_point: Vec<u32>,
+    in_flight: HashMap<JobKey, u64>,
+    held: Vec<(u64, Request)>,
+    children: Vec<Spawned>,
+    workers_started: usize,
+    workers_replaced: usize,
+    /// Jobs and env-steps per worker process, by pid.
+    work_done: BTreeMap<u64, WorkerRecord>,
+    progress: Progress,
+}
+
+impl<'a> Coordinator<'a> {
+    fn start(setup: ServerSetup<'a>) -> anyhow::Result<Coordinator<'a>> {
+        let scope = Scope::for_dir(&setup.opts.out)?;
+        let cleaned = scope.clean_dead_nodes();
+        if !cleaned.is_empty() {
+            tracing::info!(nodes = ?cleaned, "removed what crashed processes of this sweep left in shared memory");
+        }
+        let node = scope.node(ipc::COORDINATOR_NODE)?;
+        let work = ipc::work_service(&node)?;
+        if work.dynamic_config().number_of_servers() > 0 {
+            return Err(input_error(format!(
+                "another coordinator serves the sweep in {}",
+                setup.opts.out.display()
+            )));
+        }
+        let server: JobServer = work
+            .server_builder()
+            .create()
+            .map_err(|e| anyhow!("cannot serve jobs: {e:?}"))?;
+        let wake_workers = ipc::notifier(&ipc::wake_service(&node, "worker")?, EVENT_RESPONSE)?;
+        let wake_me = ipc::listener(&ipc::wake_service(&node, "coordinator")?)?;
+
+        let mut publishers = Vec::new();
+        for trainer in setup.trainers.values() {
+            match TrainerPublisher::publish(&node, &trainer.trainer)? {
+                Publication::Own(p) => publishers.push(p),
+                Publication::Elsewhere => tracing::info!(
+                    checksum = format!("{:08x}", trainer.trainer.checksum()),
+                    "the trainer table is published by an advisor process"
+                ),
+            }
+        }
+        let trainer_of_point = setup
+            .plan
+            .points
+            .iter()
+            .map(|p| {
+                p.trainer.as_ref().map_or(0, |c| {
+                    setup.trainers[&TrainerKey(c.clone())].trainer.checksum()
+                })
+            })
+            .collect();
+        let progress = Progress::new(setup.total_runs, setup.results.runs_done);
+        let mut server = Coordinator {
+            setup,
+            scope,
+            node,
+            server,
+            wake_workers,
+            wake_me: Some(wake_me),
+            publishers,
+            trainer_of_point,
+            in_flight: HashMap::new(),
+            held: Vec::new(),
+            children: Vec::new(),
+            workers_started: 0,
+            workers_replaced: 0,
+            work_done: BTreeMap::new(),
+            progress,
+        };
+        let wanted = server.setup.opts.workers.min(server.setup.queue.len());
+        for _ in 0..wanted {
+            server.spawn()?;
+        }
+        Ok(server)
+    }
+
+    fn spawn(&mut self) -> anyhow::Result<()> {
+        let exe = match &self.setup.opts.worker_exe {
+            Some(p) => p.clone(),
+            None => std::env::current_exe().context("finding the irlab executable")?,
+        };
+        let child = Command::new(&exe)
+            .arg("worker")
+            .arg("--attach")
+            .arg(&self.scope.dir)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("starting a worker ({})", exe.display()))?;
+        tracing::debug!(pid = child.id(), "worker started");
+        self.work_done.insert(
+            child.id() as u64,
+            WorkerRecord {
+                pid: child.id() as u64,
+                spawned: true,
+                ..WorkerRecord::default()
+            },
+        );
+        self.children.push(Spawned {
+            pid: child.id(),
+            child,
+        });
+        self.workers_started += 1;
+        Ok(())
+    }
+
+    /// Serves until every job is done, a signal arrives or something fails.
+    fn serve(&mut self) -> Ending {
+        let wake_me = self.wake_me.take().expect("served once");
+        let ending = match self.serve_with(&wake_me) {
+            Ok(ending) => ending,
+            Err(e) => Ending::Failed(e),
+        };
+        self.wake_me = Some(wake_me);
+        ending
+    }
+
+    fn serve_with(
+        &mut self,
+        wake_me: &iceoryx2::port::listener::Listener<Ipc>,
+    ) -> anyhow::Result<Ending> {
+        let waitset = WaitSetBuilder::new()
+            .create::<Ipc>()
+            .map_err(|e| anyhow!("waitset: {e:?}"))?;
+        let _wake = waitset
+            .attach_notification(wake_me)
+            .map_err(|e| anyhow!("waitset: {e:?}"))?;
+        let _tick = waitset
+            .attach_interval(TICK)
+            .map_err(|e| anyhow!("waitset: {e:?}"))?;
+        loop {
+            let result = waitset
+                .wait_and_process_once(|_| CallbackProgression::Continue)
+                .map_err(|e| anyhow!("waitset: {e:?}"))?;
+            if matches!(
+                result,
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            ) {
+                return Ok(Ending::Interrupted);
+            }
+            let _ = wake_me.try_wait(|_| {});
+            self.serve_requests()?;
+            self.check_workers()?;
+            for p in &self.publishers {
+                p.update_connections();
+            }
+            self.progress.show(
+                self.setup.results.runs_done,
+                self.setup.results.steps_done,
+                self.in_flight.len(),
+            );
+            if self.setup.queue.is_empty() && self.in_flight.is_empty() {
+                return Ok(Ending::Complete);
+            }
+        }
+    }
+
+    fn serve_requests(&mut self) -> anyhow::Result<()> {
+        while let Some(request) = self
+            .server
+            .receive()
+            .map_err(|e| anyhow!("cannot receive a request: {e:?}"))?
+        {
+            let report = *request.user_header();
+            match report.kind {
+                REPORT_READY => {}
+                REPORT_DONE => self.complete(&report, request.payload())?,
+                REPORT_FAILED => bail!(
+                    "worker {} could not run point {} runs {}..{}: {}",
+                    report.worker,
+                    report.point,
+                    report.run_start,
+                    report.run_end,
+                    report.message()
+                ),
+                other => bail!(
+                    "worker {} sent an unknown report kind {other}",
+                    report.worker
+                ),
+            }
+            self.assign(report.worker, request)?;
+        }
+        // Requests held for work that might come back: answer them if it did.
+        while !self.setup.queue.is_empty() && !self.held.is_empty() {
+            let (worker, request) = self.held.remove(0);
+            self.assign(worker, request)?;
+        }
+        self.held.retain(|(_, r)| r.is_connected());
+        Ok(())
+    }
+
+    fn complete(&mut self, report: &WorkerReport, sums: &[EpisodeSums]) -> anyhow::Result<()> {
+        let key = JobKey {
+            point: report.point,
+            runs: report.run_start..report.run_end,
+        };
+        if report.plan_hash != self.setup.plan_hash {
+            tracing::warn!(
+                worker = report.worker,
+                "ignoring results of another sweep plan"
+            );
+            return Ok(());
+        }
+        if self.setup.results.done_keys.contains(&key) {
+            tracing::debug!(%key, "ignoring results of a job already recorded");
+            self.in_flight.remove(&key);
+            return Ok(());
+        }
+        if self.in_flight.remove(&key).is_none() {
+            // Results from a worker of an earlier coordinator of this sweep: welcome if they are
+            // exactly a job still waiting in the queue.
+            let Some(pos) = self.setup.queue.iter().position(|k| *k == key) else {
+                tracing::warn!(%key, "ignoring results that match no open job");
+                return Ok(());
+            };
+            self.setup.queue.remove(pos);
+        }
+        let entry = JournalEntry {
+            point: report.point,
+            run_start: report.run_start,
+            run_end: report.run_end,
+            env_steps: report.env_steps,
+            engine_seconds: report.engine_seconds,
+            episodes: sums.to_vec(),
+        };
+        self.setup.results.add(&entry)?;
+        self.setup
+            .journal
+            .append(&entry)
+            .context("journaling a completed job")?;
+        let record = self
+            .work_done
+            .entry(report.worker)
+            .or_insert_with(|| WorkerRecord {
+                pid: report.worker,
+                ..WorkerRecord::default()
+            });
+        record.jobs += 1;
+        record.env_steps += report.env_steps;
+        Ok(())
+    }
+
+    fn worker_records(&self) -> Vec<WorkerRecord> {
+        self.work_done.values().cloned().collect()
+    }
+
+    /// Gives the requesting worker its next job, holds the request while jobs are still out
+    /// (one may come back), or tells it to stop.
+    fn assign(&mut self, worker: u64, request: Request) -> anyhow::Result<()> {
+        let assignment = if let Some(key) = self.setup.queue.pop_front() {
+            let point = &self.setup.plan.points[key.point as usize];
+            let job = job_spec(
+                self.setup.plan_hash,
+                &key,
+                &point.spec,
+                &self.setup.affordances.affordances,
+                self.trainer_of_point[key.point as usize],
+                self.setup.opts.batch,
+            );
+            self.in_flight.insert(key, worker);
+            Assignment {
+                kind: ASSIGN_JOB,
+                _pad: 0,
+                job,
+            }
+        } else if !self.in_flight.is_empty() {
+            self.held.push((worker, request));
+            return Ok(());
+        } else {
+            stop_assignment()
+        };
+        respond(&request, assignment)?;
+        let _ = self.wake_workers.notify();
+        Ok(())
+    }
+
+    /// Reaps exited workers and finds dead attached ones; their jobs go back to the queue, and
+    /// replacements are started while work remains.
+    fn check_workers(&mut self) -> anyhow::Result<()> {
+        let mut lost = Vec::new();
+        let mut i = 0;
+        while i < self.children.len() {
+            if let Some(status) = self.children[i].child.try_wait()? {
+                let pid = self.children[i].pid;
+                self.children.remove(i);
+                let had_jobs = self.in_flight.values().any(|&w| w == pid as u64);
+                if !status.success() || had_jobs {
+                    tracing::warn!(pid, %status, "a worker stopped unexpectedly");
+                    lost.push(pid as u64);
+                }
+                continue;
+            }
+            i += 1;
+        }
+        // Workers attached by hand are no children of ours: ask whether their process exists.
+        let children: HashSet<u64> = self.children.iter().map(|c| c.pid as u64).collect();
+        let mut attached: Vec<u64> = self
+            .in_flight
+            .values()
+            .copied()
+            .filter(|w| !children.contains(w) && !ipc::process_exists(*w))
+            .collect();
+        attached.sort_unstable();
+        attached.dedup();
+        lost.extend(attached);
+        self.scope.clean_dead_nodes();
+        for pid in &lost {
+            let mut jobs: Vec<JobKey> = self
+                .in_flight
+                .iter()
+                .filter(|&(_, &w)| w == *pid)
+                .map(|(k, _)| k.clone())
+                .collect();
+            jobs.sort();
+            for key in jobs {
+                self.in_flight.remove(&key);
+                tracing::warn!(%key, worker = pid, "job queued again");
+                self.setup.queue.push_front(key);
+            }
+        }
+        let work_left = !self.setup.queue.is_empty();
+        let limit = 3 * self.setup.opts.workers;
+        let wanted = self
+            .setup
+            .opts
+            .workers
+            .min(self.setup.queue.len() + self.in_flight.len());
+        while work_left && self.children.len() < wanted {
+            if self.workers_replaced >= limit {
+                bail!(
+                    "workers keep stopping unexpectedly ({} replaced); giving up",
+                    self.workers_replaced
+                );
+            }
+            self.workers_replaced += 1;
+            self.spawn()?;
+        }
+        if work_left && self.children.is_empty() && self.attached_workers() == 0 {
+            bail!("no worker is left to run the remaining jobs");
+        }
+        Ok(())
+    }
+
+    fn attached_workers(&self) -> usize {
+        self.scope
+            .live_nodes()
+            .iter()
+            .filter(|n| n.starts_with(worker::NODE_PREFIX))
+            .count()
+    }
+
+    /// Stops the workers and returns the results (or the error that ended the sweep).
+    fn finish(mut self, ending: Ending) -> anyhow::Result<Results> {
+        self.progress.done();
+        let stop = stop_assignment();
+        for (_, request) in std::mem::take(&mut self.held) {
+            let _ = respond(&request, stop);
+        }
+        let _ = self.wake_workers.notify();
+        if !matches!(ending, Ending::Complete) {
+            for child in &self.children {
+                terminate(child.pid);
+            }
+        }
+        // Answer whoever still asks, until every child has exited.
+        let deadline = Instant::now() + GRACE;
+        while !self.children.is_empty() && Instant::now() < deadline {
+            if let Ok(Some(request)) = self.server.receive() {
+                let report = *request.user_header();
+                if report.kind == REPORT_DONE && matches!(ending, Ending::Complete) {
+                    let _ = self.complete(&report, request.payload());
+                }
+                let _ = respond(&request, stop);
+                let _ = self.wake_workers.notify();
+            }
+            self.children
+                .retain_mut(|c| !matches!(c.child.try_wait(), Ok(Some(_))));
+            let _ = self.node.wait(Duration::from_millis(5));
+        }
+        for child in &mut self.children {
+            let _ = child.child.kill();
+            let _ = child.child.wait();
+        }
+        let Coordinator {
+            setup,
+            scope,
+            node,
+            server,
+            wake_workers,
+            wake_me,
+            publishers,
+            ..
+        } = self;
+        // Close every port and the node before tidying the directories they lived in.
+        drop((publishers, server, wake_workers, wake_me, node));
+        scope.clean_dead_nodes();
+        scope.tidy();
+        let results = setup.results;
+        match ending {
+            Ending::Complete => Ok(results),
+            Ending::Interrupted => Err(anyhow::Error::new(Interrupted(format!(
+                "sweep interrupted; {} of {} runs are done and journaled, finish with --resume",
+                results.runs_done, setup.total_runs
+            )))),
+            Ending::Failed(e) => Err(e.context(format!(
+                "sweep failed; {} of {} runs are done and journaled",
+                results.runs_done, setup.total_runs
+            ))),
+        }
+    }
+}
+
+fn stop_assignment() -> Assignment {
+    Assignment {
+        kind: ASSIGN_STOP,
+        _pad: 0,
+        job: unsafe { std::mem::zeroed() },
+    }
+}
+
+fn respond(request: &Request, assignment: Assignment) -> anyhow::Result<()> {
+    request
+        .loan_uninit()
+        .map_err(|e| anyhow!("cannot loan a response: {e:?}"))?
+        .write_payload(assignment)
+        .send()
+        .map_err(|e| anyhow!("cannot send a response: {e:?}"))?;
+    Ok(())
+}
+
+/// Progress on stderr: a bar on a terminal, log lines otherwise.
+struct Progress {
+    bar: Option<indicatif::ProgressBar>,
+    start: Instant,
+    first_runs: u64,
+    last_log: Instant,
+    total: u64,
+}
+
+impl Progress {
+    fn new(total: u64, done: u64) -> Progress {
+        let bar = std::io::stderr().is_terminal().then(|| {
+            let bar = indicatif::ProgressBar::new(total);
+            bar.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "{bar:40} {pos}/{len} runs  {msg}  ETA {eta}",
+                )
+                .expect("valid template"),
+            );
+            bar.set_position(done);
+            bar
+        });
+        Progress {
+            bar,
+            start: Instant::now(),
+            first_runs: done,
+            last_log: Instant::now(),
+            total,
+        }
+    }
+
+    fn show(&mut self, runs: u64, steps: u64, running: usize) {
+        let secs = self.start.elapsed().as_secs_f64().max(1e-9);
+        let rate = steps as f64 / secs / 1e6;
+        if let Some(bar) = &self.bar {
+            bar.set_position(runs);
+            bar.set_message(format!("{rate:.1} M env-steps/s, {running} jobs running"));
+        } else if self.last_log.elapsed() >= Duration::from_secs(2) {
+            self.last_log = Instant::now();
+            let new = runs.saturating_sub(self.first_runs).max(1) as f64;
+            let eta = secs / new * (self.total - runs) as f64;
+            tracing::info!(
+                runs = format!("{runs}/{}", self.total),
+                msteps_per_s = format!("{rate:.1}"),
+                eta_s = format!("{eta:.0}"),
+                "sweep progress"
+            );
+        }
+    }
+
+    fn done(&self) {
+        if let Some(bar) = &self.bar {
+            bar.finish_and_clear();
+        }
+    }
+}

@@ -1,0 +1,253 @@
+//! The sweep server: a coordinator process shards the runs of every point of a sweep into jobs,
+//! worker processes step them with the batch engine and send back exact per-episode sums over
+//! iceoryx2 shared memory, and the coordinator journals and aggregates them.
+//!
+//! This module holds what both sides share: jobs as messages, and turning a job back into an
+//! experiment. `plan` reads sweep files, `journal` keeps completed jobs on disk, `coordinator`
+//! and `worker` are the two processes.
+
+pub mod coordinator;
+pub mod journal;
+pub mod plan;
+pub mod worker;
+
+use crate::affordances::Affordances;
+use crate::engine::{Method, parallel::RangeQueue};
+use crate::params::ExperimentSpec;
+use crate::results::{EpisodeTally, Tallies};
+use crate::task::ACTING_STATES;
+use irlab_schemas::ipc::{EpisodeSums, JobSpec};
+use std::ops::Range;
+
+/// A job: runs `runs` of point `point`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct JobKey {
+    pub point: u32,
+    pub runs: Range<u64>,
+}
+
+impl Ord for JobKey {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        (self.point, self.runs.start, self.runs.end).cmp(&(
+            other.point,
+            other.runs.start,
+            other.runs.end,
+        ))
+    }
+}
+
+impl PartialOrd for JobKey {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl std::fmt::Display for JobKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "point {} runs {}..{}",
+            self.point, self.runs.start, self.runs.end
+        )
+    }
+}
+
+pub fn method_code(method: Method) -> u32 {
+    match method {
+        Method::Rl => 0,
+        Method::Aff => 1,
+        Method::Irl => 2,
+    }
+}
+
+fn method_from_code(code: u32) -> Option<Method> {
+    [Method::Rl, Method::Aff, Method::Irl]
+        .get(code as usize)
+        .copied()
+}
+
+/// The message for a job.
+pub fn job_spec(
+    plan_hash: u64,
+    key: &JobKey,
+    spec: &ExperimentSpec,
+    affordances: &Affordances,
+    trainer_checksum: u32,
+    batch: usize,
+) -> JobSpec {
+    let (feedback, consistency, decay) = spec.feedback_params();
+    let mut masks = [0u8; 48];
+    masks[..ACTING_STATES].copy_from_slice(affordances.masks());
+    JobSpec {
+        plan_hash,
+        point: key.point,
+        method: method_code(spec.method),
+        run_start: key.runs.start,
+        run_end: key.runs.end,
+        seed: spec.seed,
+        episodes: spec.episodes,
+        max_steps: spec.max_steps,
+        alpha: spec.alpha,
+        gamma: spec.gamma,
+        epsilon: spec.epsilon,
+        feedback,
+        consistency,
+        decay,
+        trainer_checksum,
+        batch: batch as u32,
+        masks,
+    }
+}
+
+/// The experiment a job message describes, checked as any other input would be.
+pub fn spec_of_job(job: &JobSpec) -> Result<(ExperimentSpec, Affordances), String> {
+    let method = method_from_code(job.method)
+        .ok_or_else(|| format!("unknown method code {}", job.method))?;
+    let irl = method == Method::Irl;
+    let spec = ExperimentSpec {
+        method,
+        episodes: job.episodes,
+        seed: job.seed,
+        alpha: job.alpha,
+        gamma: job.gamma,
+        epsilon: job.epsilon,
+        max_steps: job.max_steps,
+        feedback: irl.then_some(job.feedback),
+        consistency: irl.then_some(job.consistency),
+        decay: irl.then_some(job.decay),
+    };
+    spec.validate().map_err(|e| e.to_string())?;
+    if job.run_end <= job.run_start {
+        return Err(format!(
+            "empty run range {}..{}",
+            job.run_start, job.run_end
+        ));
+    }
+    let mut masks = [0u8; ACTING_STATES];
+    masks.copy_from_slice(&job.masks[..ACTING_STATES]);
+    Ok((spec, Affordances::from_masks(masks)))
+}
+
+/// Runs a job on this thread; `trainer_q` is required for `irl`. `keep_going` is asked before
+/// each run starts; when it says no, the job is abandoned and `None` returned.
+pub fn run_job(
+    job: &JobSpec,
+    trainer_q: Option<&[f32]>,
+    keep_going: &dyn Fn() -> bool,
+) -> Result<Option<Tallies>, String> {
+    let (spec, affordances) = spec_of_job(job)?;
+    let exp = spec
+        .build(affordances, trainer_q)
+        .map_err(|e| e.to_string())?;
+    let queue = StoppableQueue {
+        inner: RangeQueue::new(job.run_start..job.run_end),
+        keep_going,
+        stopped: std::cell::Cell::new(false),
+    };
+    let mut tallies = Tallies::new(exp.episodes);
+    crate::engine::batch::run(&exp, job.batch.max(1) as usize, &queue, &mut tallies);
+    Ok((!queue.stopped.get()).then_some(tallies))
+}
+
+struct StoppableQueue<'a> {
+    inner: RangeQueue,
+    keep_going: &'a dyn Fn() -> bool,
+    stopped: std::cell::Cell<bool>,
+}
+
+impl crate::engine::batch::RunQueue for StoppableQueue<'_> {
+    fn next_run(&self) -> Option<u64> {
+        if self.stopped.get() || !(self.keep_going)() {
+            self.stopped.set(true);
+            return None;
+        }
+        self.inner.next_run()
+    }
+}
+
+pub fn sums_of(t: &EpisodeTally) -> EpisodeSums {
+    EpisodeSums {
+        runs: t.runs,
+        successes: t.successes,
+        failures: t.failures,
+        truncations: t.truncations,
+        steps: t.steps,
+        steps_sq_lo: t.steps_sq as u64,
+        steps_sq_hi: (t.steps_sq >> 64) as u64,
+        success_steps: t.success_steps,
+        reward_centi: t.reward_centi,
+        reward_centi_sq_lo: t.reward_centi_sq as u64,
+        reward_centi_sq_hi: (t.reward_centi_sq >> 64) as u64,
+        advised: t.advised,
+    }
+}
+
+pub fn tally_of(s: &EpisodeSums) -> EpisodeTally {
+    EpisodeTally {
+        runs: s.runs,
+        successes: s.successes,
+        failures: s.failures,
+        truncations: s.truncations,
+        steps: s.steps,
+        steps_sq: (s.steps_sq_hi as u128) << 64 | s.steps_sq_lo as u128,
+        success_steps: s.success_steps,
+        reward_centi: s.reward_centi,
+        reward_centi_sq: (s.reward_centi_sq_hi as u128) << 64 | s.reward_centi_sq_lo as u128,
+        advised: s.advised,
+    }
+}
+
+/// Splits what is left of `0..runs` after `done` (disjoint ranges) into jobs of `job_runs`.
+pub fn remaining_jobs(point: u32, runs: u64, done: &[Range<u64>], job_runs: u64) -> Vec<JobKey> {
+    let mut done: Vec<Range<u64>> = done.to_vec();
+    done.sort_by_key(|r| r.start);
+    let mut gaps = Vec::new();
+    let mut at = 0;
+    for r in &done {
+        if r.start > at {
+            gaps.push(at..r.start);
+        }
+        at = at.max(r.end);
+    }
+    if at < runs {
+        gaps.push(at..runs);
+    }
+    let mut jobs = Vec::new();
+    for gap in gaps {
+        let mut start = gap.start;
+        while start < gap.end {
+            let end = (start + job_runs.max(1)).min(gap.end);
+            jobs.push(JobKey {
+                point,
+                runs: start..end,
+            });
+            start = end;
+        }
+    }
+    jobs
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sums_round_trip_with_wide_squares() {
+        let t = EpisodeTally {
+            runs: 3,
+            steps_sq: (7u128 << 64) + 5,
+            reward_centi: -300,
+            reward_centi_sq: u128::MAX / 3,
+            ..EpisodeTally::default()
+        };
+        assert_eq!(tally_of(&sums_of(&t)), t);
+    }
+
+    #[test]
+    fn remaining_jobs_fill_the_gaps() {
+        let jobs = remaining_jobs(2, 100, &[10..30, 50..60], 15);
+        let ranges: Vec<_> = jobs.iter().map(|j| j.runs.clone()).collect();
+        assert_eq!(ranges, [0..10, 30..45, 45..50, 60..75, 75..90, 90..100]);
+        assert!(remaining_jobs(0, 10, &[0..5, 5..10], 3).is_empty());
+    }
+}

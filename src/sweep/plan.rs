@@ -1,0 +1,607 @@
+//! Sweep files (TOML) and the checked, expanded plan made from them before any process starts.
+//!
+//! ```toml
+//! name = "consistency"
+//! runs = 100          # independent runs per point
+//! episodes = 100
+//! seed = 1            # every point uses this seed (common random numbers across points)
+//! [params]            # base values for every point; any `irlab run` parameter
+//! method = "irl"
+//! feedback = 0.5
+//! [grid]              # Cartesian product of these lists, first key slowest
+//! consistency = [0.1, 0.3, 0.5, 0.7, 0.9]
+//! [[points]]          # explicit points after the grid's, each over [params]
+//! consistency = 1.0
+//! ```
+//!
+//! Every mistake — unknown key, wrong type, value out of range — is reported with the file, line
+//! and column of the offending text.
+
+use crate::engine::Method;
+use crate::inputs::TrainerChoice;
+use crate::params::{ExperimentSpec, ParamError, check_runs, defaults};
+use serde::Deserialize;
+use std::collections::BTreeMap;
+use std::fmt;
+use std::ops::Range;
+use std::path::{Path, PathBuf};
+use toml::{Spanned, Value};
+
+/// A mistake in a sweep file, located.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub struct PlanError {
+    pub file: String,
+    pub line: usize,
+    pub column: usize,
+    pub message: String,
+}
+
+impl fmt::Display for PlanError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(
+            f,
+            "{}:{}:{}: {}",
+            self.file, self.line, self.column, self.message
+        )
+    }
+}
+
+/// One point of a sweep: an experiment, and the parameters that define it as written.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Point {
+    /// 0-based, in expansion order.
+    pub id: u32,
+    pub spec: ExperimentSpec,
+    /// `irl` only.
+    pub trainer: Option<TrainerChoice>,
+}
+
+/// A checked, expanded sweep.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SweepPlan {
+    pub name: String,
+    pub description: Option<String>,
+    /// Runs of every point.
+    pub runs: u64,
+    /// The seed of every point.
+    pub seed: u64,
+    /// Runs per job, if the file says.
+    pub job_runs: Option<u64>,
+    pub points: Vec<Point>,
+}
+
+/// Parameter keys a sweep file may set per point.
+pub const PARAM_KEYS: [&str; 10] = [
+    "method",
+    "episodes",
+    "alpha",
+    "gamma",
+    "epsilon",
+    "max_steps",
+    "feedback",
+    "consistency",
+    "decay",
+    "trainer",
+];
+
+type Table = BTreeMap<Spanned<String>, Spanned<Value>>;
+type Grid = BTreeMap<Spanned<String>, Spanned<Vec<Spanned<Value>>>>;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSweep {
+    name: Spanned<String>,
+    description: Option<String>,
+    runs: Option<Spanned<i64>>,
+    episodes: Option<Spanned<i64>>,
+    seed: Option<Spanned<i64>>,
+    job_runs: Option<Spanned<i64>>,
+    #[serde(default)]
+    params: Table,
+    #[serde(default)]
+    grid: Grid,
+    #[serde(default)]
+    points: Vec<Spanned<Table>>,
+}
+
+/// Turns byte offsets of one file into line and column numbers.
+struct Locator<'a> {
+    file: String,
+    text: &'a str,
+}
+
+impl Locator<'_> {
+    fn error(&self, span: Range<usize>, message: impl Into<String>) -> PlanError {
+        let start = span.start.min(self.text.len());
+        let before = &self.text[..start];
+        let line = before.matches('\n').count() + 1;
+        let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+        PlanError {
+            file: self.file.clone(),
+            line,
+            column,
+            message: message.into(),
+        }
+    }
+}
+
+/// Reads and plans a sweep file. Relative trainer paths are relative to the file's directory.
+pub fn load(path: &Path) -> Result<SweepPlan, PlanError> {
+    let text = std::fs::read_to_string(path).map_err(|e| PlanError {
+        file: path.display().to_string(),
+        line: 0,
+        column: 0,
+        message: format!("cannot read the sweep file: {e}"),
+    })?;
+    let base = path.parent().unwrap_or(Path::new("."));
+    parse(&text, &path.display().to_string(), base)
+}
+
+/// Plans a sweep from its text; `file` names it in messages.
+pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanError> {
+    let loc = Locator {
+        file: file.into(),
+        text,
+    };
+    let raw: RawSweep = toml::from_str(text).map_err(|e| {
+        let span = e.span().unwrap_or(0..0);
+        loc.error(span, e.message().trim().to_string())
+    })?;
+
+    if raw.name.get_ref().trim().is_empty() {
+        return Err(loc.error(raw.name.span(), "name must not be empty"));
+    }
+    let runs = top_integer(&loc, raw.runs.as_ref(), "runs", defaults::RUNS, 1)?;
+    check_runs(runs).map_err(|e| loc.error(raw.runs.as_ref().unwrap().span(), e.to_string()))?;
+    let episodes = top_integer(
+        &loc,
+        raw.episodes.as_ref(),
+        "episodes",
+        defaults::EPISODES as u64,
+        1,
+    )?;
+    let episodes = u32::try_from(episodes).map_err(|_| {
+        loc.error(
+            raw.episodes.as_ref().unwrap().span(),
+            format!("episodes = {episodes}: at most {}", u32::MAX),
+        )
+    })?;
+    let seed = top_integer(&loc, raw.seed.as_ref(), "seed", defaults::SEED, 0)?;
+    let job_runs = match &raw.job_runs {
+        Some(v) => Some(top_integer(&loc, Some(v), "job_runs", 0, 1)?),
+        None => None,
+    };
+
+    let base = Draft {
+        spec: ExperimentSpec {
+            episodes,
+            seed,
+            ..ExperimentSpec::default()
+        },
+        ..Draft::default()
+    };
+    let mut base_draft = base.clone();
+    for (key, value) in &raw.params {
+        base_draft.set(&loc, key, value, base_dir)?;
+    }
+    base_draft.inherited = base_draft.spans.keys().copied().collect();
+
+    let mut grid: Vec<_> = raw.grid.iter().collect();
+    grid.sort_by_key(|(k, _)| k.span().start);
+    for (key, values) in &grid {
+        if let Some(given) = raw.params.keys().find(|k| k.get_ref() == key.get_ref()) {
+            return Err(loc.error(
+                key.span(),
+                format!(
+                    "{} is both in [params] (line {}) and in [grid]; keep one",
+                    key.get_ref(),
+                    loc.error(given.span(), "").line
+                ),
+            ));
+        }
+        if values.get_ref().is_empty() {
+            return Err(loc.error(
+                values.span(),
+                format!("grid {} is an empty list", key.get_ref()),
+            ));
+        }
+    }
+
+    let mut drafts = Vec::new();
+    if !grid.is_empty() {
+        let mut index = vec![0usize; grid.len()];
+        'product: loop {
+            let mut draft = base_draft.clone();
+            for (g, (key, values)) in grid.iter().enumerate() {
+                draft.set(&loc, key, &values.get_ref()[index[g]], base_dir)?;
+            }
+            drafts.push(draft);
+            // Advance the last key fastest.
+            for g in (0..grid.len()).rev() {
+                index[g] += 1;
+                if index[g] < grid[g].1.get_ref().len() {
+                    continue 'product;
+                }
+                index[g] = 0;
+            }
+            break;
+        }
+    }
+    for point in &raw.points {
+        let mut draft = base_draft.clone();
+        draft.table_span = Some(point.span());
+        for (key, value) in point.get_ref() {
+            draft.set(&loc, key, value, base_dir)?;
+        }
+        drafts.push(draft);
+    }
+    if drafts.is_empty() {
+        drafts.push(base_draft);
+    }
+
+    let mut points = Vec::with_capacity(drafts.len());
+    for (id, draft) in drafts.into_iter().enumerate() {
+        points.push(draft.finish(&loc, id as u32, text.len())?);
+    }
+    Ok(SweepPlan {
+        name: raw.name.into_inner(),
+        description: raw.description,
+        runs,
+        seed,
+        job_runs,
+        points,
+    })
+}
+
+fn top_integer(
+    loc: &Locator,
+    value: Option<&Spanned<i64>>,
+    name: &str,
+    default: u64,
+    min: i64,
+) -> Result<u64, PlanError> {
+    match value {
+        None => Ok(default),
+        Some(v) if *v.get_ref() >= min => Ok(*v.get_ref() as u64),
+        Some(v) => Err(loc.error(
+            v.span(),
+            format!("{name} = {}: must be at least {min}", v.get_ref()),
+        )),
+    }
+}
+
+/// A point being assembled, with where each value came from.
+#[derive(Debug, Clone, Default)]
+struct Draft {
+    spec: ExperimentSpec,
+    trainer: Option<(TrainerChoice, Range<usize>)>,
+    spans: BTreeMap<&'static str, Range<usize>>,
+    table_span: Option<Range<usize>>,
+    /// Keys set in [params], as opposed to the point's own table or the grid.
+    inherited: Vec<&'static str>,
+}
+
+/// Parameters that only `irl` uses; a point of another method does not inherit them.
+const IRL_ONLY: [&str; 4] = ["feedback", "consistency", "decay", "trainer"];
+
+impl Draft {
+    fn set(
+        &mut self,
+        loc: &Locator,
+        key: &Spanned<String>,
+        value: &Spanned<Value>,
+        base_dir: &Path,
+    ) -> Result<(), PlanError> {
+        let Some(&name) = PARAM_KEYS.iter().find(|k| **k == key.get_ref()) else {
+            let hint = PARAM_KEYS
+                .iter()
+                .min_by_key(|k| strsim::levenshtein(k, key.get_ref()))
+                .filter(|k| strsim::levenshtein(k, key.get_ref()) <= 3)
+                .map(|k| format!("; did you mean {k}?"))
+                .unwrap_or_default();
+            return Err(loc.error(
+                key.span(),
+                format!(
+                    "unknown parameter {}{hint} (allowed: {})",
+                    key.get_ref(),
+                    PARAM_KEYS.join(", ")
+                ),
+            ));
+        };
+        let span = value.span();
+        let v = value.get_ref();
+        let number = || -> Result<f64, PlanError> {
+            match v {
+                Value::Float(f) => Ok(*f),
+                Value::Integer(i) => Ok(*i as f64),
+                other => {
+                    Err(loc.error(span.clone(), format!("{name} = {other}: expected a number")))
+                }
+            }
+        };
+        let integer = |max: u64| -> Result<u64, PlanError> {
+            match v {
+                Value::Integer(i) if *i >= 1 && (*i as u64) <= max => Ok(*i as u64),
+                Value::Integer(i) => Err(loc.error(
+                    span.clone(),
+                    format!("{name} = {i}: must be between 1 and {max}"),
+                )),
+                other => Err(loc.error(
+                    span.clone(),
+                    format!("{name} = {other}: expected an integer"),
+                )),
+            }
+        };
+        let text = || -> Result<&str, PlanError> {
+            v.as_str()
+                .ok_or_else(|| loc.error(span.clone(), format!("{name} = {v}: expected a string")))
+        };
+        match name {
+            "method" => {
+                let s = text()?;
+                self.spec.method = Method::from_name(s).ok_or_else(|| {
+                    loc.error(
+                        span.clone(),
+                        format!("method = \"{s}\": allowed: rl, aff, irl"),
+                    )
+                })?;
+            }
+            "episodes" => self.spec.episodes = integer(u32::MAX as u64)? as u32,
+            "max_steps" => self.spec.max_steps = integer(u32::MAX as u64)? as u32,
+            "alpha" => self.spec.alpha = number()?,
+            "gamma" => self.spec.gamma = number()?,
+            "epsilon" => self.spec.epsilon = number()?,
+            "feedback" => self.spec.feedback = Some(number()?),
+            "consistency" => self.spec.consistency = Some(number()?),
+            "decay" => self.spec.decay = Some(number()?),
+            "trainer" => {
+                let s = text()?;
+                let choice = if s == "default" {
+                    TrainerChoice::Default
+                } else {
+                    TrainerChoice::File(base_dir.join(s))
+                };
+                self.trainer = Some((choice, span.clone()));
+            }
+            _ => unreachable!("every key of PARAM_KEYS is handled"),
+        }
+        self.spans.insert(name, span);
+        self.inherited.retain(|k| *k != name);
+        Ok(())
+    }
+
+    fn finish(mut self, loc: &Locator, id: u32, end: usize) -> Result<Point, PlanError> {
+        // A point that changes the method away from irl leaves [params]' irl values behind.
+        let method_changed =
+            self.spans.contains_key("method") && !self.inherited.contains(&"method");
+        if self.spec.method != Method::Irl && method_changed {
+            for key in IRL_ONLY.iter().filter(|k| self.inherited.contains(k)) {
+                match *key {
+                    "feedback" => self.spec.feedback = None,
+                    "consistency" => self.spec.consistency = None,
+                    "decay" => self.spec.decay = None,
+                    _ => self.trainer = None,
+                }
+            }
+        }
+        let fallback = self.table_span.clone().unwrap_or(end..end);
+        self.spec.validate().map_err(|e: ParamError| {
+            let span = self.spans.get(e.name).cloned().unwrap_or(fallback.clone());
+            loc.error(span, format!("point {id}: {e}"))
+        })?;
+        let trainer = match (self.spec.method, self.trainer) {
+            (Method::Irl, Some((choice, _))) => Some(choice),
+            (Method::Irl, None) => Some(TrainerChoice::Default),
+            (method, Some((_, span))) => {
+                return Err(loc.error(
+                    span,
+                    format!(
+                        "point {id}: trainer applies only to method irl (this point is {method})"
+                    ),
+                ));
+            }
+            (_, None) => None,
+        };
+        Ok(Point {
+            id,
+            spec: self.spec,
+            trainer,
+        })
+    }
+}
+
+impl SweepPlan {
+    /// The resolved plan as TOML, for `sweep.toml`: every point with every parameter.
+    pub fn resolved_toml(&self) -> String {
+        let mut out = format!("name = {}\n", Value::from(self.name.clone()));
+        if let Some(d) = &self.description {
+            out.push_str(&format!("description = {}\n", Value::from(d.clone())));
+        }
+        out.push_str(&format!("runs = {}\nseed = {}\n", self.runs, self.seed));
+        for point in &self.points {
+            out.push_str(&format!("\n[[points]]\nid = {}\n", point.id));
+            for (key, value) in point.columns() {
+                if !value.is_empty() {
+                    let value = match key {
+                        "method" | "trainer" => Value::from(value).to_string(),
+                        _ => value,
+                    };
+                    out.push_str(&format!("{key} = {value}\n"));
+                }
+            }
+        }
+        out
+    }
+
+    /// A 64-bit identity of everything that decides the results (not job sizes or workers).
+    pub fn hash(&self) -> u64 {
+        let text = self.resolved_toml();
+        let lo = crc32fast::hash(text.as_bytes()) as u64;
+        let mut h = crc32fast::Hasher::new_with_initial(0x9e37_79b9);
+        h.update(text.as_bytes());
+        lo | (h.finalize() as u64) << 32
+    }
+}
+
+impl Point {
+    /// The point's parameters as (column, value) for `points.csv`; empty where not applicable.
+    pub fn columns(&self) -> Vec<(&'static str, String)> {
+        let s = &self.spec;
+        let (l, c, eta) = s.feedback_params();
+        let irl = s.method == Method::Irl;
+        let opt = |v: f64| if irl { v.to_string() } else { String::new() };
+        vec![
+            ("method", s.method.name().to_string()),
+            ("episodes", s.episodes.to_string()),
+            ("alpha", s.alpha.to_string()),
+            ("gamma", s.gamma.to_string()),
+            ("epsilon", s.epsilon.to_string()),
+            ("max_steps", s.max_steps.to_string()),
+            ("feedback", opt(l)),
+            ("consistency", opt(c)),
+            ("decay", opt(eta)),
+            (
+                "trainer",
+                match &self.trainer {
+                    Some(TrainerChoice::Default) => "default".into(),
+                    Some(TrainerChoice::File(p)) => p.display().to_string(),
+                    None => String::new(),
+                },
+            ),
+        ]
+    }
+}
+
+/// Example sweep files shipped in `scripts/sweeps/`, for tests and users.
+pub fn example_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/sweeps")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(text: &str) -> Result<SweepPlan, PlanError> {
+        parse(text, "s.toml", Path::new("/base"))
+    }
+
+    #[test]
+    fn the_issue_example_expands_to_five_points() {
+        let p = plan(
+            "name = \"consistency\"\nruns = 100\nepisodes = 100\nseed = 1\n[params]\nmethod = \"irl\"\nfeedback = 0.5\n[grid]\nconsistency = [0.1, 0.3, 0.5, 0.7, 0.9]\n",
+        )
+        .unwrap();
+        assert_eq!(p.points.len(), 5);
+        assert_eq!(p.points[2].spec.consistency, Some(0.5));
+        assert_eq!(p.points[2].spec.feedback, Some(0.5));
+        assert_eq!(p.points[2].spec.episodes, 100);
+        assert_eq!(p.points[2].trainer, Some(TrainerChoice::Default));
+    }
+
+    #[test]
+    fn grid_is_a_product_with_the_first_key_slowest_then_explicit_points() {
+        let p = plan(
+            "name = \"g\"\n[params]\nmethod = \"irl\"\n[grid]\nfeedback = [0.1, 0.9]\nconsistency = [0.2, 0.4, 0.6]\n[[points]]\nmethod = \"aff\"\n[[points]]\nmethod = \"irl\"\ntrainer = \"t.bin\"\n",
+        )
+        .unwrap();
+        let lc: Vec<_> = p.points[..6]
+            .iter()
+            .map(|q| (q.spec.feedback.unwrap(), q.spec.consistency.unwrap()))
+            .collect();
+        assert_eq!(
+            lc,
+            [
+                (0.1, 0.2),
+                (0.1, 0.4),
+                (0.1, 0.6),
+                (0.9, 0.2),
+                (0.9, 0.4),
+                (0.9, 0.6)
+            ]
+        );
+        assert_eq!(p.points[6].spec.method, Method::Aff);
+        assert_eq!(
+            p.points[7].trainer,
+            Some(TrainerChoice::File("/base/t.bin".into()))
+        );
+        assert_eq!(p.points.len(), 8);
+    }
+
+    fn err(text: &str) -> PlanError {
+        plan(text).unwrap_err()
+    }
+
+    #[test]
+    fn mistakes_are_located() {
+        let e = err("name = \"x\"\nrunz = 5\n");
+        assert_eq!((e.line, e.column), (2, 1), "{e}");
+        assert!(e.message.contains("runz"), "{e}");
+
+        let e = err("name = \"x\"\n[params]\nconsistancy = 0.5\n");
+        assert_eq!((e.line, e.column), (3, 1), "{e}");
+        assert!(e.message.contains("did you mean consistency"), "{e}");
+
+        let e = err("name = \"x\"\n[params]\nmethod = \"irl\"\n[grid]\nfeedback = [0.5, 1.5]\n");
+        assert_eq!((e.line, e.column), (5, 18), "{e}");
+        assert!(e.message.contains("feedback = 1.5"), "{e}");
+        assert!(e.message.contains("point 1"), "{e}");
+
+        let e = err("name = \"x\"\n[params]\nalpha = \"fast\"\n");
+        assert_eq!(e.line, 3, "{e}");
+        assert!(e.message.contains("expected a number"), "{e}");
+
+        let e = err("name = \"x\"\nruns = 0\n");
+        assert_eq!((e.line, e.column), (2, 8), "{e}");
+
+        let e = err("name = \"x\"\n[params]\nmethod = \"aff\"\nfeedback = 0.5\n");
+        assert_eq!(e.line, 4, "{e}");
+        assert!(e.message.contains("only to method irl"), "{e}");
+
+        let e = err(
+            "name = \"x\"\n[params]\nmethod = \"irl\"\n[[points]]\nmethod = \"aff\"\ndecay = 0.9\n",
+        );
+        assert_eq!(e.line, 6, "{e}");
+
+        let e = err("name = \"x\"\n[params]\nmethod = \"aff\"\ntrainer = \"t.bin\"\n");
+        assert_eq!(e.line, 4, "{e}");
+
+        let e = err("name = \"x\"\n[grid]\nalpha = 0.3\n");
+        assert_eq!(e.line, 3, "{e}");
+
+        let e = err("name = \"x\"\n[params]\nalpha = 0.3\n[grid]\nalpha = [0.1]\n");
+        assert!(e.message.contains("both in [params]"), "{e}");
+
+        let e = err("name = \"x\"\n[grid]\nalpha = []\n");
+        assert!(e.message.contains("empty"), "{e}");
+
+        let e = err("name = \"x\"\n[params]\nmethod = \"sarsa\"\n");
+        assert!(e.message.contains("rl, aff, irl"), "{e}");
+
+        let e = err("name = \"x\"\nepisodes = 1.5\n");
+        assert_eq!(e.line, 2, "{e}");
+
+        let e = err("runs = 3\n");
+        assert!(e.message.contains("name"), "{e}");
+    }
+
+    #[test]
+    fn a_point_of_another_method_does_not_inherit_irl_parameters() {
+        let p = plan(
+            "name = \"x\"\n[params]\nmethod = \"irl\"\nconsistency = 0.5\ntrainer = \"t.bin\"\n[[points]]\n[[points]]\nmethod = \"aff\"\n",
+        )
+        .unwrap();
+        assert_eq!(p.points[0].spec.consistency, Some(0.5));
+        assert_eq!(p.points[1].spec.consistency, None);
+        assert_eq!(p.points[1].trainer, None);
+    }
+
+    #[test]
+    fn the_plan_hash_follows_the_resolved_parameters_only() {
+        let a = plan("name = \"x\"\n[params]\nmethod = \"aff\"\n").unwrap();
+        let b =
+            plan("name = \"x\"\njob_runs = 3\n[params]\nmethod = \"aff\"\nalpha = 0.3\n").unwrap();
+        let c = plan("name = \"x\"\n[params]\nmethod = \"aff\"\nalpha = 0.4\n").unwrap();
+        assert_eq!(a.hash(), b.hash());
+        assert_ne!(a.hash(), c.hash());
+    }
+}
