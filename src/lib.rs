@@ -11,6 +11,7 @@ pub mod cli;
 pub mod engine;
 pub mod fileformat;
 pub mod inputs;
+pub mod mlp;
 pub mod output;
 pub mod params;
 pub mod results;

@@ -37,3 +37,56 @@ pub struct TrainerTraining {
     /// Which affordances the trainer learned with ("oracle", or a model's checksum).
     pub affordances: String,
 }
+
+/// Magic bytes of an affordance-model file.
+pub const MODEL_MAGIC: [u8; 8] = *b"IRLMODEL";
+/// Current format version of affordance-model files.
+pub const MODEL_VERSION: u32 = 1;
+
+/// A trained contextual-affordance network (SPEC.md §3) and how it was trained.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelFile {
+    /// Units per layer, inputs first: `[9, 46, 8, 1]`.
+    pub layers: Vec<u32>,
+    /// Activation of each layer after the inputs: `["logistic", "logistic", "linear"]`.
+    pub activations: Vec<String>,
+    /// How a (state, action) pair becomes the inputs, in words; a reader refuses any other.
+    pub encoding: String,
+    pub training: ModelTraining,
+    /// Number of (state, action, effect) samples trained on.
+    pub data_len: u32,
+    /// CRC-32 of the samples' bytes `state, action, effect` (effect as two's complement), in
+    /// training order.
+    pub data_checksum: u32,
+    /// All weights and biases, layer by layer and unit by unit; each unit's incoming weights in
+    /// input order, then its bias. For `[9, 46, 8, 1]`: 46 × (9 + 1), then 8 × (46 + 1), then
+    /// 8 + 1 values, 845 in all.
+    pub weights: Vec<f64>,
+}
+
+/// How an affordance model was trained: Levenberg–Marquardt from Nguyen–Widrow weights.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelTraining {
+    /// Seed of the first attempt's initial weights.
+    pub seed: u64,
+    /// Iteration limit of each attempt.
+    pub max_iterations: u32,
+    /// Mean squared error an attempt had to go below (with every pair predicted exactly).
+    pub target_mse: f64,
+    /// Initial damping μ.
+    pub mu_initial: f64,
+    /// Factor μ was multiplied by after an accepted step.
+    pub mu_decrease: f64,
+    /// Factor μ was multiplied by after a rejected step.
+    pub mu_increase: f64,
+    /// Damping at which an attempt failed.
+    pub mu_max: f64,
+    /// Attempts allowed.
+    pub max_attempts: u32,
+    /// Attempts used: the weights are those of the last one.
+    pub attempts_used: u32,
+    /// Iterations of the last attempt.
+    pub iterations: u32,
+    /// Mean squared error on the training samples at the end.
+    pub final_mse: f64,
+}
