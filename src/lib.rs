@@ -13,6 +13,7 @@ pub mod engine;
 pub mod fileformat;
 pub mod inputs;
 pub mod ipc;
+pub mod mlp;
 pub mod output;
 pub mod params;
 pub mod results;
