@@ -2,17 +2,49 @@
 //! values the engines use, with a record of where each came from for the manifests.
 
 use crate::affordances::Affordances;
+use crate::learned::{self, LearnedError};
+use crate::mlp::Model;
 use crate::trainer::{Trainer, TrainerError};
 use irlab_schemas::manifest::Provenance;
 use std::path::PathBuf;
 
 /// Which trainer an `irl` experiment uses.
-#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum TrainerChoice {
     /// The embedded default: trained on the spot with a fixed seed.
     Default,
     /// A file written by `irlab train-trainer`.
     File(PathBuf),
+}
+
+/// Which affordances `aff` and `irl` choose from.
+#[derive(Debug, Clone, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum AffordanceChoice {
+    /// The network trained on what classic-RL agents observed (the paper's method; default).
+    Learned,
+    /// The task's own rules.
+    Oracle,
+    /// A model file from `irlab train-affordances`.
+    File(PathBuf),
+}
+
+impl AffordanceChoice {
+    /// Parses `learned`, `oracle` or a model path (relative paths resolved against `base`).
+    pub fn parse(text: &str, base: &std::path::Path) -> AffordanceChoice {
+        match text {
+            "learned" => AffordanceChoice::Learned,
+            "oracle" => AffordanceChoice::Oracle,
+            path => AffordanceChoice::File(base.join(path)),
+        }
+    }
+
+    pub fn describe(&self) -> String {
+        match self {
+            AffordanceChoice::Learned => "learned".into(),
+            AffordanceChoice::Oracle => "oracle".into(),
+            AffordanceChoice::File(p) => p.display().to_string(),
+        }
+    }
 }
 
 /// Affordances with their provenance.
@@ -36,6 +68,64 @@ impl ResolvedAffordances {
             },
         }
     }
+}
+
+/// Turns a choice of affordances into masks, training or loading the model it names. Warns
+/// when the model's masks differ from the task: the results will show the consequences.
+pub fn resolve_affordances(choice: &AffordanceChoice) -> Result<ResolvedAffordances, LearnedError> {
+    let (model, source, detail) = match choice {
+        AffordanceChoice::Oracle => return Ok(ResolvedAffordances::oracle()),
+        AffordanceChoice::Learned => {
+            let default = learned::default_model()?;
+            let detail = format!(
+                "default model {} ({}), trained on {} pairs ({} of 360 covered) from the {}",
+                default.path.display(),
+                if default.trained {
+                    "trained now"
+                } else {
+                    "from the cache"
+                },
+                default.data.samples.len(),
+                default.data.coverage(),
+                default.data.source
+            );
+            (default.model, "learned".to_string(), detail)
+        }
+        AffordanceChoice::File(path) => {
+            let model = Model::load(path)?;
+            let detail = format!(
+                "model file trained on {} pairs, seed {}",
+                model.data_len(),
+                model.config().seed
+            );
+            (model, path.display().to_string(), detail)
+        }
+    };
+    let affordances = model.affordances();
+    let truth = Affordances::oracle();
+    let (mut allowed_failing, mut forbidden_working) = (0, 0);
+    for s in 0..crate::task::ACTING_STATES as u8 {
+        let (m, t) = (affordances.mask(s), truth.mask(s));
+        allowed_failing += (m & !t).count_ones();
+        forbidden_working += (t & !m).count_ones();
+    }
+    if allowed_failing + forbidden_working > 0 {
+        tracing::warn!(
+            model = %source,
+            afforded_but_failing = allowed_failing,
+            forbidden_but_working = forbidden_working,
+            "the affordance model disagrees with the task: agents can fail where it affords a failing action, and episodes are truncated where it forbids the only way on"
+        );
+    }
+    Ok(ResolvedAffordances {
+        affordances,
+        name: format!("model:{:08x}", model.checksum()),
+        provenance: Provenance {
+            source,
+            checksum: Some(format!("{:08x}", model.checksum())),
+            detail: Some(detail),
+        },
+    })
 }
 
 /// A trainer with its provenance.

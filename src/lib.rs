@@ -2,8 +2,9 @@
 //!
 //! Layers, from the bottom: `task` (the environment), `rng` (streams and random decisions),
 //! `engine` (SARSA in a scalar reference and a struct-of-arrays batch engine), `results`
-//! (exact aggregation), `trainer` and `affordances` (the inputs of the methods), `params` (the
-//! one place parameters are checked), and `cli` on top.
+//! (exact aggregation), `trainer`, `affordances`, `mlp` and `learned` (the inputs of the
+//! methods), `params` (the one place parameters are checked), `sweep`, `ipc` and `advisor` (the
+//! sweep server over shared memory), and `cli` on top.
 
 pub mod advisor;
 pub mod affordances;
@@ -13,6 +14,7 @@ pub mod engine;
 pub mod fileformat;
 pub mod inputs;
 pub mod ipc;
+pub mod learned;
 pub mod mlp;
 pub mod output;
 pub mod params;

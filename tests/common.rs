@@ -75,11 +75,18 @@ pub fn experiment_with(spec: ExperimentSpec, affordances: Affordances) -> Experi
     spec.build(affordances, q).unwrap()
 }
 
+/// The irlab binary, with the model cache in the build's temporary directory (not the user's).
+pub fn irlab_command() -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_irlab"));
+    cmd.env(
+        "IRLAB_CACHE_DIR",
+        std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("irlab-cache"),
+    );
+    cmd
+}
+
 pub fn irlab(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_irlab"))
-        .args(args)
-        .output()
-        .expect("irlab runs")
+    irlab_command().args(args).output().expect("irlab runs")
 }
 
 pub fn stderr(out: &Output) -> String {
@@ -101,7 +108,7 @@ pub fn wait_until(secs: u64, what: &str, mut done: impl FnMut() -> bool) {
 
 /// Starts irlab in the background.
 pub fn spawn_irlab(args: &[&str]) -> std::process::Child {
-    Command::new(env!("CARGO_BIN_EXE_irlab"))
+    irlab_command()
         .args(args)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::piped())

@@ -3,5 +3,6 @@
 mod cli;
 mod common;
 mod engines;
+mod learned;
 mod learning;
 mod sweep;

@@ -292,9 +292,11 @@ fn a_bad_sweep_file_exits_with_2_and_its_line_and_column_before_any_process_star
 
 #[test]
 fn a_worker_that_cannot_run_its_job_fails_the_sweep_with_its_message() {
-    // A misbehaving advisor publishes a damaged table under the default trainer's name.
+    // A misbehaving advisor publishes a damaged table under the default trainer's name (the
+    // default trainer of oracle affordances).
     let dir = tempfile::tempdir().unwrap();
-    let file = write(dir.path(), "small.toml", SMALL);
+    let text = SMALL.replace("feedback = 0.5", "feedback = 0.5\naffordances = \"oracle\"");
+    let file = write(dir.path(), "small.toml", &text);
     let out = dir.path().join("out");
     fs::create_dir(&out).unwrap();
     let scope = Scope::for_dir(&out).unwrap();

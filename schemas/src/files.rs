@@ -103,3 +103,19 @@ pub struct ModelTraining {
     /// Mean squared error on the training samples at the end.
     pub final_mse: f64,
 }
+
+/// Magic bytes of an affordance data set.
+pub const DATA_MAGIC: [u8; 8] = *b"IRLDATA\0";
+/// Current format version of affordance data sets.
+pub const DATA_VERSION: u32 = 1;
+
+/// The (state, action, effect) triples exploring agents observed: the training data of the
+/// affordance network.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DataFile {
+    /// Where the triples come from, in words (for example the classic-RL experiment).
+    pub source: String,
+    /// `[state, action, effect]`: acting state 0..=44, Table III action code 0..=7, and the
+    /// next state's number 0..=45, or -1 when the action fails. Each pair at most once.
+    pub samples: Vec<[i16; 3]>,
+}

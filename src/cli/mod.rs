@@ -1,6 +1,7 @@
 //! The `irlab` command line: argument definitions and one function per subcommand. `main` only
 //! parses, calls `run` and turns the error into a message and an exit code.
 
+mod affordances;
 mod bench;
 mod env;
 mod run;
@@ -83,6 +84,10 @@ pub enum Command {
     TrainTrainer(train_trainer::TrainTrainerArgs),
     /// Show the task: its states and the transition table.
     Env(env::EnvArgs),
+    /// Collect the (state, action, effect) triples exploring rl agents observe.
+    CollectAffordances(affordances::CollectArgs),
+    /// Train the affordance network (Levenberg–Marquardt) and report how well it learned.
+    TrainAffordances(affordances::TrainArgs),
     /// Measure engine throughput, implementations side by side.
     Bench(bench::BenchArgs),
     /// Run a parameter sweep on worker processes over shared memory.
@@ -99,6 +104,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Run(args) => run::run(args),
         Command::TrainTrainer(args) => train_trainer::run(args),
         Command::Env(args) => env::run(args),
+        Command::CollectAffordances(args) => affordances::collect(args),
+        Command::TrainAffordances(args) => affordances::train(args),
         Command::Bench(args) => bench::run(args),
         Command::Sweep(args) => sweep::sweep(args),
         Command::Worker(args) => sweep::worker(args),

@@ -4,7 +4,7 @@ use super::write_toml;
 use super::{LearningArgs, input_error, parse_method};
 use crate::engine::parallel::{DEFAULT_BATCH, run_threads};
 use crate::engine::{Experiment, Method};
-use crate::inputs::{self, ResolvedAffordances, TrainerChoice};
+use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, TrainerChoice};
 use crate::output;
 use crate::params::{ExperimentSpec, check_runs, defaults};
 use crate::results::{self, RunRecords, Tallies};
@@ -41,6 +41,11 @@ pub struct RunArgs {
     /// irl: trainer file from `irlab train-trainer` [default: the embedded default trainer].
     #[arg(long)]
     pub trainer: Option<PathBuf>,
+    /// aff, irl: learned (the network trained on what rl agents observed, as in the paper),
+    /// oracle (the task's own rules) or a model file from `irlab train-affordances`
+    /// [default: learned].
+    #[arg(long)]
+    pub affordances: Option<String>,
     /// Threads [default: the number of cores].
     #[arg(long)]
     pub threads: Option<usize>,
@@ -99,7 +104,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     output::prepare_dir(&args.out, args.force).map_err(input_error)?;
 
-    let affordances = ResolvedAffordances::oracle();
+    let affordances = affordances_for(spec.method, args.affordances.as_deref())?;
     let trainer = match spec.method {
         Method::Irl => {
             let choice = args
@@ -193,6 +198,21 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The affordances a method uses: `rl` none (it chooses from all actions), `aff` and `irl` the
+/// ones named, learned by default.
+pub fn affordances_for(method: Method, named: Option<&str>) -> anyhow::Result<ResolvedAffordances> {
+    match (method, named) {
+        (Method::Rl, Some(v)) => Err(input_error(format!(
+            "--affordances {v}: applies only to --method aff and irl (rl chooses from all actions)"
+        ))),
+        (Method::Rl, None) => Ok(ResolvedAffordances::oracle()),
+        (_, named) => {
+            let choice = AffordanceChoice::parse(named.unwrap_or("learned"), Path::new(""));
+            inputs::resolve_affordances(&choice).map_err(input_error)
+        }
+    }
+}
+
 /// Logs the states where the agent has no afforded action (episodes end there, truncated).
 pub fn warn_dead_ends(exp: &Experiment) {
     let dead = exp.dead_ends();
@@ -237,6 +257,9 @@ fn rerun_command(args: &RunArgs, threads: usize) -> String {
     }
     if let Some(t) = &args.trainer {
         cmd.push_str(&format!(" --trainer {}", t.display()));
+    }
+    if let Some(a) = &args.affordances {
+        cmd.push_str(&format!(" --affordances {a}"));
     }
     if args.per_run {
         cmd.push_str(" --per-run");

@@ -1,7 +1,6 @@
 //! `irlab train-trainer`: train an `aff` agent, check it, freeze its Q-table into a file.
 
 use super::{LearningArgs, input_error};
-use crate::inputs::ResolvedAffordances;
 use crate::params::ExperimentSpec;
 use crate::trainer::{self, Trainer, TrainerError};
 use std::path::PathBuf;
@@ -19,6 +18,9 @@ pub struct TrainTrainerArgs {
     pub seed: u64,
     #[command(flatten)]
     pub learning: LearningArgs,
+    /// The trainer's affordances: learned, oracle or a model file [default: learned].
+    #[arg(long)]
+    pub affordances: Option<String>,
     /// Overwrite an existing file.
     #[arg(long)]
     pub force: bool,
@@ -41,7 +43,8 @@ pub fn run(args: TrainTrainerArgs) -> anyhow::Result<()> {
             args.out.display()
         )));
     }
-    let affordances = ResolvedAffordances::oracle();
+    let affordances =
+        super::run::affordances_for(crate::engine::Method::Aff, args.affordances.as_deref())?;
     let trainer =
         Trainer::train(affordances.affordances, &affordances.name, &spec).map_err(|e| match e {
             TrainerError::Write { .. } => anyhow::Error::new(e),
@@ -49,9 +52,10 @@ pub fn run(args: TrainTrainerArgs) -> anyhow::Result<()> {
         })?;
     trainer.save(&args.out)?;
     eprintln!(
-        "trainer: run 0 of seed {}, {} episodes of aff; its greedy policy completes the task in {} actions; checksum {:08x}; written to {}",
+        "trainer: run 0 of seed {}, {} episodes of aff with {} affordances; its greedy policy completes the task in {} actions; checksum {:08x}; written to {}",
         args.seed,
         args.episodes,
+        affordances.provenance.source,
         trainer::SHORTEST_SOLUTION,
         trainer.checksum(),
         args.out.display()

@@ -27,6 +27,17 @@ fn select_action(exp: &Experiment, q: &[[f32; ACTIONS]], state: u8, x: u64) -> u
 
 /// Runs every episode of run `run` and reports them to `sink`.
 pub fn run(exp: &Experiment, run: u64, sink: &mut impl Sink) {
+    run_observed(exp, run, sink, &mut |_, _, _| {});
+}
+
+/// `run`, also telling `observe` every transition `(state, action, next state)` taken: what an
+/// exploring agent sees of the task.
+pub fn run_observed(
+    exp: &Experiment,
+    run: u64,
+    sink: &mut impl Sink,
+    observe: &mut impl FnMut(u8, u8, u8),
+) {
     let mut rng: Xoshiro256PlusPlus = rng::run_stream(exp.seed, run);
     let alpha = exp.learning.alpha;
     let gamma = exp.learning.gamma;
@@ -59,6 +70,7 @@ pub fn run(exp: &Experiment, run: u64, sink: &mut impl Sink) {
         let mut advised = 0u32;
         let outcome = loop {
             let next = task::next_state(state, action);
+            observe(state, action, next);
             let r = task::reward(next);
             steps += 1;
             let (s, a) = (state as usize, action as usize);

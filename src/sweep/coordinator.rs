@@ -8,7 +8,7 @@ use super::plan::{self, SweepPlan};
 use super::{JobKey, job_spec, remaining_jobs, tally_of, worker};
 use crate::advisor::{Publication, TrainerPublisher};
 use crate::cli::{Interrupted, input_error};
-use crate::inputs::{self, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
+use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
 use crate::ipc::{self, EVENT_RESPONSE, Ipc, MAX_WORKERS, Scope};
 use crate::output::{self, write_csv};
 use crate::results::{self, Tallies};
@@ -89,7 +89,7 @@ struct Manifest<'a> {
     summary: &'a SweepSummary,
     workers_seen: Vec<WorkerRecord>,
     trainers: Vec<irlab_schemas::manifest::Provenance>,
-    affordances: irlab_schemas::manifest::Provenance,
+    affordances: Vec<irlab_schemas::manifest::Provenance>,
     versions: irlab_schemas::manifest::Versions,
 }
 
@@ -132,7 +132,7 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     prepare_out(&opts.out, opts.resume, opts.force)?;
     let _lock = lock(&opts.out)?;
 
-    let affordances = ResolvedAffordances::oracle();
+    let affordances = resolve_affordances(&plan)?;
     let trainers = resolve_trainers(&plan, &affordances)?;
     let plan_hash = plan.hash();
     let journal_path = opts.out.join(JOURNAL);
@@ -228,7 +228,7 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
         summary: &summary,
         workers_seen,
         trainers: trainers.values().map(|t| t.provenance.clone()).collect(),
-        affordances: affordances.provenance.clone(),
+        affordances: affordances.values().map(|a| a.provenance.clone()).collect(),
         versions: irlab_schemas::manifest::Versions {
             irlab: env!("CARGO_PKG_VERSION").into(),
             trainer_format: irlab_schemas::files::TRAINER_VERSION,
@@ -301,44 +301,63 @@ fn lock(dir: &Path) -> anyhow::Result<std::fs::File> {
     }
 }
 
-fn resolve_trainers(
+/// The affordances of every point, each distinct choice resolved once (`rl` points use none).
+fn resolve_affordances(
     plan: &SweepPlan,
-    affordances: &ResolvedAffordances,
-) -> anyhow::Result<BTreeMap<TrainerKey, ResolvedTrainer>> {
-    let mut trainers = BTreeMap::new();
+) -> anyhow::Result<BTreeMap<AffordanceChoice, ResolvedAffordances>> {
+    let mut resolved = BTreeMap::new();
     for point in &plan.points {
-        let Some(choice) = &point.trainer else {
+        let Some(choice) = &point.affordances else {
             continue;
         };
-        if let std::collections::btree_map::Entry::Vacant(slot) =
-            trainers.entry(TrainerKey(choice.clone()))
-        {
-            let trainer = inputs::resolve_trainer(choice, affordances)
+        if let std::collections::btree_map::Entry::Vacant(slot) = resolved.entry(choice.clone()) {
+            let affordances = inputs::resolve_affordances(choice)
+                .map_err(|e| input_error(format!("point {}: {e}", point.id)))?;
+            slot.insert(affordances);
+        }
+    }
+    Ok(resolved)
+}
+
+/// The affordances point `point` chooses from.
+fn point_affordances<'a>(
+    point: &plan::Point,
+    resolved: &'a BTreeMap<AffordanceChoice, ResolvedAffordances>,
+    oracle: &'a ResolvedAffordances,
+) -> &'a ResolvedAffordances {
+    point.affordances.as_ref().map_or(oracle, |c| &resolved[c])
+}
+
+/// A trainer as the plan names it: the default one is trained with the point's affordances.
+type TrainerKey = (TrainerChoice, Option<AffordanceChoice>);
+
+fn trainer_key(point: &plan::Point) -> Option<TrainerKey> {
+    let choice = point.trainer.clone()?;
+    let affordances = match choice {
+        TrainerChoice::Default => point.affordances.clone(),
+        TrainerChoice::File(_) => None,
+    };
+    Some((choice, affordances))
+}
+
+fn resolve_trainers(
+    plan: &SweepPlan,
+    affordances: &BTreeMap<AffordanceChoice, ResolvedAffordances>,
+) -> anyhow::Result<BTreeMap<TrainerKey, ResolvedTrainer>> {
+    let oracle = ResolvedAffordances::oracle();
+    let mut trainers = BTreeMap::new();
+    for point in &plan.points {
+        let Some(key) = trainer_key(point) else {
+            continue;
+        };
+        if let std::collections::btree_map::Entry::Vacant(slot) = trainers.entry(key) {
+            let own = point_affordances(point, affordances, &oracle);
+            let trainer = inputs::resolve_trainer(point.trainer.as_ref().unwrap(), own)
                 .map_err(|e| input_error(format!("point {}: {e}", point.id)))?;
             slot.insert(trainer);
         }
     }
     Ok(trainers)
-}
-
-/// Orders trainer choices for maps.
-#[derive(Debug, Clone, PartialEq, Eq)]
-struct TrainerKey(TrainerChoice);
-
-impl PartialOrd for TrainerKey {
-    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
-        Some(self.cmp(other))
-    }
-}
-
-impl Ord for TrainerKey {
-    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
-        let rank = |c: &TrainerChoice| match c {
-            TrainerChoice::Default => (0, PathBuf::new()),
-            TrainerChoice::File(p) => (1, p.clone()),
-        };
-        rank(&self.0).cmp(&rank(&other.0))
-    }
 }
 
 fn write_points(path: &Path, plan: &SweepPlan) -> anyhow::Result<()> {
@@ -424,7 +443,7 @@ struct ServerSetup<'a> {
     plan: &'a SweepPlan,
     plan_hash: u64,
     trainers: &'a BTreeMap<TrainerKey, ResolvedTrainer>,
-    affordances: &'a ResolvedAffordances,
+    affordances: &'a BTreeMap<AffordanceChoice, ResolvedAffordances>,
     queue: VecDeque<JobKey>,
     results: Results,
     journal: Journal,
@@ -482,6 +501,7 @@ struct Coordinator<'a> {
     wake_me: Option<iceoryx2::port::listener::Listener<Ipc>>,
     publishers: Vec<TrainerPublisher>,
     trainer_of_point: Vec<u32>,
+    masks_of_point: Vec<crate::affordances::Affordances>,
     in_flight: HashMap<JobKey, u64>,
     held: Vec<(u64, Request)>,
     children: Vec<Spawned>,
@@ -524,15 +544,18 @@ impl<'a> Coordinator<'a> {
                 ),
             }
         }
+        let oracle = ResolvedAffordances::oracle();
         let trainer_of_point = setup
             .plan
             .points
             .iter()
-            .map(|p| {
-                p.trainer.as_ref().map_or(0, |c| {
-                    setup.trainers[&TrainerKey(c.clone())].trainer.checksum()
-                })
-            })
+            .map(|p| trainer_key(p).map_or(0, |k| setup.trainers[&k].trainer.checksum()))
+            .collect();
+        let masks_of_point = setup
+            .plan
+            .points
+            .iter()
+            .map(|p| point_affordances(p, setup.affordances, &oracle).affordances)
             .collect();
         let progress = Progress::new(setup.total_runs, setup.results.runs_done);
         let mut server = Coordinator {
@@ -544,6 +567,7 @@ impl<'a> Coordinator<'a> {
             wake_me: Some(wake_me),
             publishers,
             trainer_of_point,
+            masks_of_point,
             in_flight: HashMap::new(),
             held: Vec::new(),
             children: Vec::new(),
@@ -739,7 +763,7 @@ impl<'a> Coordinator<'a> {
                 self.setup.plan_hash,
                 &key,
                 &point.spec,
-                &self.setup.affordances.affordances,
+                &self.masks_of_point[key.point as usize],
                 self.trainer_of_point[key.point as usize],
                 self.setup.opts.batch,
             );

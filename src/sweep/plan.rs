@@ -18,7 +18,7 @@
 //! and column of the offending text.
 
 use crate::engine::Method;
-use crate::inputs::TrainerChoice;
+use crate::inputs::{AffordanceChoice, TrainerChoice};
 use crate::params::{ExperimentSpec, ParamError, check_runs, defaults};
 use serde::Deserialize;
 use std::collections::BTreeMap;
@@ -54,6 +54,8 @@ pub struct Point {
     pub spec: ExperimentSpec,
     /// `irl` only.
     pub trainer: Option<TrainerChoice>,
+    /// `aff` and `irl` only.
+    pub affordances: Option<AffordanceChoice>,
 }
 
 /// A checked, expanded sweep.
@@ -71,7 +73,7 @@ pub struct SweepPlan {
 }
 
 /// Parameter keys a sweep file may set per point.
-pub const PARAM_KEYS: [&str; 10] = [
+pub const PARAM_KEYS: [&str; 11] = [
     "method",
     "episodes",
     "alpha",
@@ -82,6 +84,7 @@ pub const PARAM_KEYS: [&str; 10] = [
     "consistency",
     "decay",
     "trainer",
+    "affordances",
 ];
 
 type Table = BTreeMap<Spanned<String>, Spanned<Value>>;
@@ -275,6 +278,7 @@ fn top_integer(
 struct Draft {
     spec: ExperimentSpec,
     trainer: Option<(TrainerChoice, Range<usize>)>,
+    affordances: Option<(AffordanceChoice, Range<usize>)>,
     spans: BTreeMap<&'static str, Range<usize>>,
     table_span: Option<Range<usize>>,
     /// Keys set in [params], as opposed to the point's own table or the grid.
@@ -363,6 +367,10 @@ impl Draft {
                 };
                 self.trainer = Some((choice, span.clone()));
             }
+            "affordances" => {
+                let choice = AffordanceChoice::parse(text()?, base_dir);
+                self.affordances = Some((choice, span.clone()));
+            }
             _ => unreachable!("every key of PARAM_KEYS is handled"),
         }
         self.spans.insert(name, span);
@@ -384,6 +392,23 @@ impl Draft {
                 }
             }
         }
+        if self.spec.method == Method::Rl
+            && method_changed
+            && self.inherited.contains(&"affordances")
+        {
+            self.affordances = None;
+        }
+        let affordances = match (self.spec.method, self.affordances) {
+            (Method::Rl, Some((_, span))) => {
+                return Err(loc.error(
+                    span,
+                    format!("point {id}: affordances apply only to methods aff and irl (this point is rl)"),
+                ));
+            }
+            (Method::Rl, None) => None,
+            (_, Some((choice, _))) => Some(choice),
+            (_, None) => Some(AffordanceChoice::Learned),
+        };
         let fallback = self.table_span.clone().unwrap_or(end..end);
         self.spec.validate().map_err(|e: ParamError| {
             let span = self.spans.get(e.name).cloned().unwrap_or(fallback.clone());
@@ -406,6 +431,7 @@ impl Draft {
             id,
             spec: self.spec,
             trainer,
+            affordances,
         })
     }
 }
@@ -423,7 +449,7 @@ impl SweepPlan {
             for (key, value) in point.columns() {
                 if !value.is_empty() {
                     let value = match key {
-                        "method" | "trainer" => Value::from(value).to_string(),
+                        "method" | "trainer" | "affordances" => Value::from(value).to_string(),
                         _ => value,
                     };
                     out.push_str(&format!("{key} = {value}\n"));
@@ -468,6 +494,13 @@ impl Point {
                     None => String::new(),
                 },
             ),
+            (
+                "affordances",
+                self.affordances
+                    .as_ref()
+                    .map(AffordanceChoice::describe)
+                    .unwrap_or_default(),
+            ),
         ]
     }
 }
@@ -496,6 +529,7 @@ mod tests {
         assert_eq!(p.points[2].spec.feedback, Some(0.5));
         assert_eq!(p.points[2].spec.episodes, 100);
         assert_eq!(p.points[2].trainer, Some(TrainerChoice::Default));
+        assert_eq!(p.points[2].affordances, Some(AffordanceChoice::Learned));
     }
 
     #[test]
@@ -563,6 +597,9 @@ mod tests {
         assert_eq!(e.line, 6, "{e}");
 
         let e = err("name = \"x\"\n[params]\nmethod = \"aff\"\ntrainer = \"t.bin\"\n");
+        assert_eq!(e.line, 4, "{e}");
+
+        let e = err("name = \"x\"\n[params]\nmethod = \"rl\"\naffordances = \"oracle\"\n");
         assert_eq!(e.line, 4, "{e}");
 
         let e = err("name = \"x\"\n[grid]\nalpha = 0.3\n");

@@ -1,0 +1,285 @@
+//! Learned affordances end to end (SPEC.md §3): collecting the (state, action, effect) triples
+//! that exploring classic-RL agents observe, keeping them as a data set, training the network on
+//! them, judging the model against the task, and the cached default model that `aff` and `irl`
+//! use unless told otherwise.
+
+use crate::affordances::Affordances;
+use crate::engine::{EpisodeRecord, Method, Sink, reference};
+use crate::fileformat::{self, FileError, Kind};
+use crate::mlp::{Model, ModelError, Sample, TrainConfig, TrainError, TrainReport};
+use crate::params::ExperimentSpec;
+use crate::task::{self, ACTING_STATES, ACTIONS, PAIRS};
+use irlab_schemas::files::{DATA_MAGIC, DATA_VERSION, DataFile};
+use std::path::{Path, PathBuf};
+
+const DATA_KIND: Kind = Kind {
+    magic: DATA_MAGIC,
+    version: DATA_VERSION,
+    name: "affordance data",
+};
+
+/// Which classic-RL experiment the triples come from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Collection {
+    pub runs: u64,
+    pub episodes: u32,
+    pub seed: u64,
+}
+
+impl Default for Collection {
+    /// The paper's `rl` experiment: 100 runs × 1000 episodes.
+    fn default() -> Collection {
+        Collection {
+            runs: 100,
+            episodes: 1000,
+            seed: 1,
+        }
+    }
+}
+
+impl Collection {
+    pub fn describe(&self) -> String {
+        format!(
+            "rl experiment, {} runs × {} episodes, seed {}",
+            self.runs, self.episodes, self.seed
+        )
+    }
+}
+
+/// Observed triples, each (state, action) pair once, in state-major order.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DataSet {
+    pub source: String,
+    pub samples: Vec<Sample>,
+}
+
+struct Nothing;
+
+impl Sink for Nothing {
+    fn episode(&mut self, _run: u64, _episode: u32, _record: EpisodeRecord) {}
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum LearnedError {
+    #[error(transparent)]
+    File(#[from] FileError),
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error(transparent)]
+    Train(#[from] TrainError),
+    #[error("{path} holds a malformed data set: {detail}")]
+    Data { path: String, detail: String },
+    #[error("cannot write {path}: {source}")]
+    Write {
+        path: String,
+        source: std::io::Error,
+    },
+}
+
+impl DataSet {
+    /// Runs the classic-RL experiment and keeps every pair any agent tried, with its effect.
+    pub fn collect(collection: &Collection) -> DataSet {
+        let exp = ExperimentSpec {
+            method: Method::Rl,
+            episodes: collection.episodes,
+            seed: collection.seed,
+            ..ExperimentSpec::default()
+        }
+        .build(Affordances::oracle(), None)
+        .expect("the default rl experiment is valid");
+        let mut seen = [false; PAIRS];
+        for run in 0..collection.runs {
+            reference::run_observed(&exp, run, &mut Nothing, &mut |s, a, _| {
+                seen[s as usize * ACTIONS + a as usize] = true;
+            });
+        }
+        let samples = (0..PAIRS)
+            .filter(|&i| seen[i])
+            .map(|i| Sample::from_task((i / ACTIONS) as u8, (i % ACTIONS) as u8))
+            .collect();
+        DataSet {
+            source: collection.describe(),
+            samples,
+        }
+    }
+
+    /// (state, action) pairs covered, of 360.
+    pub fn coverage(&self) -> usize {
+        self.samples.len()
+    }
+
+    pub fn save(&self, path: &Path) -> Result<(), LearnedError> {
+        let file = DataFile {
+            source: self.source.clone(),
+            samples: self
+                .samples
+                .iter()
+                .map(|s| [s.state as i16, s.action as i16, s.effect as i16])
+                .collect(),
+        };
+        crate::output::write_atomic(path, &fileformat::encode(DATA_KIND, &file)).map_err(|source| {
+            LearnedError::Write {
+                path: path.display().to_string(),
+                source,
+            }
+        })
+    }
+
+    pub fn load(path: &Path) -> Result<DataSet, LearnedError> {
+        let (file, _): (DataFile, u32) = fileformat::read(DATA_KIND, path)?;
+        let shown = path.display().to_string();
+        let mut samples = Vec::with_capacity(file.samples.len());
+        for (i, [s, a, e]) in file.samples.into_iter().enumerate() {
+            let fits = (0..ACTING_STATES as i16).contains(&s)
+                && (0..ACTIONS as i16).contains(&a)
+                && (-1..=task::FINAL as i16).contains(&e);
+            if !fits {
+                return Err(LearnedError::Data {
+                    path: shown,
+                    detail: format!("sample {i} is ({s}, {a}, {e}), not a triple of the task"),
+                });
+            }
+            samples.push(Sample {
+                state: s as u8,
+                action: a as u8,
+                effect: e as i8,
+            });
+        }
+        crate::mlp::train::check_samples(&samples).map_err(|e| LearnedError::Data {
+            path: shown,
+            detail: e.to_string(),
+        })?;
+        Ok(DataSet {
+            source: file.source,
+            samples,
+        })
+    }
+}
+
+/// How a model does against the task.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Accuracy {
+    /// Training pairs with exactly the right prediction (feasibility and next state).
+    pub training_correct: usize,
+    pub training_total: usize,
+    /// Pairs not in the data set predicted right.
+    pub unseen_correct: usize,
+    pub unseen_total: usize,
+    /// Pairs predicted afforded that fail in the task: the agent can fail there.
+    pub falsely_afforded: usize,
+    /// Pairs predicted failing that are afforded in the task: choices the agent never has.
+    pub falsely_forbidden: usize,
+}
+
+/// Compares a model's predictions with the task's truth on every pair.
+pub fn accuracy(model: &Model, data: &DataSet) -> Accuracy {
+    let mut trained = [false; PAIRS];
+    for s in &data.samples {
+        trained[s.state as usize * ACTIONS + s.action as usize] = true;
+    }
+    let mut acc = Accuracy {
+        training_correct: 0,
+        training_total: 0,
+        unseen_correct: 0,
+        unseen_total: 0,
+        falsely_afforded: 0,
+        falsely_forbidden: 0,
+    };
+    for (i, &was_trained) in trained.iter().enumerate() {
+        let (state, action) = ((i / ACTIONS) as u8, (i % ACTIONS) as u8);
+        let truth = Sample::from_task(state, action).effect as i32;
+        let predicted = model.network().predicted_effect(state, action);
+        let right = predicted == truth;
+        if was_trained {
+            acc.training_total += 1;
+            acc.training_correct += right as usize;
+        } else {
+            acc.unseen_total += 1;
+            acc.unseen_correct += right as usize;
+        }
+        acc.falsely_afforded += (truth < 0 && predicted >= 0) as usize;
+        acc.falsely_forbidden += (truth >= 0 && predicted < 0) as usize;
+    }
+    acc
+}
+
+/// Trains a model on a data set; refuses one that misses a training pair.
+pub fn train(data: &DataSet, config: &TrainConfig) -> Result<(Model, TrainReport), LearnedError> {
+    Ok(Model::train(&data.samples, config)?)
+}
+
+/// Where cached models live: `$IRLAB_CACHE_DIR`, else the user's cache directory.
+pub fn cache_dir() -> PathBuf {
+    if let Some(dir) = std::env::var_os("IRLAB_CACHE_DIR") {
+        return PathBuf::from(dir);
+    }
+    if let Some(dir) = std::env::var_os("XDG_CACHE_HOME") {
+        return PathBuf::from(dir).join("irlab");
+    }
+    if let Some(home) = std::env::var_os("HOME") {
+        return PathBuf::from(home).join(".cache/irlab");
+    }
+    std::env::temp_dir().join("irlab-cache")
+}
+
+/// The default model and where it is cached.
+pub struct DefaultModel {
+    pub model: Model,
+    pub path: PathBuf,
+    /// Whether it was trained now (rather than read from the cache).
+    pub trained: bool,
+    pub data: DataSet,
+    pub report: Option<TrainReport>,
+}
+
+/// The cache file of the default configuration; its name changes with everything that decides
+/// the model, so a stale model is never reused.
+fn default_cache_path() -> PathBuf {
+    let c = Collection::default();
+    let t = TrainConfig::default();
+    let key = format!(
+        "{} {} {} | {:?} | model v{} | irlab {}",
+        c.runs,
+        c.episodes,
+        c.seed,
+        t,
+        irlab_schemas::files::MODEL_VERSION,
+        env!("CARGO_PKG_VERSION")
+    );
+    cache_dir().join(format!(
+        "affordances-{:08x}.model",
+        crc32fast::hash(key.as_bytes())
+    ))
+}
+
+/// The model `--affordances learned` means: trained from the default collection with the default
+/// configuration, or read from the cache if it was trained before.
+pub fn default_model() -> Result<DefaultModel, LearnedError> {
+    let path = default_cache_path();
+    let data = DataSet::collect(&Collection::default());
+    if let Ok(model) = Model::load(&path)
+        && model.data_checksum() == crate::mlp::data_checksum(&data.samples)
+    {
+        return Ok(DefaultModel {
+            model,
+            path,
+            trained: false,
+            data,
+            report: None,
+        });
+    }
+    let (model, report) = train(&data, &TrainConfig::default())?;
+    if let Some(dir) = path.parent()
+        && std::fs::create_dir_all(dir).is_ok()
+        && let Err(e) = model.save(&path)
+    {
+        tracing::warn!(path = %path.display(), error = %e, "cannot cache the affordance model");
+    }
+    Ok(DefaultModel {
+        model,
+        path,
+        trained: true,
+        data,
+        report: Some(report),
+    })
+}
