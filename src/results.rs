@@ -117,11 +117,21 @@ impl Moments {
     }
 }
 
-/// The 97.5 % quantile of Student's t with `dof` degrees of freedom.
+/// The 97.5 % quantile of Student's t with `dof` degrees of freedom. Inverting the CDF takes
+/// microseconds and every row of a file needs the same few values, so they are remembered.
 fn t_quantile_975(dof: u64) -> f64 {
-    StudentsT::new(0.0, 1.0, dof as f64)
-        .expect("positive degrees of freedom")
-        .inverse_cdf(0.975)
+    use std::cell::RefCell;
+    use std::collections::HashMap;
+    thread_local! {
+        static KNOWN: RefCell<HashMap<u64, f64>> = RefCell::new(HashMap::new());
+    }
+    KNOWN.with(|known| {
+        *known.borrow_mut().entry(dof).or_insert_with(|| {
+            StudentsT::new(0.0, 1.0, dof as f64)
+                .expect("positive degrees of freedom")
+                .inverse_cdf(0.975)
+        })
+    })
 }
 
 /// Per-episode tallies of one experiment (or one part of it).

@@ -179,10 +179,12 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
             total_runs: plan.runs * plan.points.len() as u64,
         })?;
         let outcome = server.serve();
+        tracing::debug!("serving ended");
         started = server.workers_started;
         replaced = server.workers_replaced;
         workers_seen = server.worker_records();
         results = server.finish(outcome)?;
+        tracing::debug!("workers stopped");
     }
 
     let mut all = Tallies::new(0);
@@ -235,6 +237,7 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
         },
     };
     crate::cli::write_toml(&opts.out.join(MANIFEST), &manifest)?;
+    tracing::debug!("outputs written");
     Ok(summary)
 }
 
@@ -635,12 +638,16 @@ impl<'a> Coordinator<'a> {
         let _wake = waitset
             .attach_notification(wake_me)
             .map_err(|e| anyhow!("waitset: {e:?}"))?;
-        let _tick = waitset
+        let tick = waitset
             .attach_interval(TICK)
             .map_err(|e| anyhow!("waitset: {e:?}"))?;
         loop {
+            let mut ticked = false;
             let result = waitset
-                .wait_and_process_once(|_| CallbackProgression::Continue)
+                .wait_and_process_once(|id| {
+                    ticked |= id.has_event_from(&tick);
+                    CallbackProgression::Continue
+                })
                 .map_err(|e| anyhow!("waitset: {e:?}"))?;
             if matches!(
                 result,
@@ -650,22 +657,27 @@ impl<'a> Coordinator<'a> {
             }
             let _ = wake_me.try_wait(|_| {});
             self.serve_requests()?;
-            self.check_workers()?;
-            for p in &self.publishers {
-                p.update_connections();
-            }
-            self.progress.show(
-                self.setup.results.runs_done,
-                self.setup.results.steps_done,
-                self.in_flight.len(),
-            );
             if self.setup.queue.is_empty() && self.in_flight.is_empty() {
                 return Ok(Ending::Complete);
+            }
+            // Requests are answered at once; looking after workers (listing nodes, reaping
+            // processes) waits for the tick so that it never delays an answer.
+            if ticked {
+                self.check_workers()?;
+                for p in &self.publishers {
+                    p.update_connections();
+                }
+                self.progress.show(
+                    self.setup.results.runs_done,
+                    self.setup.results.steps_done,
+                    self.in_flight.len(),
+                );
             }
         }
     }
 
     fn serve_requests(&mut self) -> anyhow::Result<()> {
+        let mut journaled = false;
         while let Some(request) = self
             .server
             .receive()
@@ -673,8 +685,7 @@ impl<'a> Coordinator<'a> {
         {
             let report = *request.user_header();
             match report.kind {
-                REPORT_READY => {}
-                REPORT_DONE => self.complete(&report, request.payload())?,
+                REPORT_READY | REPORT_DONE => {}
                 REPORT_FAILED => bail!(
                     "worker {} could not run point {} runs {}..{}: {}",
                     report.worker,
@@ -688,18 +699,36 @@ impl<'a> Coordinator<'a> {
                     report.worker
                 ),
             }
-            self.assign(report.worker, request)?;
+            // Answer first, so the worker has its next job while the results are recorded.
+            let answer = self.next_assignment(report.worker);
+            if let Some(answer) = answer {
+                respond(&request, answer)?;
+                let _ = self.wake_workers.notify();
+            }
+            if report.kind == REPORT_DONE {
+                journaled |= self.complete(&report, request.payload())?;
+            }
+            if answer.is_none() {
+                self.held.push((report.worker, request));
+            }
         }
         // Requests held for work that might come back: answer them if it did.
         while !self.setup.queue.is_empty() && !self.held.is_empty() {
             let (worker, request) = self.held.remove(0);
-            self.assign(worker, request)?;
+            if let Some(answer) = self.next_assignment(worker) {
+                respond(&request, answer)?;
+                let _ = self.wake_workers.notify();
+            }
         }
         self.held.retain(|(_, r)| r.is_connected());
+        if journaled {
+            self.setup.journal.sync().context("syncing the journal")?;
+        }
         Ok(())
     }
 
-    fn complete(&mut self, report: &WorkerReport, sums: &[EpisodeSums]) -> anyhow::Result<()> {
+    /// Records a completed job; returns whether it was written to the journal (not yet synced).
+    fn complete(&mut self, report: &WorkerReport, sums: &[EpisodeSums]) -> anyhow::Result<bool> {
         let key = JobKey {
             point: report.point,
             runs: report.run_start..report.run_end,
@@ -709,19 +738,19 @@ impl<'a> Coordinator<'a> {
                 worker = report.worker,
                 "ignoring results of another sweep plan"
             );
-            return Ok(());
+            return Ok(false);
         }
         if self.setup.results.done_keys.contains(&key) {
             tracing::debug!(%key, "ignoring results of a job already recorded");
             self.in_flight.remove(&key);
-            return Ok(());
+            return Ok(false);
         }
         if self.in_flight.remove(&key).is_none() {
             // Results from a worker of an earlier coordinator of this sweep: welcome if they are
             // exactly a job still waiting in the queue.
             let Some(pos) = self.setup.queue.iter().position(|k| *k == key) else {
                 tracing::warn!(%key, "ignoring results that match no open job");
-                return Ok(());
+                return Ok(false);
             };
             self.setup.queue.remove(pos);
         }
@@ -734,9 +763,11 @@ impl<'a> Coordinator<'a> {
             episodes: sums.to_vec(),
         };
         self.setup.results.add(&entry)?;
+        // Synced once per batch of requests, after the workers have their next jobs: the disk
+        // does not keep a worker waiting, and a job counts as done for --resume once synced.
         self.setup
             .journal
-            .append(&entry)
+            .write(&entry)
             .context("journaling a completed job")?;
         let record = self
             .work_done
@@ -747,17 +778,17 @@ impl<'a> Coordinator<'a> {
             });
         record.jobs += 1;
         record.env_steps += report.env_steps;
-        Ok(())
+        Ok(true)
     }
 
     fn worker_records(&self) -> Vec<WorkerRecord> {
         self.work_done.values().cloned().collect()
     }
 
-    /// Gives the requesting worker its next job, holds the request while jobs are still out
-    /// (one may come back), or tells it to stop.
-    fn assign(&mut self, worker: u64, request: Request) -> anyhow::Result<()> {
-        let assignment = if let Some(key) = self.setup.queue.pop_front() {
+    /// The answer for a worker asking for work: its next job, `None` while jobs are still out
+    /// (one may come back; the request is held until then), or stop.
+    fn next_assignment(&mut self, worker: u64) -> Option<Assignment> {
+        if let Some(key) = self.setup.queue.pop_front() {
             let point = &self.setup.plan.points[key.point as usize];
             let job = job_spec(
                 self.setup.plan_hash,
@@ -768,20 +799,16 @@ impl<'a> Coordinator<'a> {
                 self.setup.opts.batch,
             );
             self.in_flight.insert(key, worker);
-            Assignment {
+            Some(Assignment {
                 kind: ASSIGN_JOB,
                 _pad: 0,
                 job,
-            }
+            })
         } else if !self.in_flight.is_empty() {
-            self.held.push((worker, request));
-            return Ok(());
+            None
         } else {
-            stop_assignment()
-        };
-        respond(&request, assignment)?;
-        let _ = self.wake_workers.notify();
-        Ok(())
+            Some(stop_assignment())
+        }
     }
 
     /// Reaps exited workers and finds dead attached ones; their jobs go back to the queue, and
@@ -885,12 +912,12 @@ impl<'a> Coordinator<'a> {
             }
             self.children
                 .retain_mut(|c| !matches!(c.child.try_wait(), Ok(Some(_))));
-            let _ = self.node.wait(Duration::from_millis(5));
+            // Not node.wait: after a termination request it no longer sleeps.
+            std::thread::sleep(Duration::from_millis(5));
         }
-        for child in &mut self.children {
-            let _ = child.child.kill();
-            let _ = child.child.wait();
-        }
+        // Whoever is left is stopped by dropping it.
+        self.children.clear();
+        let synced = self.setup.journal.sync();
         let Coordinator {
             setup,
             scope,
@@ -906,6 +933,7 @@ impl<'a> Coordinator<'a> {
         scope.clean_dead_nodes();
         scope.tidy();
         let results = setup.results;
+        synced.context("syncing the journal")?;
         match ending {
             Ending::Complete => Ok(results),
             Ending::Interrupted => Err(anyhow::Error::new(Interrupted(format!(

@@ -123,6 +123,12 @@ impl Journal {
 
     /// Appends one entry and syncs it to disk before returning.
     pub fn append(&mut self, entry: &JournalEntry) -> Result<(), JournalError> {
+        self.write(entry)?;
+        self.sync()
+    }
+
+    /// Appends one entry without waiting for the disk; `sync` makes it durable.
+    pub fn write(&mut self, entry: &JournalEntry) -> Result<(), JournalError> {
         let body = bincode::serde::encode_to_vec(entry, config()).expect("plain data encodes");
         let mut record = Vec::with_capacity(8 + body.len());
         record.extend_from_slice(&(body.len() as u32).to_le_bytes());
@@ -132,8 +138,15 @@ impl Journal {
             path: self.path.clone(),
             source,
         };
-        self.file.write_all(&record).map_err(io)?;
-        self.file.sync_data().map_err(io)
+        self.file.write_all(&record).map_err(io)
+    }
+
+    /// Waits until every entry written so far is on disk.
+    pub fn sync(&mut self) -> Result<(), JournalError> {
+        self.file.sync_data().map_err(|source| JournalError::Io {
+            path: self.path.clone(),
+            source,
+        })
     }
 }
 

@@ -5,6 +5,7 @@
 use super::run_job;
 use crate::ipc::{self, EVENT_REQUEST, Ipc, Scope};
 use anyhow::{Context, anyhow, bail};
+use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
@@ -13,9 +14,13 @@ use irlab_schemas::ipc::{
     ASSIGN_JOB, ASSIGN_STOP, Assignment, EpisodeSums, JobSpec, REPORT_DONE, REPORT_FAILED,
     REPORT_READY, TrainerHeader, WorkerReport,
 };
-use std::collections::HashMap;
+use std::collections::{HashMap, VecDeque};
 use std::path::Path;
 use std::time::{Duration, Instant};
+
+/// Requests a worker keeps out at once: while it steps one job, the answer with the next one is
+/// already on its way, so the round trip to the coordinator costs no engine time.
+const IN_FLIGHT: usize = 2;
 
 /// How often a waiting worker checks that its coordinator is still there.
 const LIVENESS: Duration = Duration::from_millis(500);
@@ -90,81 +95,113 @@ fn serve(dir: &Path, scope: &Scope) -> anyhow::Result<()> {
         .attach_notification(&wake_me)
         .map_err(|e| anyhow!("waitset: {e:?}"))?;
 
-    let mut trainers: HashMap<u32, Trainer> = HashMap::new();
-    let mut report = WorkerReport {
-        worker: pid as u64,
-        kind: REPORT_READY,
-        ..WorkerReport::default()
-    };
-    let mut sums: Vec<EpisodeSums> = Vec::new();
-    loop {
+    let send = |report: &WorkerReport, sums: &[EpisodeSums]| -> anyhow::Result<Pending> {
         let mut request = client
             .loan_slice_uninit(sums.len())
             .map_err(|e| anyhow!("cannot loan a request: {e:?}"))?;
-        *request.user_header_mut() = report;
+        *request.user_header_mut() = *report;
         let pending = request
-            .write_from_slice(&sums)
+            .write_from_slice(sums)
             .send()
             .map_err(|e| anyhow!("cannot send a request: {e:?}"))?;
         wake_coordinator
             .notify()
             .map_err(|e| anyhow!("cannot notify the coordinator: {e:?}"))?;
+        Ok(pending)
+    };
 
-        // Wait for the answer; check now and then that the coordinator is still there.
-        let assignment: Assignment = loop {
-            if let Some(response) = pending
+    let ready = WorkerReport {
+        worker: pid as u64,
+        kind: REPORT_READY,
+        ..WorkerReport::default()
+    };
+    let mut trainers: HashMap<u32, Trainer> = HashMap::new();
+    let mut pending: VecDeque<Pending> = VecDeque::new();
+    let mut jobs: VecDeque<JobSpec> = VecDeque::new();
+    let mut stop = false;
+    for _ in 0..IN_FLIGHT {
+        pending.push_back(send(&ready, &[])?);
+    }
+    loop {
+        // Take in every answer that has arrived; each request gets exactly one.
+        let mut waiting = VecDeque::with_capacity(pending.len());
+        for p in pending.drain(..) {
+            match p
                 .receive()
                 .map_err(|e| anyhow!("cannot receive a response: {e:?}"))?
             {
-                break *response;
+                Some(answer) if answer.kind == ASSIGN_JOB => jobs.push_back(answer.job),
+                Some(answer) if answer.kind == ASSIGN_STOP => stop = true,
+                Some(answer) => bail!("unknown assignment kind {}", answer.kind),
+                None => waiting.push_back(p),
             }
-            let result = waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, LIVENESS)
-                .map_err(|e| anyhow!("waitset: {e:?}"))?;
-            if matches!(
-                result,
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-            ) {
-                return Ok(());
-            }
-            let _ = wake_me.try_wait(|_| {});
-            // A coordinator killed outright cannot say goodbye: look for its node (and remove
-            // what it left behind). A new coordinator resuming the sweep is not ours either.
-            if scope.live_node_id(ipc::COORDINATOR_NODE) != Some(coordinator) {
-                bail!("the coordinator of {} is gone", dir.display());
-            }
-        };
-        if assignment.kind == ASSIGN_STOP {
+        }
+        pending = waiting;
+
+        if let Some(job) = jobs.pop_front() {
+            let Some((report, sums)) = run_one(&node, &mut trainers, &job, pid) else {
+                return Ok(()); // stopped by a signal; the job is redone elsewhere
+            };
+            // The results ask for the next job; the answer arrives while the next one runs.
+            pending.push_back(send(&report, &sums)?);
+            continue;
+        }
+        if stop || pending.is_empty() {
             return Ok(());
         }
-        if assignment.kind != ASSIGN_JOB {
-            bail!("unknown assignment kind {}", assignment.kind);
+        let result = waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, LIVENESS)
+            .map_err(|e| anyhow!("waitset: {e:?}"))?;
+        if matches!(
+            result,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ) {
+            return Ok(());
         }
-        let job = assignment.job;
-        report = WorkerReport {
-            worker: pid as u64,
-            plan_hash: job.plan_hash,
-            point: job.point,
-            run_start: job.run_start,
-            run_end: job.run_end,
-            ..WorkerReport::default()
-        };
-        let start = Instant::now();
-        let outcome = trainer_for(&node, &mut trainers, &job)
-            .and_then(|q| run_job(&job, q, &|| node.wait(Duration::ZERO).is_ok()));
-        match outcome {
-            Ok(Some(tallies)) => {
-                report.kind = REPORT_DONE;
-                report.env_steps = tallies.episodes.iter().map(|t| t.steps).sum();
-                report.engine_seconds = start.elapsed().as_secs_f64();
-                sums = tallies.episodes.iter().map(super::sums_of).collect();
-            }
-            Ok(None) => return Ok(()), // stopped by a signal; the job is redone elsewhere
-            Err(message) => {
-                report.kind = REPORT_FAILED;
-                report.set_message(&message);
-                sums.clear();
-            }
+        let _ = wake_me.try_wait(|_| {});
+        // A coordinator killed outright cannot say goodbye: look for its node (and remove what
+        // it left behind). A new coordinator resuming the sweep is not ours either.
+        if scope.live_node_id(ipc::COORDINATOR_NODE) != Some(coordinator) {
+            bail!("the coordinator of {} is gone", dir.display());
+        }
+    }
+}
+
+type Pending = PendingResponse<Ipc, [EpisodeSums], WorkerReport, Assignment, ()>;
+
+/// Runs one job: the report and sums to send back, or `None` if a signal stopped it.
+fn run_one(
+    node: &Node<Ipc>,
+    trainers: &mut HashMap<u32, Trainer>,
+    job: &JobSpec,
+    pid: u32,
+) -> Option<(WorkerReport, Vec<EpisodeSums>)> {
+    let mut report = WorkerReport {
+        worker: pid as u64,
+        plan_hash: job.plan_hash,
+        point: job.point,
+        run_start: job.run_start,
+        run_end: job.run_end,
+        ..WorkerReport::default()
+    };
+    let start = Instant::now();
+    let outcome = trainer_for(node, trainers, job)
+        .and_then(|q| run_job(job, q, &|| node.wait(Duration::ZERO).is_ok()));
+    match outcome {
+        Ok(Some(tallies)) => {
+            report.kind = REPORT_DONE;
+            report.env_steps = tallies.episodes.iter().map(|t| t.steps).sum();
+            report.engine_seconds = start.elapsed().as_secs_f64();
+            Some((
+                report,
+                tallies.episodes.iter().map(super::sums_of).collect(),
+            ))
+        }
+        Ok(None) => None,
+        Err(message) => {
+            report.kind = REPORT_FAILED;
+            report.set_message(&message);
+            Some((report, Vec::new()))
         }
     }
 }
