@@ -2,7 +2,9 @@
 
 use crate::common::{Everything, experiment, experiment_with};
 use irlab::affordances::Affordances;
-use irlab::engine::parallel::run_threads;
+use irlab::engine::batch;
+use irlab::engine::kernel::Kernel;
+use irlab::engine::parallel::{RangeQueue, run_threads};
 use irlab::engine::{Experiment, Method, reference};
 use irlab::params::ExperimentSpec;
 use irlab::results::Tallies;
@@ -90,14 +92,33 @@ fn experiments() -> Vec<(&'static str, Experiment)> {
 #[test]
 fn batch_engine_equals_the_reference_bit_for_bit() {
     for (name, exp) in experiments() {
-        let expected = reference_all(&exp, 0..24);
-        assert_eq!(expected.episodes.len(), 24 * exp.episodes as usize);
-        for (threads, batch) in [(1, 1), (1, 5), (1, 64), (2, 3), (3, 8)] {
-            let got = batch_all(&exp, 0..24, threads, batch);
+        let expected = reference_all(&exp, 0..40);
+        assert_eq!(expected.episodes.len(), 40 * exp.episodes as usize);
+        for (threads, batch) in [(1, 1), (1, 5), (1, 64), (2, 3), (3, 17)] {
+            let got = batch_all(&exp, 0..40, threads, batch);
             assert!(
                 got == expected,
                 "{name}: batch engine ({threads} threads, batch {batch}) differs from the reference"
             );
+        }
+    }
+}
+
+#[test]
+fn every_kernel_this_processor_has_equals_the_reference_bit_for_bit() {
+    let kernels = Kernel::available();
+    assert!(kernels.contains(&Kernel::Portable));
+    for (name, exp) in experiments() {
+        let expected = reference_all(&exp, 0..40);
+        for &kernel in &kernels {
+            for batch in [1, 16, 23, 64] {
+                let mut got = Everything::default();
+                batch::run_with(kernel, &exp, batch, &RangeQueue::new(0..40), &mut got);
+                assert!(
+                    got == expected,
+                    "{name}: kernel {kernel:?} with batch {batch} differs from the reference"
+                );
+            }
         }
     }
 }

@@ -1,13 +1,23 @@
 //! The struct-of-arrays batch engine: one thread steps B independent environments in lockstep.
 //!
 //! Each slot holds one run: its current state, pending action, step count, episode index,
-//! random stream (four word arrays) and its Q-table (slots' tables laid out contiguously). A slot
-//! whose episode ends starts the next one in place; a slot whose run has finished all episodes
-//! takes the next run from the queue, or leaves the batch when the queue is empty. After set-up
-//! the stepping loop does not allocate.
+//! random stream and its Q-table. A slot whose episode ends starts the next one in place; a slot
+//! whose run has finished all episodes takes the next run from the queue, or leaves the batch
+//! when the queue is empty. After set-up the stepping loop does not allocate.
+//!
+//! Slots come in chunks of `LANES`: a chunk holds each field of its slots as an array (its
+//! random streams word by word, its states, actions, step counts, … and their Q-tables), so one
+//! pointer reaches everything a step touches and the streams of a chunk advance together in
+//! vector registers. Slots are independent, so the dependency chains of many environments
+//! overlap. The action choice has no data-dependent branch: the greedy action is a vector max
+//! and compare over the 8 Q-values of a row, the ε coin and the random afforded action are
+//! arithmetic; only the end of an episode branches. A `Kernel` picked at run time for the
+//! processor (AVX-512, AVX2, or plain Rust) supplies the vector parts; every kernel gives the
+//! same bits as the scalar reference.
 
-use super::{EpisodeRecord, Experiment, Outcome, Q_LEN, Sink, Tables, sarsa};
-use crate::rng::{self, high, low, xoshiro_next};
+use super::kernel::{Kernel, KernelOps, LANES, WideTables};
+use super::{EpisodeRecord, Experiment, Outcome, Q_ROWS, Sink, TABLE_STATES, Tables, sarsa};
+use crate::rng::{self, high, low, pick_index, xoshiro_next};
 use crate::task::{ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
 
 /// Where a batch gets its runs from.
@@ -15,222 +25,443 @@ pub trait RunQueue {
     fn next_run(&self) -> Option<u64>;
 }
 
-/// The slots of a batch, as arrays indexed by slot.
-struct Slots {
-    len: usize,
-    q: Vec<f32>,
-    rng: [Vec<u64>; 4],
-    state: Vec<u8>,
-    action: Vec<u8>,
-    steps: Vec<u32>,
-    episode: Vec<u32>,
-    advised: Vec<u32>,
-    run: Vec<u64>,
+/// One row of a Q-table: the 8 action values of a state, one 256-bit vector.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(32))]
+pub struct QRow(pub [f32; ACTIONS]);
+
+/// `LANES` slots, field by field.
+#[repr(C, align(64))]
+pub struct Chunk {
+    /// xoshiro256++ state, word by word.
+    pub rng: [[u64; LANES]; 4],
+    /// This pass's draws: `x` for every slot, and `y` for `irl`.
+    pub x: [u64; LANES],
+    pub y: [u64; LANES],
+    pub(super) steps: [u32; LANES],
+    pub(super) episode: [u32; LANES],
+    pub(super) advised: [u32; LANES],
+    /// The current state and pending action as one index, `state * 8 + action`: the flat
+    /// position of Q(s, a) in the slot's table.
+    pub(super) pair: [u16; LANES],
+    /// No run in this slot: it is skipped (and leaves the batch at the end of the pass).
+    pub(super) idle: [bool; LANES],
+    pub(super) run: [u64; LANES],
+    pub(super) q: [[QRow; Q_ROWS]; LANES],
 }
 
-impl Slots {
-    fn with_capacity(capacity: usize) -> Slots {
-        Slots {
-            len: 0,
-            q: vec![0.0; capacity * Q_LEN],
-            rng: std::array::from_fn(|_| vec![0; capacity]),
-            state: vec![0; capacity],
-            action: vec![0; capacity],
-            steps: vec![0; capacity],
-            episode: vec![0; capacity],
-            advised: vec![0; capacity],
-            run: vec![0; capacity],
-        }
+impl Chunk {
+    fn new() -> Box<Chunk> {
+        Box::new(Chunk {
+            rng: [[0; LANES]; 4],
+            x: [0; LANES],
+            y: [0; LANES],
+            steps: [0; LANES],
+            episode: [0; LANES],
+            advised: [0; LANES],
+            pair: [0; LANES],
+            idle: [true; LANES],
+            run: [0; LANES],
+            q: [[QRow::default(); Q_ROWS]; LANES],
+        })
     }
 
-    #[inline(always)]
-    fn draw(&mut self, b: usize) -> u64 {
-        let mut s = [
-            self.rng[0][b],
-            self.rng[1][b],
-            self.rng[2][b],
-            self.rng[3][b],
-        ];
-        let x = xoshiro_next(&mut s);
-        for (words, w) in self.rng.iter_mut().zip(s) {
-            words[b] = w;
-        }
-        x
+    fn stream(&self, lane: usize) -> [u64; 4] {
+        std::array::from_fn(|w| self.rng[w][lane])
     }
 
-    fn table(&self, b: usize) -> &[f32] {
-        &self.q[b * Q_LEN..(b + 1) * Q_LEN]
-    }
-
-    /// Moves slot `from` into slot `to` (used to close the gap a finished slot leaves).
-    fn move_slot(&mut self, from: usize, to: usize) {
-        self.q
-            .copy_within(from * Q_LEN..(from + 1) * Q_LEN, to * Q_LEN);
-        for words in &mut self.rng {
-            words[to] = words[from];
+    fn set_stream(&mut self, lane: usize, state: [u64; 4]) {
+        for (w, value) in state.into_iter().enumerate() {
+            self.rng[w][lane] = value;
         }
-        self.state[to] = self.state[from];
-        self.action[to] = self.action[from];
-        self.steps[to] = self.steps[from];
-        self.episode[to] = self.episode[from];
-        self.advised[to] = self.advised[from];
-        self.run[to] = self.run[from];
     }
 }
 
-/// Runs every run the queue hands out, `batch` at a time, and reports to `sink`.
+/// One slot taken out of its chunk.
+struct Slot {
+    stream: [u64; 4],
+    steps: u32,
+    episode: u32,
+    advised: u32,
+    pair: u16,
+    idle: bool,
+    run: u64,
+    q: [QRow; Q_ROWS],
+}
+
+impl Chunk {
+    fn take(&self, k: usize) -> Slot {
+        Slot {
+            stream: self.stream(k),
+            steps: self.steps[k],
+            episode: self.episode[k],
+            advised: self.advised[k],
+            pair: self.pair[k],
+            idle: self.idle[k],
+            run: self.run[k],
+            q: self.q[k],
+        }
+    }
+
+    fn put(&mut self, k: usize, slot: Slot) {
+        self.set_stream(k, slot.stream);
+        self.steps[k] = slot.steps;
+        self.episode[k] = slot.episode;
+        self.advised[k] = slot.advised;
+        self.pair[k] = slot.pair;
+        self.idle[k] = slot.idle;
+        self.run[k] = slot.run;
+        self.q[k] = slot.q;
+    }
+}
+
+/// Runs every run the queue hands out, `batch` at a time, with the best kernel this processor
+/// has, and reports to `sink`.
 pub fn run(exp: &Experiment, batch: usize, queue: &impl RunQueue, sink: &mut impl Sink) {
+    run_with(Kernel::detect(), exp, batch, queue, sink);
+}
+
+/// `run` with a given kernel (which must be available on this processor).
+pub fn run_with(
+    kernel: Kernel,
+    exp: &Experiment,
+    batch: usize,
+    queue: &impl RunQueue,
+    sink: &mut impl Sink,
+) {
+    assert!(kernel.is_available(), "kernel {kernel:?} is not available");
     let tables = Tables::new(exp);
+    let wide = WideTables::new(&tables);
+    let capacity = batch.max(1);
     let mut engine = Batch {
         t: &tables,
+        wide: &wide,
         dead_ends: exp.dead_ends(),
-        slots: Slots::with_capacity(batch.max(1)),
+        chunks: (0..capacity.div_ceil(LANES))
+            .map(|_| Chunk::new())
+            .collect(),
+        len: 0,
+        idle: 0,
+        finished: Vec::with_capacity(REGULAR_STATES * ACTIONS),
     };
-    while engine.slots.len < batch.max(1) {
+    while engine.len < capacity {
         let Some(run) = queue.next_run() else { break };
-        let b = engine.slots.len;
-        engine.slots.len += 1;
-        engine.start_run(b, run);
+        let b = engine.len;
+        engine.len += 1;
+        engine.start_run(b / LANES, b % LANES, run);
     }
-    while engine.slots.len > 0 {
-        engine.step_all(queue, sink);
+    engine.chunks.truncate(engine.len.div_ceil(LANES));
+    let irl = tables.advice.is_some();
+    while engine.len > 0 {
+        // SAFETY: `is_available` checked that the processor has the kernel's instructions.
+        unsafe {
+            match (kernel, irl) {
+                (Kernel::Portable, false) => engine.pass_portable::<false>(queue, sink),
+                (Kernel::Portable, true) => engine.pass_portable::<true>(queue, sink),
+                #[cfg(target_arch = "x86_64")]
+                (Kernel::Avx2, false) => engine.pass_avx2::<false>(queue, sink),
+                #[cfg(target_arch = "x86_64")]
+                (Kernel::Avx2, true) => engine.pass_avx2::<true>(queue, sink),
+                #[cfg(target_arch = "x86_64")]
+                (Kernel::Avx512, false) => engine.pass_avx512::<false>(queue, sink),
+                #[cfg(target_arch = "x86_64")]
+                (Kernel::Avx512, true) => engine.pass_avx512::<true>(queue, sink),
+                #[cfg(not(target_arch = "x86_64"))]
+                _ => unreachable!("only the portable kernel exists here"),
+            }
+        }
+        engine.compact();
     }
 }
 
 struct Batch<'t> {
     t: &'t Tables,
+    wide: &'t WideTables,
     dead_ends: Vec<u8>,
-    slots: Slots,
+    chunks: Vec<Box<Chunk>>,
+    /// Slots in use: the first `len` lanes of the chunks, in order.
+    len: usize,
+    /// Slots among them that went idle this pass.
+    idle: usize,
+    /// A finished run's table, flattened for the sink (allocated once).
+    finished: Vec<f32>,
+}
+
+/// `if pick { a } else { b }` without a branch.
+#[inline(always)]
+fn select(pick: bool, a: u8, b: u8) -> u8 {
+    b ^ ((a ^ b) & 0u8.wrapping_sub(pick as u8))
 }
 
 impl Batch<'_> {
-    /// Puts run `run` into slot `b`: fresh Q-table, first episode, first action.
-    fn start_run(&mut self, b: usize, run: u64) {
-        let words = rng::run_stream_words(self.t.seed, run);
-        for (array, w) in self.slots.rng.iter_mut().zip(words) {
-            array[b] = w;
+    /// Puts run `run` into lane `k` of chunk `c`: fresh Q-table, first episode, first action.
+    fn start_run(&mut self, c: usize, k: usize, run: u64) {
+        let mut words = rng::run_stream_words(self.t.seed, run);
+        let chunk = &mut self.chunks[c];
+        let q = &mut chunk.q[k];
+        for row in q.iter_mut().take(ACTING_STATES) {
+            for value in row.0.iter_mut() {
+                *value = rng::unit_f32(xoshiro_next(&mut words));
+            }
         }
-        let base = b * Q_LEN;
-        for i in 0..ACTING_STATES * ACTIONS {
-            let x = self.slots.draw(b);
-            self.slots.q[base + i] = rng::unit_f32(x);
+        // Actions not afforded are never chosen nor updated: −∞ keeps them out of every argmax
+        // without masking. Their drawn values are restored for `run_finished`.
+        for (row, &mask) in q.iter_mut().zip(&self.t.mask).take(ACTING_STATES) {
+            for (a, value) in row.0.iter_mut().enumerate() {
+                if mask >> a & 1 == 0 {
+                    *value = f32::NEG_INFINITY;
+                }
+            }
         }
-        self.slots.q[base + ACTING_STATES * ACTIONS..base + Q_LEN].fill(0.0);
+        for row in &mut q[ACTING_STATES..] {
+            *row = QRow::default();
+        }
         for &s in &self.dead_ends {
-            let row = base + s as usize * ACTIONS;
-            self.slots.q[row..row + ACTIONS].fill(0.0);
+            q[s as usize] = QRow::default();
         }
-        self.slots.run[b] = run;
-        self.slots.episode[b] = 0;
-        let x = self.fresh_choice_draw(b);
-        self.start_episode(b, x);
+        chunk.set_stream(k, words);
+        chunk.run[k] = run;
+        chunk.episode[k] = 0;
+        chunk.idle[k] = false;
+        let x = self.fresh_choice_draw(c, k);
+        self.start_episode(c, k, x);
     }
 
     /// The draws of an action choice outside the lockstep step: `x`, and for `irl` the unused `y`.
-    fn fresh_choice_draw(&mut self, b: usize) -> u64 {
-        let x = self.slots.draw(b);
+    fn fresh_choice_draw(&mut self, c: usize, k: usize) -> u64 {
+        let chunk = &mut self.chunks[c];
+        let mut words = chunk.stream(k);
+        let x = xoshiro_next(&mut words);
         if self.t.advice.is_some() {
-            self.slots.draw(b);
+            xoshiro_next(&mut words);
         }
+        chunk.set_stream(k, words);
         x
     }
 
-    fn start_episode(&mut self, b: usize, x: u64) {
-        self.slots.state[b] = INITIAL;
-        self.slots.steps[b] = 0;
-        self.slots.advised[b] = 0;
-        let row = &self.slots.q[b * Q_LEN..b * Q_LEN + ACTIONS];
-        self.slots.action[b] = self.t.choose(row, INITIAL as usize, x);
+    fn start_episode(&mut self, c: usize, k: usize, x: u64) {
+        let chunk = &mut self.chunks[c];
+        chunk.steps[k] = 0;
+        chunk.advised[k] = 0;
+        let action = self
+            .t
+            .choose(&chunk.q[k][INITIAL as usize].0, INITIAL as usize, x);
+        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
     }
 
-    /// One lockstep step of every slot in the batch.
-    fn step_all(&mut self, queue: &impl RunQueue, sink: &mut impl Sink) {
-        let t = self.t;
-        let mut b = 0;
-        while b < self.slots.len {
-            let s = self.slots.state[b] as usize;
-            let a = self.slots.action[b] as usize;
-            let next = t.next[s * ACTIONS + a] as usize;
-            let r = t.reward[next];
-            let stop = t.stop[next];
-            let x = self.slots.draw(b);
-            let base = b * Q_LEN;
-            let mut next_action =
-                t.choose(&self.slots.q[base + next * ACTIONS..], next, x) as usize;
-            if let Some(advice) = &t.advice {
-                let y = self.slots.draw(b);
-                let episode = self.slots.episode[b] as usize;
-                let asked = advice.feedback[episode].hits(high(y)) & !stop;
-                let advised = if advice.consistency.hits(low(y)) {
-                    advice.best[next]
-                } else {
-                    advice.worst[next]
-                } as usize;
-                next_action = if asked { advised } else { next_action };
-                self.slots.advised[b] += asked as u32;
+    unsafe fn pass_portable<const IRL: bool>(
+        &mut self,
+        queue: &impl RunQueue,
+        sink: &mut impl Sink,
+    ) {
+        self.pass::<super::kernel::Portable, IRL>(queue, sink);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn pass_avx2<const IRL: bool>(&mut self, queue: &impl RunQueue, sink: &mut impl Sink) {
+        self.pass::<super::kernel::Avx2, IRL>(queue, sink);
+    }
+
+    /// One lockstep step of every slot, a chunk at a time across lanes.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512dq,avx512vl")]
+    unsafe fn pass_avx512<const IRL: bool>(&mut self, queue: &impl RunQueue, sink: &mut impl Sink) {
+        for c in 0..self.chunks.len() {
+            // SAFETY: the processor has the instructions; every pair's state has a Q row.
+            let mut ended = unsafe {
+                super::kernel::Avx512::step_chunk::<IRL>(self.t, self.wide, &mut self.chunks[c])
+            };
+            while ended != 0 {
+                let lane = ended.trailing_zeros() as usize;
+                ended &= ended - 1;
+                let x = self.chunks[c].x[lane];
+                self.end_episode::<super::kernel::Avx2>(c, lane, x, queue, sink);
             }
-            let q_next = self.slots.q[base + next * ACTIONS + next_action];
-            let i = base + s * ACTIONS + a;
-            self.slots.q[i] = sarsa(self.slots.q[i], r + t.gamma * q_next, t.alpha);
-            self.slots.state[b] = next as u8;
-            self.slots.action[b] = next_action as u8;
-            self.slots.steps[b] += 1;
-            if (stop | (self.slots.steps[b] == t.max_steps))
-                && !self.end_episode(b, x, stop, queue, sink)
-            {
-                continue; // slot b now holds another slot's run, not yet stepped
-            }
-            b += 1;
         }
     }
 
-    /// Reports the episode of slot `b` and starts what comes next. Returns whether the caller
-    /// moves on to the next slot: false when the run left the batch and the last slot's run was
-    /// moved into `b`.
-    #[cold]
-    fn end_episode(
+    /// One lockstep step of every slot in the batch, chunk by chunk.
+    #[inline(always)]
+    fn pass<K: KernelOps, const IRL: bool>(&mut self, queue: &impl RunQueue, sink: &mut impl Sink) {
+        for c in 0..self.chunks.len() {
+            {
+                let chunk = &mut *self.chunks[c];
+                // SAFETY: the batch runs this kernel only where its instructions exist.
+                unsafe {
+                    K::draw_chunk(&mut chunk.rng, &mut chunk.x);
+                    if IRL {
+                        K::draw_chunk(&mut chunk.rng, &mut chunk.y);
+                    }
+                }
+            }
+            let mut k = 0;
+            while k < LANES {
+                let chunk = &mut *self.chunks[c];
+                let Some(lane) = step_lanes::<K, IRL>(self.t, chunk, k) else {
+                    break;
+                };
+                let x = chunk.x[lane];
+                self.end_episode::<K>(c, lane, x, queue, sink);
+                k = lane + 1;
+            }
+        }
+    }
+
+    /// Reports the episode of lane `k` of chunk `c` and starts what comes next: the next
+    /// episode, or (`run_over`) the next run. `K` supplies the greedy choice of the first
+    /// action.
+    #[inline(always)]
+    fn end_episode<K: KernelOps>(
         &mut self,
-        b: usize,
+        c: usize,
+        k: usize,
         x: u64,
-        stop: bool,
         queue: &impl RunQueue,
         sink: &mut impl Sink,
-    ) -> bool {
-        let outcome = match self.slots.state[b] {
+    ) {
+        let t = self.t;
+        let chunk = &mut *self.chunks[c];
+        let state = (chunk.pair[k] / ACTIONS as u16) as u8;
+        let stop = t.stop[state as usize];
+        let outcome = match state {
             FINAL => Outcome::Success,
             FAILED => Outcome::Failure,
             _ => Outcome::Truncated,
         };
         sink.episode(
-            self.slots.run[b],
-            self.slots.episode[b],
+            chunk.run[k],
+            chunk.episode[k],
             EpisodeRecord {
-                steps: self.slots.steps[b],
+                steps: chunk.steps[k],
                 outcome,
-                advised: self.slots.advised[b],
+                advised: chunk.advised[k],
             },
         );
-        self.slots.episode[b] += 1;
-        if self.slots.episode[b] < self.t.episodes {
-            // Entering a stop state chose no next action, so this step's draw is the first
-            // action's; after a truncation the next action was used, so draw anew.
-            let x = if stop { x } else { self.fresh_choice_draw(b) };
-            self.start_episode(b, x);
-            return true;
+        chunk.episode[k] += 1;
+        if chunk.episode[k] == t.episodes {
+            self.run_over(c, k, queue, sink);
+            return;
         }
-        sink.run_finished(
-            self.slots.run[b],
-            &self.slots.table(b)[..REGULAR_STATES * ACTIONS],
-        );
-        if let Some(run) = queue.next_run() {
-            self.start_run(b, run);
-            return true;
-        }
-        let last = self.slots.len - 1;
-        if b != last {
-            self.slots.move_slot(last, b);
-        }
-        self.slots.len -= 1;
-        b == last
+        // Entering a stop state chose no next action, so this step's draw is the first
+        // action's; after a truncation the next action was used, so draw anew.
+        let x = if stop {
+            x
+        } else {
+            self.fresh_choice_draw(c, k)
+        };
+        let chunk = &mut *self.chunks[c];
+        chunk.steps[k] = 0;
+        chunk.advised[k] = 0;
+        let row = &chunk.q[k][INITIAL as usize];
+        let random =
+            t.actions[INITIAL as usize][pick_index(low(x), t.count[INITIAL as usize]) as usize];
+        // SAFETY: the batch runs this kernel only where its instructions exist.
+        let greedy = unsafe { K::greedy(row, t.mask[INITIAL as usize]) };
+        let action = select(t.explore.hits(high(x)), random, greedy);
+        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
     }
+
+    /// A run finished all its episodes: report its table, then start the next run in the slot,
+    /// or leave it idle (it leaves the batch after the pass).
+    #[cold]
+    #[inline(never)]
+    fn run_over(&mut self, c: usize, k: usize, queue: &impl RunQueue, sink: &mut impl Sink) {
+        let chunk = &mut self.chunks[c];
+        self.finished.clear();
+        self.finished
+            .extend(chunk.q[k][..REGULAR_STATES].iter().flat_map(|r| r.0));
+        // The −∞ of actions not afforded were never touched: put back their drawn values.
+        let mut words = rng::run_stream_words(self.t.seed, chunk.run[k]);
+        for value in self.finished.iter_mut().take(ACTING_STATES * ACTIONS) {
+            let drawn = rng::unit_f32(xoshiro_next(&mut words));
+            if *value == f32::NEG_INFINITY {
+                *value = drawn;
+            }
+        }
+        sink.run_finished(chunk.run[k], &self.finished);
+        match queue.next_run() {
+            Some(run) => self.start_run(c, k, run),
+            None => {
+                self.chunks[c].idle[k] = true;
+                self.idle += 1;
+            }
+        }
+    }
+
+    /// Closes the gaps that idle slots left, keeping the others in order.
+    fn compact(&mut self) {
+        if self.idle == 0 {
+            return;
+        }
+        let mut kept = 0;
+        for b in 0..self.len {
+            let at = (b / LANES, b % LANES);
+            if !self.chunks[at.0].idle[at.1] {
+                if kept != b {
+                    let slot = self.chunks[at.0].take(at.1);
+                    self.chunks[kept / LANES].put(kept % LANES, slot);
+                }
+                kept += 1;
+            }
+        }
+        for b in kept..self.len {
+            self.chunks[b / LANES].idle[b % LANES] = true;
+        }
+        self.len = kept;
+        self.idle = 0;
+        self.chunks.truncate(kept.div_ceil(LANES));
+    }
+}
+
+/// Steps lanes `from..` of a chunk one environment after another; stops at the first whose
+/// episode ends and returns it.
+#[inline(always)]
+fn step_lanes<K: KernelOps, const IRL: bool>(
+    t: &Tables,
+    chunk: &mut Chunk,
+    from: usize,
+) -> Option<usize> {
+    for k in from..LANES {
+        if chunk.idle[k] {
+            continue;
+        }
+        let x = chunk.x[k];
+        let pair = chunk.pair[k] as usize & (TABLE_STATES * ACTIONS - 1);
+        let next = t.next[pair];
+        let r = t.reward[next as usize];
+        let stop = t.stop[next as usize];
+        let q = &mut chunk.q[k];
+        // SAFETY: every state in `t.next` is below Q_ROWS (asserted by `Tables::new`), and the
+        // current state comes from there or is the initial state.
+        let next_row = unsafe { q.get_unchecked(next as usize) };
+        // SAFETY: the batch runs this kernel only where its instructions exist.
+        let greedy = unsafe { K::greedy(next_row, t.mask[next as usize]) };
+        let pick = pick_index(low(x), t.count[next as usize]) as usize;
+        let random = t.actions[next as usize][pick & 7];
+        let mut next_action = select(t.explore.hits(high(x)), random, greedy) & 7;
+        if IRL && let Some(advice) = t.advice.as_ref() {
+            let y = chunk.y[k];
+            let asked = advice.feedback[chunk.episode[k] as usize].hits(high(y)) & !stop;
+            let advised = select(
+                advice.consistency.hits(low(y)),
+                advice.best[next as usize],
+                advice.worst[next as usize],
+            );
+            next_action = select(asked, advised, next_action) & 7;
+            chunk.advised[k] += asked as u32;
+        }
+        // As in the reference, the next action and its value come from before the update.
+        let q_next = next_row.0[next_action as usize];
+        // SAFETY: a table is Q_ROWS rows of 8 f32 without padding (`QRow` is `repr(C)`), and
+        // `pair` = state × 8 + action with the state below Q_ROWS, as above.
+        let cell = unsafe { &mut *q.as_mut_ptr().cast::<f32>().add(pair) };
+        *cell = sarsa(*cell, r + t.gamma * q_next, t.alpha);
+        chunk.pair[k] = next as u16 * ACTIONS as u16 + next_action as u16;
+        chunk.steps[k] += 1;
+        if stop | (chunk.steps[k] == t.max_steps) {
+            return Some(k);
+        }
+    }
+    None
 }

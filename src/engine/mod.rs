@@ -16,6 +16,7 @@
 //! step ended the episode, reusing that same `x` for the first action of the next episode.
 
 pub mod batch;
+pub mod kernel;
 pub mod parallel;
 pub mod reference;
 
@@ -185,17 +186,22 @@ pub const Q_ROWS: usize = 48;
 /// f32 values per Q-table.
 pub const Q_LEN: usize = Q_ROWS * ACTIONS;
 
-/// The experiment compiled into flat per-state tables that the batch kernels read.
+/// Entries of the per-state tables: one for every `u8`, so that indexing them with a state
+/// number needs no bounds check. Only the first `Q_ROWS` are ever used.
+pub const TABLE_STATES: usize = 256;
+
+/// The experiment compiled into flat per-state tables that the batch kernels read. Every state
+/// number in `next` is below `Q_ROWS`.
 #[derive(Debug, Clone)]
 pub struct Tables {
-    pub next: [u8; Q_ROWS * ACTIONS],
-    pub reward: [f32; Q_ROWS],
+    pub next: [u8; TABLE_STATES * ACTIONS],
+    pub reward: [f32; TABLE_STATES],
     /// Terminal or dead end: entering it ends the episode and the update's target is r.
-    pub stop: [bool; Q_ROWS],
-    pub mask: [u8; Q_ROWS],
-    pub count: [u32; Q_ROWS],
+    pub stop: [bool; TABLE_STATES],
+    pub mask: [u8; TABLE_STATES],
+    pub count: [u32; TABLE_STATES],
     /// The afforded actions of each state in code order, padded with 0.
-    pub actions: [[u8; ACTIONS]; Q_ROWS],
+    pub actions: [[u8; ACTIONS]; TABLE_STATES],
     pub explore: Chance,
     pub alpha: f32,
     pub gamma: f32,
@@ -211,18 +217,18 @@ pub struct AdviceTables {
     /// The feedback coin of every episode.
     pub feedback: Vec<Chance>,
     pub consistency: Chance,
-    pub best: [u8; Q_ROWS],
-    pub worst: [u8; Q_ROWS],
+    pub best: [u8; TABLE_STATES],
+    pub worst: [u8; TABLE_STATES],
 }
 
 impl Tables {
     pub fn new(exp: &Experiment) -> Tables {
-        let mut next = [0u8; Q_ROWS * ACTIONS];
-        let mut reward = [0f32; Q_ROWS];
-        let mut stop = [false; Q_ROWS];
-        let mut mask = [0u8; Q_ROWS];
-        let mut count = [0u32; Q_ROWS];
-        let mut actions = [[0u8; ACTIONS]; Q_ROWS];
+        let mut next = [0u8; TABLE_STATES * ACTIONS];
+        let mut reward = [0f32; TABLE_STATES];
+        let mut stop = [true; TABLE_STATES];
+        let mut mask = [0u8; TABLE_STATES];
+        let mut count = [0u32; TABLE_STATES];
+        let mut actions = [[0u8; ACTIONS]; TABLE_STATES];
         for s in 0..Q_ROWS {
             reward[s] = task::reward(s as u8);
             if s < ACTING_STATES {
@@ -240,9 +246,13 @@ impl Tables {
             }
         }
         debug_assert!(stop[FINAL as usize] && stop[FAILED as usize]);
+        assert!(
+            next.iter().all(|&n| (n as usize) < Q_ROWS),
+            "the batch kernels rely on every next state having a Q row"
+        );
         let advice = exp.advice.as_ref().map(|advice| {
-            let mut best = [0u8; Q_ROWS];
-            let mut worst = [0u8; Q_ROWS];
+            let mut best = [0u8; TABLE_STATES];
+            let mut worst = [0u8; TABLE_STATES];
             best[..ACTING_STATES].copy_from_slice(advice.policy.best());
             worst[..ACTING_STATES].copy_from_slice(advice.policy.worst());
             AdviceTables {

@@ -1,0 +1,547 @@
+//! The vector parts of the batch engine, per processor.
+//!
+//! Two shapes of kernel step the slots of a chunk (`LANES` environments):
+//! - **per environment** (`Avx2`, `Portable`): one slot after another; the greedy choice is a
+//!   vector max and compare over the 8 Q-values of the slot's row (one 256-bit vector), and
+//!   the chunk's random streams advance together;
+//! - **across environments** (`Avx512`): the whole chunk in 512-bit registers, one lane per
+//!   environment — table look-ups and Q-values are gathered, the greedy choice is a tree of
+//!   lane-wise compares over the 8 actions, the update is scattered back.
+//!
+//! Both give exactly the bits of the scalar reference: the same integer decisions on the same
+//! draws, the same f32 operations in the same order. The batch engine stores −∞ for actions
+//! that are not afforded, so no kernel needs the affordance mask to take an argmax.
+
+use super::batch::{Chunk, QRow};
+use super::{Q_ROWS, TABLE_STATES, Tables};
+use crate::rng::xoshiro_next;
+use crate::task::ACTIONS;
+
+/// Environments in a chunk.
+pub const LANES: usize = 16;
+
+/// What a per-environment kernel provides to the batch engine.
+pub trait KernelOps {
+    /// The greedy action of `row`, whose actions not afforded hold −∞ (the lowest code among
+    /// equal maxima; 0 for a row of zeros), as `engine::greedy` over the afforded actions.
+    ///
+    /// # Safety
+    /// The processor must have the kernel's instructions.
+    unsafe fn greedy(row: &QRow, mask: u8) -> u8;
+
+    /// Advances the `LANES` xoshiro256++ streams of a chunk (`words[w][lane]`) by one draw
+    /// each, into `out`.
+    ///
+    /// # Safety
+    /// The processor must have the kernel's instructions.
+    unsafe fn draw_chunk(words: &mut [[u64; LANES]; 4], out: &mut [u64; LANES]);
+}
+
+/// The kernels, best first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// AVX-512 (F, BW, DQ, VL): a chunk of 16 environments at once, across lanes.
+    Avx512,
+    /// AVX2: one environment after another, its Q row as one vector.
+    Avx2,
+    /// Plain Rust.
+    Portable,
+}
+
+impl Kernel {
+    pub const ALL: [Kernel; 3] = [Kernel::Avx512, Kernel::Avx2, Kernel::Portable];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Kernel::Avx512 => "avx512",
+            Kernel::Avx2 => "avx2",
+            Kernel::Portable => "portable",
+        }
+    }
+
+    pub fn is_available(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+                    && std::arch::is_x86_feature_detected!("avx512dq")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+            }
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The best kernel this processor can run. `IRLAB_KERNEL=portable|avx2|avx512` chooses one
+    /// (for comparisons); an unavailable choice falls back to the best available one.
+    pub fn detect() -> Kernel {
+        let wanted = std::env::var("IRLAB_KERNEL").ok();
+        Kernel::ALL
+            .into_iter()
+            .find(|k| Some(k.name()) == wanted.as_deref() && k.is_available())
+            .or_else(|| Kernel::ALL.into_iter().find(|k| k.is_available()))
+            .unwrap_or(Kernel::Portable)
+    }
+
+    /// Every kernel this processor can run.
+    pub fn available() -> Vec<Kernel> {
+        Kernel::ALL
+            .into_iter()
+            .filter(|k| k.is_available())
+            .collect()
+    }
+}
+
+/// Plain Rust: the reference greedy choice, and one stream after another.
+pub struct Portable;
+
+impl KernelOps for Portable {
+    #[inline(always)]
+    unsafe fn greedy(row: &QRow, mask: u8) -> u8 {
+        super::greedy(&row.0, mask)
+    }
+
+    #[inline(always)]
+    unsafe fn draw_chunk(words: &mut [[u64; LANES]; 4], out: &mut [u64; LANES]) {
+        for (k, x) in out.iter_mut().enumerate() {
+            let mut s = std::array::from_fn(|w| words[w][k]);
+            *x = xoshiro_next(&mut s);
+            for (w, value) in s.into_iter().enumerate() {
+                words[w][k] = value;
+            }
+        }
+    }
+}
+
+/// The tables of `Tables` widened to 32-bit entries for gathers, indexed by the pair
+/// `state * 8 + action` where the step starts.
+#[derive(Debug, Clone)]
+pub struct WideTables {
+    /// Per pair: the next state, bit 8 if it stops the episode, its number of afforded
+    /// actions from bit 16.
+    trans: Box<[u32; PAIR_SLOTS]>,
+    /// Per pair: the reward of entering the next state.
+    reward: Box<[f32; PAIR_SLOTS]>,
+    /// Per state × 8 + k: the k-th afforded action of the state.
+    actions: Box<[u32; PAIR_SLOTS]>,
+    /// Per state: the trainer's best and worst afforded action (irl).
+    best: Box<[u32; TABLE_STATES]>,
+    worst: Box<[u32; TABLE_STATES]>,
+    /// Per episode: the feedback coin's threshold (irl), and a last 0.
+    feedback: Vec<u64>,
+}
+
+/// Pairs `state * 8 + action` for the states that have Q rows, rounded up.
+const PAIR_SLOTS: usize = 512;
+
+impl WideTables {
+    pub fn new(t: &Tables) -> WideTables {
+        let mut trans = Box::new([0u32; PAIR_SLOTS]);
+        let mut reward = Box::new([0f32; PAIR_SLOTS]);
+        let mut actions = Box::new([0u32; PAIR_SLOTS]);
+        for pair in 0..Q_ROWS * ACTIONS {
+            let next = t.next[pair] as usize;
+            trans[pair] = next as u32 | (t.stop[next] as u32) << 8 | t.count[next] << 16;
+            reward[pair] = t.reward[next];
+            actions[pair] = t.actions[pair / ACTIONS][pair % ACTIONS] as u32;
+        }
+        let (best, worst, feedback) = match &t.advice {
+            Some(a) => (
+                Box::new(std::array::from_fn(|s| a.best[s] as u32)),
+                Box::new(std::array::from_fn(|s| a.worst[s] as u32)),
+                // One more for the episode index of a slot whose run is over (never asked).
+                a.feedback
+                    .iter()
+                    .map(|c| c.threshold())
+                    .chain([0])
+                    .collect(),
+            ),
+            None => (
+                Box::new([0; TABLE_STATES]),
+                Box::new([0; TABLE_STATES]),
+                Vec::new(),
+            ),
+        };
+        WideTables {
+            trans,
+            reward,
+            actions,
+            best,
+            worst,
+            feedback,
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+pub use x86::{Avx2, Avx512};
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::{Chunk, KernelOps, LANES, Q_ROWS, QRow, Tables, WideTables};
+    use crate::task::ACTIONS;
+    use std::arch::x86_64::*;
+
+    /// The maximum of the 8 lanes, in every lane.
+    #[inline(always)]
+    unsafe fn max_all(v: __m256) -> __m256 {
+        unsafe {
+            let v = _mm256_max_ps(v, _mm256_permute2f128_ps(v, v, 1));
+            let v = _mm256_max_ps(v, _mm256_permute_ps(v, 0b01_00_11_10));
+            _mm256_max_ps(v, _mm256_permute_ps(v, 0b10_11_00_01))
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn rotl_256<const L: i32, const R: i32>(v: __m256i) -> __m256i {
+        unsafe { _mm256_or_si256(_mm256_slli_epi64::<L>(v), _mm256_srli_epi64::<R>(v)) }
+    }
+
+    pub struct Avx2;
+
+    impl KernelOps for Avx2 {
+        #[inline(always)]
+        unsafe fn greedy(row: &QRow, _mask: u8) -> u8 {
+            unsafe {
+                let q = _mm256_load_ps(row.0.as_ptr());
+                let hits = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(q, max_all(q))) as u32;
+                hits.trailing_zeros() as u8
+            }
+        }
+
+        #[inline(always)]
+        unsafe fn draw_chunk(words: &mut [[u64; LANES]; 4], out: &mut [u64; LANES]) {
+            for quarter in (0..LANES).step_by(4) {
+                let [p0, p1, p2, p3] = words.each_mut().map(|w| w[quarter..].as_mut_ptr());
+                // SAFETY: each pointer reaches 4 words of its lane array.
+                unsafe {
+                    let mut s0 = _mm256_loadu_si256(p0.cast());
+                    let mut s1 = _mm256_loadu_si256(p1.cast());
+                    let mut s2 = _mm256_loadu_si256(p2.cast());
+                    let mut s3 = _mm256_loadu_si256(p3.cast());
+                    let result = _mm256_add_epi64(rotl_256::<23, 41>(_mm256_add_epi64(s0, s3)), s0);
+                    let t = _mm256_slli_epi64::<17>(s1);
+                    s2 = _mm256_xor_si256(s2, s0);
+                    s3 = _mm256_xor_si256(s3, s1);
+                    s1 = _mm256_xor_si256(s1, s2);
+                    s0 = _mm256_xor_si256(s0, s3);
+                    s2 = _mm256_xor_si256(s2, t);
+                    s3 = rotl_256::<45, 19>(s3);
+                    _mm256_storeu_si256(p0.cast(), s0);
+                    _mm256_storeu_si256(p1.cast(), s1);
+                    _mm256_storeu_si256(p2.cast(), s2);
+                    _mm256_storeu_si256(p3.cast(), s3);
+                    _mm256_storeu_si256(out[quarter..].as_mut_ptr().cast(), result);
+                }
+            }
+        }
+    }
+
+    /// The whole chunk in 512-bit registers.
+    pub struct Avx512;
+
+    /// One draw of 8 streams (words `half..half + 8`), xoshiro256++ in 64-bit lanes.
+    #[inline(always)]
+    unsafe fn draw8(words: &mut [[u64; LANES]; 4], half: usize) -> __m512i {
+        let [p0, p1, p2, p3] = words.each_mut().map(|w| w[half..].as_mut_ptr());
+        // SAFETY: each pointer reaches 8 words of its lane array.
+        unsafe {
+            let mut s0 = _mm512_loadu_si512(p0.cast());
+            let mut s1 = _mm512_loadu_si512(p1.cast());
+            let mut s2 = _mm512_loadu_si512(p2.cast());
+            let mut s3 = _mm512_loadu_si512(p3.cast());
+            let result = _mm512_add_epi64(_mm512_rol_epi64::<23>(_mm512_add_epi64(s0, s3)), s0);
+            let t = _mm512_slli_epi64::<17>(s1);
+            s2 = _mm512_xor_si512(s2, s0);
+            s3 = _mm512_xor_si512(s3, s1);
+            s1 = _mm512_xor_si512(s1, s2);
+            s0 = _mm512_xor_si512(s0, s3);
+            s2 = _mm512_xor_si512(s2, t);
+            s3 = _mm512_rol_epi64::<45>(s3);
+            _mm512_storeu_si512(p0.cast(), s0);
+            _mm512_storeu_si512(p1.cast(), s1);
+            _mm512_storeu_si512(p2.cast(), s2);
+            _mm512_storeu_si512(p3.cast(), s3);
+            result
+        }
+    }
+
+    /// `bits < threshold` in 64-bit lanes, both halves of a chunk: a 16-lane mask.
+    #[inline(always)]
+    unsafe fn below(lo: __m512i, hi: __m512i, thr_lo: __m512i, thr_hi: __m512i) -> __mmask16 {
+        unsafe {
+            let a = _mm512_cmplt_epu64_mask(lo, thr_lo) as u16;
+            let b = _mm512_cmplt_epu64_mask(hi, thr_hi) as u16;
+            a | b << 8
+        }
+    }
+
+    /// The 32-bit lanes holding the low halves of two vectors of 64-bit lanes.
+    #[inline(always)]
+    unsafe fn low_halves(lo: __m512i, hi: __m512i) -> __m512i {
+        unsafe {
+            let order =
+                _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
+            _mm512_permutex2var_epi32(lo, order, hi)
+        }
+    }
+
+    /// 16 lanes of 32 bits widened to two vectors of 64-bit lanes.
+    #[inline(always)]
+    unsafe fn widen(v: __m512i) -> (__m512i, __m512i) {
+        unsafe {
+            (
+                _mm512_cvtepu32_epi64(_mm512_castsi512_si256(v)),
+                _mm512_cvtepu32_epi64(_mm512_extracti64x4_epi64::<1>(v)),
+            )
+        }
+    }
+
+    impl Avx512 {
+        /// Steps every lane of the chunk once (idle ones too, to no effect) and returns the
+        /// lanes whose episode ended; `chunk.x` holds each lane's draw of this step.
+        ///
+        /// # Safety
+        /// The processor must have AVX-512 F, BW, DQ and VL; every state in the chunk's pairs
+        /// must have a Q row (as `Tables::new` guarantees for the states it produces).
+        #[inline(always)]
+        pub unsafe fn step_chunk<const IRL: bool>(
+            t: &Tables,
+            w: &WideTables,
+            chunk: &mut Chunk,
+        ) -> u16 {
+            unsafe {
+                let x_lo = draw8(&mut chunk.rng, 0);
+                let x_hi = draw8(&mut chunk.rng, 8);
+                _mm512_storeu_si512(chunk.x.as_mut_ptr().cast(), x_lo);
+                _mm512_storeu_si512(chunk.x[8..].as_mut_ptr().cast(), x_hi);
+
+                let pair = _mm512_cvtepu16_epi32(_mm256_loadu_si256(chunk.pair.as_ptr().cast()));
+                let trans = _mm512_i32gather_epi32::<4>(pair, w.trans.as_ptr().cast());
+                let reward = _mm512_i32gather_ps::<4>(pair, w.reward.as_ptr().cast());
+                let next = _mm512_and_si512(trans, _mm512_set1_epi32(0xff));
+                let stop = _mm512_test_epi32_mask(trans, _mm512_set1_epi32(1 << 8));
+                let count = _mm512_srli_epi32::<16>(trans);
+
+                // Each lane's table starts Q_ROWS × 8 floats after the previous one.
+                let lane_base = _mm512_mullo_epi32(
+                    _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+                    _mm512_set1_epi32((Q_ROWS * ACTIONS) as i32),
+                );
+                let q = chunk.q.as_mut_ptr().cast::<f32>();
+                let row = _mm512_add_epi32(lane_base, _mm512_slli_epi32::<3>(next));
+                // Plain loops, not `array::from_fn`: a closure call here would cost more than the
+                // gathers.
+                let mut v = [_mm512_setzero_ps(); ACTIONS];
+                for (a, value) in v.iter_mut().enumerate() {
+                    *value = _mm512_i32gather_ps::<4>(
+                        _mm512_add_epi32(row, _mm512_set1_epi32(a as i32)),
+                        q.cast_const().cast(),
+                    );
+                }
+
+                // Greedy: a tree of pairwise maxima; the right side wins only when strictly
+                // greater, so ties go to the lowest code.
+                let mut best = v;
+                let mut index = [_mm512_setzero_si512(); ACTIONS];
+                for (a, i) in index.iter_mut().enumerate() {
+                    *i = _mm512_set1_epi32(a as i32);
+                }
+                let mut width = ACTIONS;
+                while width > 1 {
+                    for i in 0..width / 2 {
+                        let (l, r) = (2 * i, 2 * i + 1);
+                        let right = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(best[r], best[l]);
+                        best[i] = _mm512_mask_blend_ps(right, best[l], best[r]);
+                        index[i] = _mm512_mask_blend_epi32(right, index[l], index[r]);
+                    }
+                    width /= 2;
+                }
+                let greedy = index[0];
+
+                // ε coin from the high 32 bits of x, random afforded action from the low ones.
+                let explore_thr = _mm512_set1_epi64(t.explore.threshold() as i64);
+                let explore = below(
+                    _mm512_srli_epi64::<32>(x_lo),
+                    _mm512_srli_epi64::<32>(x_hi),
+                    explore_thr,
+                    explore_thr,
+                );
+                let (count_lo, count_hi) = widen(count);
+                let pick = low_halves(
+                    _mm512_srli_epi64::<32>(_mm512_mul_epu32(x_lo, count_lo)),
+                    _mm512_srli_epi64::<32>(_mm512_mul_epu32(x_hi, count_hi)),
+                );
+                let random = _mm512_i32gather_epi32::<4>(
+                    _mm512_add_epi32(_mm512_slli_epi32::<3>(next), pick),
+                    w.actions.as_ptr().cast(),
+                );
+                let mut action = _mm512_mask_blend_epi32(explore, greedy, random);
+
+                if IRL {
+                    let y_lo = draw8(&mut chunk.rng, 0);
+                    let y_hi = draw8(&mut chunk.rng, 8);
+                    let episode = _mm512_loadu_si512(chunk.episode.as_ptr().cast());
+                    let feedback = w.feedback.as_ptr().cast();
+                    let thr_lo =
+                        _mm512_i32gather_epi64::<8>(_mm512_castsi512_si256(episode), feedback);
+                    let thr_hi = _mm512_i32gather_epi64::<8>(
+                        _mm512_extracti64x4_epi64::<1>(episode),
+                        feedback,
+                    );
+                    let asked = below(
+                        _mm512_srli_epi64::<32>(y_lo),
+                        _mm512_srli_epi64::<32>(y_hi),
+                        thr_lo,
+                        thr_hi,
+                    ) & !stop;
+                    let low32 = _mm512_set1_epi64(0xffff_ffff);
+                    let consistency_thr = _mm512_set1_epi64(
+                        t.advice.as_ref().map_or(0, |a| a.consistency.threshold()) as i64,
+                    );
+                    let consistent = below(
+                        _mm512_and_si512(y_lo, low32),
+                        _mm512_and_si512(y_hi, low32),
+                        consistency_thr,
+                        consistency_thr,
+                    );
+                    let best = _mm512_i32gather_epi32::<4>(next, w.best.as_ptr().cast());
+                    let worst = _mm512_i32gather_epi32::<4>(next, w.worst.as_ptr().cast());
+                    let advised = _mm512_mask_blend_epi32(consistent, worst, best);
+                    action = _mm512_mask_blend_epi32(asked, action, advised);
+                    let count = _mm512_loadu_si512(chunk.advised.as_ptr().cast());
+                    let count = _mm512_mask_add_epi32(count, asked, count, _mm512_set1_epi32(1));
+                    _mm512_storeu_si512(chunk.advised.as_mut_ptr().cast(), count);
+                }
+
+                // Q(s', a') of the chosen action, from the values gathered before the update.
+                let mut chosen = v;
+                let mut width = ACTIONS;
+                let mut bit = 0;
+                while width > 1 {
+                    let odd = _mm512_test_epi32_mask(action, _mm512_set1_epi32(1 << bit));
+                    for i in 0..width / 2 {
+                        chosen[i] = _mm512_mask_blend_ps(odd, chosen[2 * i], chosen[2 * i + 1]);
+                    }
+                    width /= 2;
+                    bit += 1;
+                }
+                let q_next = chosen[0];
+
+                // SARSA: q += α (r + γ q' − q), the operations of the reference in order.
+                let cell = _mm512_add_epi32(lane_base, pair);
+                let q_sa = _mm512_i32gather_ps::<4>(cell, q.cast_const().cast());
+                let target = _mm512_add_ps(reward, _mm512_mul_ps(_mm512_set1_ps(t.gamma), q_next));
+                let updated = _mm512_add_ps(
+                    q_sa,
+                    _mm512_mul_ps(_mm512_set1_ps(t.alpha), _mm512_sub_ps(target, q_sa)),
+                );
+                // Scalar stores: a vector scatter followed by the next pass's gathers from the
+                // same tables stalls on memory disambiguation.
+                let mut cells = [0u32; LANES];
+                let mut values = [0f32; LANES];
+                _mm512_storeu_si512(cells.as_mut_ptr().cast(), cell);
+                _mm512_storeu_ps(values.as_mut_ptr(), updated);
+                for (c, v) in cells.iter().zip(values) {
+                    *q.add(*c as usize) = v;
+                }
+
+                let pair = _mm512_add_epi32(_mm512_slli_epi32::<3>(next), action);
+                _mm256_storeu_si256(chunk.pair.as_mut_ptr().cast(), _mm512_cvtepi32_epi16(pair));
+                let steps = _mm512_add_epi32(
+                    _mm512_loadu_si512(chunk.steps.as_ptr().cast()),
+                    _mm512_set1_epi32(1),
+                );
+                _mm512_storeu_si512(chunk.steps.as_mut_ptr().cast(), steps);
+                let truncated =
+                    _mm512_cmpeq_epi32_mask(steps, _mm512_set1_epi32(t.max_steps as i32));
+                let idle = _mm_loadu_si128(chunk.idle.as_ptr().cast());
+                let idle = _mm_test_epi8_mask(idle, idle);
+                (stop | truncated) & !idle
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn greedy_of(kernel: Kernel, row: &QRow, mask: u8) -> Option<u8> {
+        // SAFETY: only available kernels are asked.
+        unsafe {
+            match kernel {
+                Kernel::Portable => Some(Portable::greedy(row, mask)),
+                #[cfg(target_arch = "x86_64")]
+                Kernel::Avx2 => Some(Avx2::greedy(row, mask)),
+                _ => None,
+            }
+        }
+    }
+
+    #[test]
+    fn per_environment_kernels_agree_with_the_reference_greedy() {
+        let mut rng = crate::rng::run_stream(5, 5);
+        for trial in 0..20_000u32 {
+            let mask = match trial % 3 {
+                0 => 0xff,
+                1 => (trial % 256) as u8,
+                _ => 0,
+            };
+            // Coarse values make ties frequent; actions not afforded hold −∞, and a row
+            // without any afforded action is all zeros, as the batch engine keeps them.
+            let row = QRow(std::array::from_fn(|a| {
+                if mask == 0 {
+                    0.0
+                } else if mask >> a & 1 == 0 {
+                    f32::NEG_INFINITY
+                } else {
+                    (crate::rng::draw(&mut rng) % 4) as f32 * 0.25
+                }
+            }));
+            let expected = crate::engine::greedy(&row.0, mask);
+            for kernel in Kernel::available() {
+                if let Some(got) = greedy_of(kernel, &row, mask) {
+                    assert_eq!(got, expected, "{kernel:?} on {row:?} mask {mask:08b}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn chunk_draws_advance_the_streams_as_the_generator_does() {
+        type Draw = fn(&mut [[u64; LANES]; 4], &mut [u64; LANES]);
+        let draws: Vec<Draw> = {
+            let mut v: Vec<Draw> = vec![|w, o| unsafe { Portable::draw_chunk(w, o) }];
+            #[cfg(target_arch = "x86_64")]
+            if Kernel::Avx2.is_available() {
+                v.push(|w, o| unsafe { Avx2::draw_chunk(w, o) });
+            }
+            v
+        };
+        for draw in draws {
+            let mut generators: Vec<_> = (0..LANES as u64)
+                .map(|run| crate::rng::run_stream(3, run))
+                .collect();
+            let mut words = [[0u64; LANES]; 4];
+            for (lane, g) in generators.iter().enumerate() {
+                let bytes = g.state();
+                for (w, word) in words.iter_mut().enumerate() {
+                    word[lane] = u64::from_le_bytes(bytes[8 * w..8 * w + 8].try_into().unwrap());
+                }
+            }
+            for _ in 0..100 {
+                let mut out = [0; LANES];
+                draw(&mut words, &mut out);
+                for (k, x) in out.iter().enumerate() {
+                    assert_eq!(*x, crate::rng::draw(&mut generators[k]));
+                }
+            }
+        }
+    }
+}
