@@ -96,7 +96,8 @@ struct Moments {
 
 impl Moments {
     fn new(n: u64, sum: i128, sum_sq: u128, scale: f64) -> Moments {
-        let mean = sum as f64 / n as f64 / scale;
+        // One division each, so that exact decimals print as such (−5.262, not −5.2620000000000005).
+        let mean = sum as f64 / (n as f64 * scale);
         if n < 2 {
             return Moments {
                 mean,
@@ -106,8 +107,8 @@ impl Moments {
         }
         // n Σx² − (Σx)² is exact and non-negative (Cauchy–Schwarz).
         let numerator = (n as u128) * sum_sq - sum.unsigned_abs().pow(2);
-        let variance = numerator as f64 / (n as f64 * (n - 1) as f64);
-        let std = variance.sqrt() / scale;
+        let variance = numerator as f64 / (n as f64 * (n - 1) as f64 * scale * scale);
+        let std = variance.sqrt();
         let ci95 = t_quantile_975(n - 1) * std / (n as f64).sqrt();
         Moments {
             mean,
@@ -223,9 +224,11 @@ impl<S: Sink> Sink for Option<S> {
     }
 }
 
-/// Formats a float for the CSV files: the shortest text that reads back as the same value.
+/// Formats a float for the CSV files: the shortest text that reads back as the same value
+/// (Ryū; `{}` gives the same digits but costs ten times as much, which shows in sweeps with
+/// tens of thousands of rows).
 pub fn format_f64(v: f64) -> String {
-    format!("{v}")
+    ryu::Buffer::new().format(v).to_owned()
 }
 
 fn format_opt(v: Option<f64>) -> String {

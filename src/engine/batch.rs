@@ -267,14 +267,22 @@ impl Batch<'_> {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,avx512f,avx512bw,avx512dq,avx512vl")]
     unsafe fn pass_avx512<const IRL: bool>(&mut self, queue: &impl RunQueue, sink: &mut impl Sink) {
-        for c in 0..self.chunks.len() {
-            // SAFETY: the processor has the instructions; every pair's state has a Q row.
-            let mut ended = unsafe {
-                super::kernel::Avx512::step_chunk::<IRL>(self.t, self.wide, &mut self.chunks[c])
-            };
+        // Step 4 chunks, then end their lanes' episodes: one 64-bit mask of ended lanes per
+        // group keeps the data-dependent loop (and its mispredicted exit) out of the stepping.
+        for group in (0..self.chunks.len()).step_by(4) {
+            let chunks = group..(group + 4).min(self.chunks.len());
+            let mut ended = 0u64;
+            for c in chunks {
+                // SAFETY: the processor has the instructions; every pair's state has a Q row.
+                let lanes = unsafe {
+                    super::kernel::Avx512::step_chunk::<IRL>(self.t, self.wide, &mut self.chunks[c])
+                };
+                ended |= (lanes as u64) << ((c - group) * LANES);
+            }
             while ended != 0 {
-                let lane = ended.trailing_zeros() as usize;
+                let bit = ended.trailing_zeros() as usize;
                 ended &= ended - 1;
+                let (c, lane) = (group + bit / LANES, bit % LANES);
                 let x = self.chunks[c].x[lane];
                 self.end_episode::<super::kernel::Avx2>(c, lane, x, queue, sink);
             }
