@@ -6,6 +6,7 @@
 //! methods), `params` (the one place parameters are checked), `sweep`, `ipc` and `advisor` (the
 //! sweep server over shared memory), and `cli` on top.
 
+pub mod advice;
 pub mod advisor;
 pub mod affordances;
 pub mod bench;

@@ -192,8 +192,9 @@ impl ExperimentSpec {
         Ok(())
     }
 
-    /// Checks every value and builds the experiment. `trainer_q` is the trainer's table (46 × 8),
-    /// required for `irl` and ignored otherwise.
+    /// Checks every value and builds the experiment. `trainer_q` is the trainer's table (46 × 8)
+    /// for `irl` with the built-in advisor; `None` for `irl` means an external advisor answers.
+    /// Ignored for other methods.
     pub fn build(
         &self,
         affordances: Affordances,
@@ -202,14 +203,11 @@ impl ExperimentSpec {
         self.validate()?;
         let advice = if self.method == Method::Irl {
             let (feedback, consistency, decay) = self.feedback_params();
-            let q = trainer_q.ok_or_else(|| {
-                ParamError::new("trainer", "none", "method irl needs a trainer table")
-            })?;
             Some(Advice {
                 feedback,
                 consistency,
                 decay,
-                policy: AdvicePolicy::new(q, &affordances),
+                policy: trainer_q.map(|q| AdvicePolicy::new(q, &affordances)),
             })
         } else {
             None

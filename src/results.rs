@@ -22,6 +22,10 @@ pub struct EpisodeTally {
     pub reward_centi: i64,
     pub reward_centi_sq: u128,
     pub advised: u64,
+    pub asked: u64,
+    pub answered: u64,
+    pub timed_out: u64,
+    pub rejected: u64,
 }
 
 impl EpisodeTally {
@@ -42,6 +46,10 @@ impl EpisodeTally {
         self.reward_centi += reward;
         self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
         self.advised += record.advised as u64;
+        self.asked += record.advice.asked as u64;
+        self.answered += record.advice.answered as u64;
+        self.timed_out += record.advice.timed_out as u64;
+        self.rejected += record.advice.rejected as u64;
     }
 
     pub fn merge(&mut self, other: &EpisodeTally) {
@@ -55,6 +63,10 @@ impl EpisodeTally {
         self.reward_centi += other.reward_centi;
         self.reward_centi_sq += other.reward_centi_sq;
         self.advised += other.advised;
+        self.asked += other.asked;
+        self.answered += other.answered;
+        self.timed_out += other.timed_out;
+        self.rejected += other.rejected;
     }
 
     /// The `episodes.csv` row of this tally; `episode` is 1-based.
@@ -82,6 +94,10 @@ impl EpisodeTally {
             } else {
                 self.advised as f64 / self.steps as f64
             },
+            advice_asked: self.asked,
+            advice_answered: self.answered,
+            advice_timed_out: self.timed_out,
+            advice_rejected: self.rejected,
         }
     }
 }
@@ -236,7 +252,7 @@ fn format_opt(v: Option<f64>) -> String {
 }
 
 /// Column names of `episodes.csv`.
-pub const EPISODE_COLUMNS: [&str; 13] = [
+pub const EPISODE_COLUMNS: [&str; 17] = [
     "episode",
     "runs",
     "success_rate",
@@ -250,10 +266,14 @@ pub const EPISODE_COLUMNS: [&str; 13] = [
     "std_reward",
     "ci95_reward",
     "advice_rate",
+    "advice_asked",
+    "advice_answered",
+    "advice_timed_out",
+    "advice_rejected",
 ];
 
 /// The cells of an `episodes.csv` row in column order.
-pub fn episode_cells(row: &EpisodeRow) -> [String; 13] {
+pub fn episode_cells(row: &EpisodeRow) -> [String; 17] {
     [
         row.episode.to_string(),
         row.runs.to_string(),
@@ -268,6 +288,10 @@ pub fn episode_cells(row: &EpisodeRow) -> [String; 13] {
         format_opt(row.std_reward),
         format_opt(row.ci95_reward),
         format_f64(row.advice_rate),
+        row.advice_asked.to_string(),
+        row.advice_answered.to_string(),
+        row.advice_timed_out.to_string(),
+        row.advice_rejected.to_string(),
     ]
 }
 
@@ -295,6 +319,7 @@ mod tests {
             steps,
             outcome,
             advised: steps / 2,
+            advice: crate::engine::AdviceCounts::builtin(steps / 2),
         }
     }
 
@@ -342,6 +367,7 @@ mod tests {
             (None, None, None)
         );
         assert_eq!(episode_cells(&row)[8], "");
+        assert_eq!(episode_cells(&row)[13], "2");
     }
 
     #[test]

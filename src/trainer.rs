@@ -218,6 +218,21 @@ fn names(actions: &[u8]) -> String {
         .join(", ")
 }
 
+/// The best and the worst action of a trainer's row over the actions in `mask`, ties to the
+/// lowest code (Algorithm 4); (0, 0) for an empty mask.
+pub fn best_and_worst(row: &[f32], mask: u8) -> (u8, u8) {
+    let best = greedy(row, mask);
+    let mut worst = 0;
+    let mut lowest = f32::INFINITY;
+    for a in (0..ACTIONS).filter(|a| mask >> a & 1 == 1) {
+        if row[a] < lowest {
+            lowest = row[a];
+            worst = a as u8;
+        }
+    }
+    (best, worst)
+}
+
 /// What the trainer advises in each acting state (Algorithm 4): the best and the worst afforded
 /// action by its Q-values, ties to the lowest code. Derived from a trainer table that stays where
 /// it is (a file, or another process's shared memory); 90 bytes, not a copy of the table.
@@ -238,15 +253,7 @@ impl AdvicePolicy {
         let mut worst = [0u8; ACTING_STATES];
         for s in 0..ACTING_STATES {
             let row = &q[s * ACTIONS..(s + 1) * ACTIONS];
-            let mask = affordances.mask(s as u8);
-            best[s] = greedy(row, mask);
-            let mut lowest = f32::INFINITY;
-            for a in (0..ACTIONS).filter(|a| mask >> a & 1 == 1) {
-                if row[a] < lowest {
-                    lowest = row[a];
-                    worst[s] = a as u8;
-                }
-            }
+            (best[s], worst[s]) = best_and_worst(row, affordances.mask(s as u8));
         }
         AdvicePolicy { best, worst }
     }

@@ -190,3 +190,135 @@ fn tallies_do_not_depend_on_threads_or_batch_size() {
     assert_eq!(one, tally(2, 5));
     assert_eq!(one, tally(3, 300));
 }
+
+mod external {
+    use super::reference_all;
+    use crate::common::{Everything, experiment, trainer};
+    use irlab::advice::TrainerAdvisor;
+    use irlab::engine::Method;
+    use irlab::engine::external::{self, AdviceChannel, ExternalAdvice, Stopped};
+    use irlab::engine::parallel::RangeQueue;
+    use irlab::params::ExperimentSpec;
+    use irlab_schemas::advice::{AdviceAnswer, AdviceQuery};
+    use std::time::{Duration, Instant};
+
+    /// An advisor in the same process: answers like the built-in one, after `delay` collects.
+    struct Local {
+        advisor: TrainerAdvisor,
+        delay: usize,
+        held: Vec<(usize, AdviceAnswer)>,
+        wrong_first: bool,
+        silent: bool,
+    }
+
+    impl Local {
+        fn new(delay: usize) -> Local {
+            Local {
+                advisor: TrainerAdvisor::new(trainer().q(), 1.0, 0),
+                delay,
+                held: Vec::new(),
+                wrong_first: false,
+                silent: false,
+            }
+        }
+    }
+
+    impl AdviceChannel for Local {
+        fn ask(&mut self, queries: &[AdviceQuery]) -> bool {
+            for q in queries {
+                if self.wrong_first {
+                    // An action the state does not afford: must be refused.
+                    let bad = (0..8).find(|a| q.afforded >> a & 1 == 0).unwrap_or(200);
+                    self.held.push((0, AdviceAnswer::new(q.id, bad)));
+                }
+                if !self.silent {
+                    self.held.push((self.delay, self.advisor.answer(q)));
+                }
+            }
+            true
+        }
+        fn collect(&mut self, answers: &mut Vec<AdviceAnswer>) {
+            for (wait, a) in &mut self.held {
+                if *wait == 0 {
+                    answers.push(*a);
+                }
+            }
+            self.held.retain(|(w, _)| *w > 0);
+            for (wait, _) in &mut self.held {
+                *wait -= 1;
+            }
+        }
+        fn forget(&mut self, _ids: &[u64]) {}
+        fn wait(&mut self, until: Instant) -> Result<(), Stopped> {
+            if self.silent {
+                std::thread::sleep(until.saturating_duration_since(Instant::now()));
+            }
+            Ok(())
+        }
+    }
+
+    fn irl(consistency: f64) -> irlab::engine::Experiment {
+        experiment(ExperimentSpec {
+            method: Method::Irl,
+            episodes: 30,
+            consistency: Some(consistency),
+            decay: Some(0.97),
+            ..Default::default()
+        })
+    }
+
+    fn run_external(channel: &mut Local, batch: usize, timeout: Duration) -> Everything {
+        let exp = irl(1.0);
+        let mut external_exp = exp.clone();
+        external_exp.advice.as_mut().unwrap().policy = None;
+        let mut all = Everything::default();
+        external::run(
+            &external_exp,
+            batch,
+            &RangeQueue::new(0..24),
+            &mut all,
+            channel,
+            &ExternalAdvice { timeout, point: 0 },
+        )
+        .unwrap();
+        all
+    }
+
+    #[test]
+    fn an_external_advisor_answering_like_the_builtin_one_gives_the_same_bits() {
+        let expected = reference_all(&irl(1.0), 0..24);
+        for (delay, batch) in [(0, 1), (0, 7), (3, 16), (9, 64)] {
+            let got = run_external(&mut Local::new(delay), batch, Duration::from_secs(3600));
+            assert!(got == expected, "delay {delay}, batch {batch}");
+        }
+    }
+
+    #[test]
+    fn wrong_answers_are_refused_and_silence_times_out() {
+        let mut wrong = Local::new(1);
+        wrong.wrong_first = true;
+        let got = run_external(&mut wrong, 16, Duration::from_secs(3600));
+        let expected = reference_all(&irl(1.0), 0..24);
+        // Refused answers are counted and never executed: the bits are otherwise the builtin's.
+        let rejected: u32 = got.episodes.values().map(|r| r.advice.rejected).sum();
+        let asked: u32 = got.episodes.values().map(|r| r.advice.asked).sum();
+        assert!(rejected > 0 && rejected <= asked);
+        for (key, r) in &got.episodes {
+            let e = expected.episodes[key];
+            assert_eq!(
+                (r.steps, r.outcome, r.advised),
+                (e.steps, e.outcome, e.advised)
+            );
+        }
+
+        let mut silent = Local::new(0);
+        silent.silent = true;
+        let got = run_external(&mut silent, 16, Duration::ZERO);
+        for r in got.episodes.values() {
+            assert_eq!(r.advised, 0);
+            assert_eq!(r.advice.answered, 0);
+            assert_eq!(r.advice.timed_out, r.advice.asked);
+        }
+        assert!(got.episodes.values().any(|r| r.advice.asked > 0));
+    }
+}

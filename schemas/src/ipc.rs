@@ -149,6 +149,11 @@ pub struct EpisodeSums {
     pub reward_centi_sq_hi: u64,
     /// Σ advised actions.
     pub advised: u64,
+    /// Σ advice asked, answered in time (with an action or "no advice"), timed out, rejected.
+    pub asked: u64,
+    pub answered: u64,
+    pub timed_out: u64,
+    pub rejected: u64,
 }
 
 /// Header of the published trainer table.

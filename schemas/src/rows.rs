@@ -28,6 +28,14 @@ pub struct EpisodeRow {
     pub ci95_reward: Option<f64>,
     /// Advised actions / actions.
     pub advice_rate: f64,
+    /// Times the apprentice asked for advice (the feedback coin came up), summed over runs.
+    pub advice_asked: u64,
+    /// Questions answered in time, with an action or with "no advice".
+    pub advice_answered: u64,
+    /// Questions not answered before the deadline (or with no advisor attached).
+    pub advice_timed_out: u64,
+    /// Answers refused: an action not afforded, or a malformed answer.
+    pub advice_rejected: u64,
 }
 
 /// One row of `runs.csv`: one episode of one run.

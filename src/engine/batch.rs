@@ -16,7 +16,9 @@
 //! same bits as the scalar reference.
 
 use super::kernel::{Kernel, KernelOps, LANES, WideTables};
-use super::{EpisodeRecord, Experiment, Outcome, Q_ROWS, Sink, TABLE_STATES, Tables, sarsa};
+use super::{
+    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_ROWS, Sink, TABLE_STATES, Tables, sarsa,
+};
 use crate::rng::{self, high, low, pick_index, xoshiro_next};
 use crate::task::{ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
 
@@ -130,6 +132,10 @@ pub fn run_with(
     sink: &mut impl Sink,
 ) {
     assert!(kernel.is_available(), "kernel {kernel:?} is not available");
+    assert!(
+        exp.advice.as_ref().is_none_or(|a| a.policy.is_some()),
+        "the batch engine advises with the built-in trainer; external advice runs in engine::external"
+    );
     let tables = Tables::new(exp);
     let wide = WideTables::new(&tables);
     let capacity = batch.max(1);
@@ -344,6 +350,7 @@ impl Batch<'_> {
                 steps: chunk.steps[k],
                 outcome,
                 advised: chunk.advised[k],
+                advice: AdviceCounts::builtin(chunk.advised[k]),
             },
         );
         chunk.episode[k] += 1;

@@ -16,6 +16,7 @@
 //! step ended the episode, reusing that same `x` for the first action of the next episode.
 
 pub mod batch;
+pub mod external;
 pub mod kernel;
 pub mod parallel;
 pub mod reference;
@@ -105,6 +106,30 @@ pub struct EpisodeRecord {
     pub outcome: Outcome,
     /// Actions replaced by the trainer's advice.
     pub advised: u32,
+    pub advice: AdviceCounts,
+}
+
+/// What became of the advice an episode asked for (the feedback coin L said ask).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct AdviceCounts {
+    pub asked: u32,
+    /// Answered in time, with an action or with "no advice".
+    pub answered: u32,
+    pub timed_out: u32,
+    /// Answers refused: an action not afforded, or a malformed answer.
+    pub rejected: u32,
+}
+
+impl AdviceCounts {
+    /// The built-in advisor answers every question at once, always with an action.
+    pub const fn builtin(advised: u32) -> AdviceCounts {
+        AdviceCounts {
+            asked: advised,
+            answered: advised,
+            timed_out: 0,
+            rejected: 0,
+        }
+    }
 }
 
 /// Receives results as engines produce them, in no particular order of runs.
@@ -131,8 +156,9 @@ pub struct Advice {
     pub consistency: f64,
     /// η: L is multiplied by it after every episode (eq. 9).
     pub decay: f64,
-    /// What the trainer advises in each state.
-    pub policy: AdvicePolicy,
+    /// What the built-in trainer advises in each state; `None` when an external advisor
+    /// answers instead (the apprentice then only needs the schedule of L).
+    pub policy: Option<AdvicePolicy>,
 }
 
 impl Advice {
@@ -253,8 +279,10 @@ impl Tables {
         let advice = exp.advice.as_ref().map(|advice| {
             let mut best = [0u8; TABLE_STATES];
             let mut worst = [0u8; TABLE_STATES];
-            best[..ACTING_STATES].copy_from_slice(advice.policy.best());
-            worst[..ACTING_STATES].copy_from_slice(advice.policy.worst());
+            if let Some(policy) = &advice.policy {
+                best[..ACTING_STATES].copy_from_slice(policy.best());
+                worst[..ACTING_STATES].copy_from_slice(policy.worst());
+            }
             AdviceTables {
                 feedback: advice
                     .feedback_schedule(exp.episodes)

@@ -1,10 +1,12 @@
 //! The scalar reference: one run at a time, written as the paper's algorithms read. Every fast
 //! engine is tested against it bit for bit.
 
-use super::{EpisodeRecord, Experiment, Method, Outcome, Sink};
+use super::{AdviceCounts, EpisodeRecord, Experiment, Method, Outcome, Sink};
 use crate::rng::{self, Chance, draw, high, low, pick_index};
 use crate::task::{self, ACTING_STATES, ACTIONS, REGULAR_STATES};
 use rand_xoshiro::Xoshiro256PlusPlus;
+
+const BUILTIN_ONLY: &str = "the reference engine advises with the built-in trainer; external advice runs in engine::external";
 
 /// Algorithm 1 / 3: ε-greedy over the agent's action set in `state`.
 fn select_action(exp: &Experiment, q: &[[f32; ACTIONS]], state: u8, x: u64) -> u8 {
@@ -88,7 +90,8 @@ pub fn run_observed(
                 let y = draw(&mut rng);
                 if Chance::new(feedback).hits(high(y)) {
                     let consistent = Chance::new(advice.consistency).hits(low(y));
-                    next_action = advice.policy.advise(next, consistent);
+                    let policy = advice.policy.as_ref().expect(BUILTIN_ONLY);
+                    next_action = policy.advise(next, consistent);
                     advised += 1;
                 }
             }
@@ -107,6 +110,7 @@ pub fn run_observed(
                 steps,
                 outcome,
                 advised,
+                advice: AdviceCounts::builtin(advised),
             },
         );
         if let Some(advice) = advice {

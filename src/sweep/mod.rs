@@ -179,6 +179,10 @@ pub fn sums_of(t: &EpisodeTally) -> EpisodeSums {
         reward_centi_sq_lo: t.reward_centi_sq as u64,
         reward_centi_sq_hi: (t.reward_centi_sq >> 64) as u64,
         advised: t.advised,
+        asked: t.asked,
+        answered: t.answered,
+        timed_out: t.timed_out,
+        rejected: t.rejected,
     }
 }
 
@@ -194,6 +198,10 @@ pub fn tally_of(s: &EpisodeSums) -> EpisodeTally {
         reward_centi: s.reward_centi,
         reward_centi_sq: (s.reward_centi_sq_hi as u128) << 64 | s.reward_centi_sq_lo as u128,
         advised: s.advised,
+        asked: s.asked,
+        answered: s.answered,
+        timed_out: s.timed_out,
+        rejected: s.rejected,
     }
 }
 

@@ -1,0 +1,301 @@
+//! Advice over shared memory (the protocol is in `irlab_schemas::advice`): the apprentice's side,
+//! an `AdviceChannel` for the external-advice engine, and the advisor's side that
+//! `irlab advisor` and `irlab human-proxy` serve with. Also the frozen-trainer advisor of
+//! Algorithm 4 as an answering function.
+
+use crate::engine::external::{AdviceChannel, Stopped};
+use crate::ipc::{Ipc, MAX_WORKERS, Scope};
+use crate::rng::{Chance, high};
+use crate::task::ACTIONS;
+use anyhow::anyhow;
+use iceoryx2::active_request::ActiveRequest;
+use iceoryx2::pending_response::PendingResponse;
+use iceoryx2::port::client::Client;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::server::Server;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::request_response::PortFactory as RequestResponseFactory;
+use irlab_schemas::advice::{AdviceAnswer, AdviceQuery};
+use rand_xoshiro::Xoshiro256PlusPlus;
+use rand_xoshiro::rand_core::{Rng, SeedableRng};
+use std::collections::{HashSet, VecDeque};
+use std::time::{Duration, Instant};
+
+/// Apprentices (run threads, sweep workers) one experiment's advice service admits.
+const MAX_APPRENTICES: usize = MAX_WORKERS + 16;
+/// Advisors attached at once.
+pub const MAX_ADVISORS: usize = 8;
+/// Requests an apprentice keeps out; more questions wait for one to complete.
+const REQUESTS_IN_FLIGHT: usize = 16;
+/// How often an apprentice removes what crashed advisors left (so it sees who is there).
+const CLEANUP_EVERY: Duration = Duration::from_millis(250);
+/// Event id of both advice events.
+const EVENT: usize = 1;
+
+pub type AdviceService = RequestResponseFactory<Ipc, [AdviceQuery], (), [AdviceAnswer], ()>;
+type Pending = PendingResponse<Ipc, [AdviceQuery], (), [AdviceAnswer], ()>;
+pub type AdviceRequest = ActiveRequest<Ipc, [AdviceQuery], (), [AdviceAnswer], ()>;
+
+fn name(text: &str) -> anyhow::Result<ServiceName> {
+    ServiceName::new(text).map_err(|e| anyhow!("service name {text}: {e:?}"))
+}
+
+/// The advice service of the experiment `node` belongs to.
+pub fn advice_service(node: &Node<Ipc>) -> anyhow::Result<AdviceService> {
+    node.service_builder(&name("irlab/advice")?)
+        .request_response::<[AdviceQuery], [AdviceAnswer]>()
+        .max_clients(MAX_APPRENTICES)
+        .max_servers(MAX_ADVISORS)
+        .max_nodes(MAX_APPRENTICES + MAX_ADVISORS + 8)
+        .max_active_requests_per_client(REQUESTS_IN_FLIGHT + 4)
+        .max_response_buffer_size(8)
+        .enable_safe_overflow_for_requests(false)
+        .enable_safe_overflow_for_responses(false)
+        .open_or_create()
+        .map_err(|e| anyhow!("cannot open the advice service: {e:?}"))
+}
+
+fn event(node: &Node<Ipc>, which: &str) -> anyhow::Result<crate::ipc::WakeService> {
+    node.service_builder(&name(&format!("irlab/advice-{which}"))?)
+        .event()
+        .max_listeners(MAX_APPRENTICES + MAX_ADVISORS)
+        .max_notifiers(MAX_APPRENTICES + MAX_ADVISORS)
+        .max_nodes(MAX_APPRENTICES + MAX_ADVISORS + 8)
+        .open_or_create()
+        .map_err(|e| anyhow!("cannot open the advice {which} events: {e:?}"))
+}
+
+/// Advisors attached to the experiment of `node`'s service right now.
+pub fn advisors_attached(service: &AdviceService) -> usize {
+    service.dynamic_config().number_of_servers()
+}
+
+/// A request out and the questions in it still open.
+struct Out {
+    pending: Pending,
+    open: HashSet<u64>,
+}
+
+/// The apprentice's end: sends questions, collects answers.
+pub struct AdviceClient<'n> {
+    node: &'n Node<Ipc>,
+    scope: &'n Scope,
+    service: AdviceService,
+    client: Client<Ipc, [AdviceQuery], (), [AdviceAnswer], ()>,
+    asked: Notifier<Ipc>,
+    answered: Listener<Ipc>,
+    out: Vec<Out>,
+    /// Questions waiting for a request to complete.
+    queued: VecDeque<AdviceQuery>,
+    last_cleanup: Instant,
+}
+
+impl<'n> AdviceClient<'n> {
+    pub fn new(node: &'n Node<Ipc>, scope: &'n Scope, batch: usize) -> anyhow::Result<Self> {
+        let service = advice_service(node)?;
+        let client = service
+            .client_builder()
+            .initial_max_slice_len(batch.max(1))
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_active_requests(REQUESTS_IN_FLIGHT)
+            .create()
+            .map_err(|e| anyhow!("cannot ask for advice: {e:?}"))?;
+        let asked = crate::ipc::notifier(&event(node, "request")?, EVENT)?;
+        let answered = crate::ipc::listener(&event(node, "answer")?)?;
+        Ok(AdviceClient {
+            node,
+            scope,
+            service,
+            client,
+            asked,
+            answered,
+            out: Vec::new(),
+            queued: VecDeque::new(),
+            last_cleanup: Instant::now(),
+        })
+    }
+
+    pub fn advisors(&self) -> usize {
+        advisors_attached(&self.service)
+    }
+
+    /// Sends queued questions while requests are free.
+    fn flush(&mut self) {
+        while !self.queued.is_empty() && self.out.len() < REQUESTS_IN_FLIGHT {
+            let n = self
+                .queued
+                .len()
+                .min(self.client.initial_max_slice_len().max(1) * 4);
+            let batch: Vec<AdviceQuery> = self.queued.drain(..n).collect();
+            let Ok(request) = self.client.loan_slice_uninit(batch.len()) else {
+                self.queued.extend(batch);
+                return;
+            };
+            match request.write_from_slice(&batch).send() {
+                Ok(pending) => {
+                    self.out.push(Out {
+                        pending,
+                        open: batch.iter().map(|q| q.id).collect(),
+                    });
+                    let _ = self.asked.notify();
+                }
+                Err(_) => {
+                    self.queued.extend(batch);
+                    return;
+                }
+            }
+        }
+    }
+}
+
+impl AdviceChannel for AdviceClient<'_> {
+    fn ask(&mut self, queries: &[AdviceQuery]) -> bool {
+        if self.last_cleanup.elapsed() >= CLEANUP_EVERY {
+            self.scope.clean_dead_nodes();
+            self.last_cleanup = Instant::now();
+        }
+        if self.advisors() == 0 {
+            return false;
+        }
+        self.queued.extend(queries.iter().copied());
+        self.flush();
+        true
+    }
+
+    fn collect(&mut self, answers: &mut Vec<AdviceAnswer>) {
+        let _ = self.answered.try_wait(|_| {});
+        for out in &mut self.out {
+            while let Ok(Some(response)) = out.pending.receive() {
+                for answer in response.payload() {
+                    out.open.remove(&answer.id);
+                    answers.push(*answer);
+                }
+            }
+        }
+        self.out
+            .retain(|o| !o.open.is_empty() && o.pending.is_connected());
+        self.flush();
+    }
+
+    fn forget(&mut self, ids: &[u64]) {
+        for out in &mut self.out {
+            for id in ids {
+                out.open.remove(id);
+            }
+        }
+        self.queued.retain(|q| !ids.contains(&q.id));
+        self.out.retain(|o| !o.open.is_empty());
+        self.flush();
+    }
+
+    fn wait(&mut self, until: Instant) -> Result<(), Stopped> {
+        let timeout = until.saturating_duration_since(Instant::now());
+        let _ = self.answered.timed_wait(|_| {}, timeout);
+        if self.node.wait(Duration::ZERO).is_err() {
+            return Err(Stopped);
+        }
+        Ok(())
+    }
+}
+
+/// The advisor's end: receives requests, sends answers.
+pub struct AdviceServer {
+    node: Node<Ipc>,
+    _service: AdviceService,
+    server: Server<Ipc, [AdviceQuery], (), [AdviceAnswer], ()>,
+    requests: Listener<Ipc>,
+    answered: Notifier<Ipc>,
+}
+
+impl AdviceServer {
+    /// Attaches an advisor named `name` to the experiment of `scope`.
+    pub fn attach(scope: &Scope, name: &str) -> anyhow::Result<AdviceServer> {
+        let node = scope.node(name)?;
+        let service = advice_service(&node)?;
+        let server = service
+            .server_builder()
+            .initial_max_slice_len(64)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(|e| anyhow!("cannot serve advice (at most {MAX_ADVISORS} advisors): {e:?}"))?;
+        let requests = crate::ipc::listener(&event(&node, "request")?)?;
+        let answered = crate::ipc::notifier(&event(&node, "answer")?, EVENT)?;
+        Ok(AdviceServer {
+            node,
+            _service: service,
+            server,
+            requests,
+            answered,
+        })
+    }
+
+    pub fn node(&self) -> &Node<Ipc> {
+        &self.node
+    }
+
+    /// Waits up to `timeout` for questions; false once the process is asked to stop.
+    pub fn wait(&self, timeout: Duration) -> bool {
+        let _ = self.requests.timed_wait(|_| {}, timeout);
+        self.node.wait(Duration::ZERO).is_ok()
+    }
+
+    /// The next request that arrived, if any.
+    pub fn receive(&self) -> anyhow::Result<Option<AdviceRequest>> {
+        self.server
+            .receive()
+            .map_err(|e| anyhow!("cannot receive advice requests: {e:?}"))
+    }
+
+    /// Sends answers to (some of) the questions of `request`. False if the apprentice no longer
+    /// listens (its questions timed out, or it is gone).
+    pub fn answer(&self, request: &AdviceRequest, answers: &[AdviceAnswer]) -> bool {
+        if answers.is_empty() {
+            return request.is_connected();
+        }
+        let sent = request
+            .loan_slice_uninit(answers.len())
+            .map(|r| r.write_from_slice(answers).send().is_ok())
+            .unwrap_or(false);
+        if sent {
+            let _ = self.answered.notify();
+        }
+        sent
+    }
+}
+
+/// Algorithm 4 as an advisor: the trainer's best afforded action with probability C, else the
+/// worst, from a seeded stream of its own (one draw per question, in arrival order).
+pub struct TrainerAdvisor {
+    q: Vec<f32>,
+    consistency: Chance,
+    rng: Xoshiro256PlusPlus,
+}
+
+impl TrainerAdvisor {
+    pub fn new(q: &[f32], consistency: f64, seed: u64) -> TrainerAdvisor {
+        TrainerAdvisor {
+            q: q.to_vec(),
+            consistency: Chance::new(consistency),
+            rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+        }
+    }
+
+    /// The best and worst action of `state` over the actions in `afforded` (as the built-in
+    /// advisor chooses them); `None` if there is nothing to advise.
+    pub fn best_and_worst(&self, state: u8, afforded: u8) -> Option<(u8, u8)> {
+        let row = self
+            .q
+            .get(state as usize * ACTIONS..(state as usize + 1) * ACTIONS)?;
+        (afforded != 0 && (state as usize) < crate::task::ACTING_STATES)
+            .then(|| crate::trainer::best_and_worst(row, afforded))
+    }
+
+    pub fn answer(&mut self, query: &AdviceQuery) -> AdviceAnswer {
+        let Some((best, worst)) = self.best_and_worst(query.state, query.afforded) else {
+            return AdviceAnswer::new(query.id, irlab_schemas::advice::NO_ADVICE);
+        };
+        let consistent = self.consistency.hits(high(self.rng.next_u64()));
+        AdviceAnswer::new(query.id, if consistent { best } else { worst })
+    }
+}
