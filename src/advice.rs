@@ -27,7 +27,7 @@ const MAX_APPRENTICES: usize = MAX_WORKERS + 16;
 /// Advisors attached at once.
 pub const MAX_ADVISORS: usize = 8;
 /// Requests an apprentice keeps out; more questions wait for one to complete.
-const REQUESTS_IN_FLIGHT: usize = 16;
+const REQUESTS_IN_FLIGHT: usize = 1;
 /// How often an apprentice removes what crashed advisors left (so it sees who is there).
 const CLEANUP_EVERY: Duration = Duration::from_millis(250);
 /// Event id of both advice events.
@@ -48,8 +48,8 @@ pub fn advice_service(node: &Node<Ipc>) -> anyhow::Result<AdviceService> {
         .max_clients(MAX_APPRENTICES)
         .max_servers(MAX_ADVISORS)
         .max_nodes(MAX_APPRENTICES + MAX_ADVISORS + 8)
-        .max_active_requests_per_client(REQUESTS_IN_FLIGHT + 4)
-        .max_response_buffer_size(8)
+        .max_active_requests_per_client(REQUESTS_IN_FLIGHT + 1)
+        .max_response_buffer_size(4)
         .enable_safe_overflow_for_requests(false)
         .enable_safe_overflow_for_responses(false)
         .open_or_create()
@@ -298,4 +298,84 @@ impl TrainerAdvisor {
         let consistent = self.consistency.hits(high(self.rng.next_u64()));
         AdviceAnswer::new(query.id, if consistent { best } else { worst })
     }
+}
+
+/// Waits until an advisor is attached to the experiment of `scope` (with `wait`), or says
+/// clearly that none is.
+pub fn require_advisor(scope: &Scope, wait: bool) -> anyhow::Result<()> {
+    let node = scope.node(&format!("irlab-check-{}", std::process::id()))?;
+    let service = advice_service(&node)?;
+    let mut told = false;
+    while advisors_attached(&service) == 0 {
+        if !wait {
+            return Err(crate::cli::input_error(format!(
+                "no external advisor is attached to {dir}: start `irlab advisor --trainer FILE --attach {dir}` or `irlab human-proxy --attach {dir}` first, or pass --wait-for-advisor",
+                dir = scope.dir.display()
+            )));
+        }
+        if !told {
+            eprintln!("waiting for an advisor to attach to {} …", scope.dir.display());
+            told = true;
+        }
+        if node.wait(Duration::from_millis(50)).is_err() {
+            return Err(crate::cli::Interrupted("interrupted while waiting for an advisor".into()).into());
+        }
+        scope.clean_dead_nodes();
+    }
+    Ok(())
+}
+
+/// Runs `runs` of `exp` on `threads` threads, each asking the advisors of `scope` from a node
+/// of its own; returns one sink per thread and the advice traffic of all of them.
+pub fn run_threads<S: crate::engine::Sink + Send>(
+    scope: &Scope,
+    exp: &crate::engine::Experiment,
+    runs: std::ops::Range<u64>,
+    threads: usize,
+    batch: usize,
+    external: &crate::engine::external::ExternalAdvice,
+    make_sink: impl Fn() -> S + Sync,
+) -> anyhow::Result<(Vec<S>, crate::engine::external::AdviceTraffic)> {
+    let queue = crate::engine::parallel::RangeQueue::new(runs);
+    let results: Vec<anyhow::Result<(S, crate::engine::external::AdviceTraffic)>> =
+        std::thread::scope(|s| {
+            let handles: Vec<_> = (0..threads.max(1))
+                .map(|i| {
+                    let (queue, make_sink) = (&queue, &make_sink);
+                    s.spawn(move || {
+                        let node =
+                            scope.node(&format!("irlab-apprentice-{}-{i}", std::process::id()))?;
+                        let mut client = AdviceClient::new(&node, scope, batch)?;
+                        let mut sink = make_sink();
+                        let traffic = crate::engine::external::run(
+                            exp,
+                            batch,
+                            queue,
+                            &mut sink,
+                            &mut client,
+                            external,
+                        )
+                        .map_err(|Stopped| {
+                            anyhow::Error::new(crate::cli::Interrupted(
+                                "interrupted while waiting for advice; nothing was written".into(),
+                            ))
+                        })?;
+                        Ok((sink, traffic))
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("an apprentice thread panicked"))
+                .collect()
+        });
+    let mut sinks = Vec::new();
+    let mut traffic = crate::engine::external::AdviceTraffic::default();
+    for r in results {
+        let (sink, t) = r?;
+        sinks.push(sink);
+        traffic.latencies.merge(&t.latencies);
+        traffic.late_or_duplicate += t.late_or_duplicate;
+    }
+    Ok((sinks, traffic))
 }

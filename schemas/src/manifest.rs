@@ -11,6 +11,8 @@ pub struct RunManifest {
     pub affordances: Provenance,
     #[serde(skip_serializing_if = "Option::is_none", default)]
     pub trainer: Option<Provenance>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub advice: Option<AdviceSummary>,
     pub execution: Execution,
     pub versions: Versions,
 }
@@ -60,4 +62,26 @@ pub struct Execution {
 pub struct Versions {
     pub irlab: String,
     pub trainer_format: u32,
+}
+
+/// The advice of an `irl` experiment, in totals over all runs and episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AdviceSummary {
+    /// `builtin` (the frozen trainer in the apprentice) or `external`.
+    pub advisor: String,
+    /// How long an external advisor had to answer.
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub timeout_ms: Option<u64>,
+    pub asked: u64,
+    pub answered: u64,
+    pub timed_out: u64,
+    pub rejected: u64,
+    /// Answers to questions already answered (a second advisor) or past their deadline.
+    pub late_or_duplicate: u64,
+    /// Latency of answered questions (external advisors), from a histogram with four buckets
+    /// per doubling (the middle of the bucket, within 9 %).
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub latency_p50_ms: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none", default)]
+    pub latency_p99_ms: Option<f64>,
 }

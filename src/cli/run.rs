@@ -9,7 +9,11 @@ use crate::output;
 use crate::params::{ExperimentSpec, check_runs, defaults};
 use crate::results::{self, RunRecords, Tallies};
 use irlab_schemas::files::TRAINER_VERSION;
-use irlab_schemas::manifest::{Execution, ExperimentParams, RunManifest, Versions};
+use crate::advice;
+use crate::engine::external::{AdviceTraffic, ExternalAdvice};
+use crate::ipc::Scope;
+use irlab_schemas::manifest::{AdviceSummary, Execution, ExperimentParams, RunManifest, Versions};
+use std::time::Duration;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -46,6 +50,17 @@ pub struct RunArgs {
     /// [default: learned].
     #[arg(long)]
     pub affordances: Option<String>,
+    /// irl: who advises — builtin (the frozen trainer, Algorithm 4) or external (an attached
+    /// `irlab advisor`, `irlab human-proxy` or any program speaking the advice protocol).
+    #[arg(long, default_value = "builtin", value_parser = ["builtin", "external"])]
+    pub advisor: String,
+    /// irl with --advisor external: how long an environment waits for an answer before it
+    /// keeps its own action.
+    #[arg(long, default_value_t = 1000)]
+    pub advice_timeout_ms: u64,
+    /// irl with --advisor external: wait for an advisor to attach instead of refusing to start.
+    #[arg(long)]
+    pub wait_for_advisor: bool,
     /// Threads [default: the number of cores].
     #[arg(long)]
     pub threads: Option<usize>,
@@ -95,6 +110,30 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             spec.method
         )));
     }
+    let external = args.advisor == "external";
+    if external {
+        if spec.method != Method::Irl {
+            return Err(input_error(format!(
+                "--advisor external applies only to --method irl (this run is {})",
+                spec.method
+            )));
+        }
+        if let Some(flag) = [
+            args.trainer.as_ref().map(|_| "--trainer"),
+            args.consistency.map(|_| "--consistency"),
+        ]
+        .into_iter()
+        .flatten()
+        .next()
+        {
+            return Err(input_error(format!(
+                "{flag} belongs to the built-in advisor; an external advisor has its own (irlab advisor --trainer FILE --consistency C)"
+            )));
+        }
+        if args.advice_timeout_ms == 0 {
+            return Err(input_error("--advice-timeout-ms 0: must be at least 1"));
+        }
+    }
     let threads = args.threads.unwrap_or_else(default_threads);
     if threads == 0 {
         return Err(input_error("--threads 0: must be at least 1"));
@@ -106,7 +145,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 
     let affordances = affordances_for(spec.method, args.affordances.as_deref())?;
     let trainer = match spec.method {
-        Method::Irl => {
+        Method::Irl if !external => {
             let choice = args
                 .trainer
                 .clone()
@@ -123,13 +162,26 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         .map_err(|e| input_error(e.as_flag()))?;
     warn_dead_ends(&exp);
 
-    let start = Instant::now();
-    let parts = run_threads(&exp, 0..args.runs, threads, args.batch, || {
+    let make_sink = || {
         (
             Tallies::new(exp.episodes),
             args.per_run.then(RunRecords::default),
         )
-    });
+    };
+    let start = Instant::now();
+    let (parts, traffic) = if external {
+        let scope = Scope::for_dir(&args.out)?;
+        advice::require_advisor(&scope, args.wait_for_advisor)?;
+        let timeout = Duration::from_millis(args.advice_timeout_ms);
+        let settings = ExternalAdvice { timeout, point: 0 };
+        let result =
+            advice::run_threads(&scope, &exp, 0..args.runs, threads, args.batch, &settings, make_sink);
+        scope.tidy();
+        let (parts, traffic) = result?;
+        (parts, Some(traffic))
+    } else {
+        (run_threads(&exp, 0..args.runs, threads, args.batch, make_sink), None)
+    };
     let wall_seconds = start.elapsed().as_secs_f64();
     let mut tallies = Tallies::new(exp.episodes);
     let mut records = RunRecords::default();
@@ -152,7 +204,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     let (feedback, consistency, decay) = match spec.method {
         Method::Irl => {
             let (l, c, eta) = spec.feedback_params();
-            (Some(l), Some(c), Some(eta))
+            // An external advisor's consistency is its own, not this run's.
+            (Some(l), (!external).then_some(c), Some(eta))
         }
         _ => (None, None, None),
     };
@@ -173,6 +226,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         },
         affordances: affordances.provenance.clone(),
         trainer: trainer.map(|t| t.provenance),
+        advice: (spec.method == Method::Irl).then(|| {
+            advice_summary(
+                &tallies,
+                traffic.as_ref(),
+                external.then_some(args.advice_timeout_ms),
+            )
+        }),
         execution: Execution {
             threads,
             batch: args.batch,
@@ -210,6 +270,26 @@ pub fn affordances_for(method: Method, named: Option<&str>) -> anyhow::Result<Re
             let choice = AffordanceChoice::parse(named.unwrap_or("learned"), Path::new(""));
             inputs::resolve_affordances(&choice).map_err(input_error)
         }
+    }
+}
+
+/// Totals of the advice of an experiment for its manifest.
+pub fn advice_summary(
+    tallies: &Tallies,
+    traffic: Option<&AdviceTraffic>,
+    timeout_ms: Option<u64>,
+) -> AdviceSummary {
+    let sum = |f: fn(&crate::results::EpisodeTally) -> u64| tallies.episodes.iter().map(f).sum();
+    AdviceSummary {
+        advisor: if traffic.is_some() { "external" } else { "builtin" }.into(),
+        timeout_ms,
+        asked: sum(|t| t.asked),
+        answered: sum(|t| t.answered),
+        timed_out: sum(|t| t.timed_out),
+        rejected: sum(|t| t.rejected),
+        late_or_duplicate: traffic.map_or(0, |t| t.late_or_duplicate),
+        latency_p50_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.5)),
+        latency_p99_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.99)),
     }
 }
 
@@ -260,6 +340,12 @@ fn rerun_command(args: &RunArgs, threads: usize) -> String {
     }
     if let Some(a) = &args.affordances {
         cmd.push_str(&format!(" --affordances {a}"));
+    }
+    if args.advisor == "external" {
+        cmd.push_str(&format!(
+            " --advisor external --advice-timeout-ms {}",
+            args.advice_timeout_ms
+        ));
     }
     if args.per_run {
         cmd.push_str(" --per-run");

@@ -1,6 +1,7 @@
 //! `irlab sweep`, `irlab worker` and `irlab advisor`: the sweep server's processes.
 
 use super::input_error;
+use crate::advice::{AdviceServer, TrainerAdvisor};
 use crate::advisor::{Publication, TrainerPublisher};
 use crate::engine::parallel::DEFAULT_BATCH;
 use crate::ipc::Scope;
@@ -80,35 +81,52 @@ pub struct AdvisorArgs {
     /// Trainer file from `irlab train-trainer`.
     #[arg(long)]
     pub trainer: PathBuf,
-    /// The output directory of the experiment to advise.
+    /// The output directory of the experiment to advise (`irlab run` or `irlab sweep --out`).
     #[arg(long)]
     pub attach: PathBuf,
+    /// Consistency C: the best afforded action with probability C, else the worst.
+    #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
+    pub consistency: f64,
+    /// Seed of the advisor's own stream for the consistency coin.
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
 }
 
+/// `irlab advisor`: answers advice questions like Algorithm 4, and publishes the trainer table
+/// for a sweep's workers unless someone already does.
 pub fn advisor(args: AdvisorArgs) -> anyhow::Result<()> {
+    if !(0.0..=1.0).contains(&args.consistency) {
+        return Err(input_error(format!(
+            "--consistency {}: the consistency C must be in [0, 1]",
+            args.consistency
+        )));
+    }
     let trainer = Trainer::load(&args.trainer).map_err(input_error)?;
     std::fs::create_dir_all(&args.attach)?;
     let scope = Scope::for_dir(&args.attach)?;
-    let node = scope.node(&format!("irlab-advisor-{}", std::process::id()))?;
-    let publisher = match TrainerPublisher::publish(&node, &trainer)? {
-        Publication::Own(p) => p,
-        Publication::Elsewhere => {
-            return Err(input_error(format!(
-                "the trainer table {:08x} is already published for {}",
-                trainer.checksum(),
-                args.attach.display()
-            )));
-        }
-    };
+    let server = AdviceServer::attach(&scope, &format!("irlab-advisor-{}", std::process::id()))?;
+    let publication = TrainerPublisher::publish(server.node(), &trainer)?;
+    let mut policy = TrainerAdvisor::new(trainer.q(), args.consistency, args.seed);
     eprintln!(
-        "advisor: publishing trainer {:08x} for {} (Ctrl-C to stop)",
+        "advisor: trainer {:08x}, consistency {}, advising {} (Ctrl-C to stop)",
         trainer.checksum(),
+        args.consistency,
         args.attach.display()
     );
-    while node.wait(Duration::from_millis(100)).is_ok() {
-        publisher.update_connections();
+    let mut answered = 0u64;
+    while server.wait(Duration::from_millis(100)) {
+        while let Some(request) = server.receive()? {
+            let answers: Vec<_> = request.payload().iter().map(|q| policy.answer(q)).collect();
+            if server.answer(&request, &answers) {
+                answered += answers.len() as u64;
+            }
+        }
+        if let Publication::Own(publisher) = &publication {
+            publisher.update_connections();
+        }
     }
-    drop((publisher, node));
+    drop((publication, server));
     scope.tidy();
+    eprintln!("advisor: answered {answered} questions");
     Ok(())
 }
