@@ -75,6 +75,8 @@ pub fn advisors_attached(service: &AdviceService) -> usize {
 struct Out {
     pending: Pending,
     open: HashSet<u64>,
+    /// An advisor took the request (a request shows as disconnected until one does).
+    taken: bool,
 }
 
 /// The apprentice's end: sends questions, collects answers.
@@ -137,6 +139,7 @@ impl<'n> AdviceClient<'n> {
                     self.out.push(Out {
                         pending,
                         open: batch.iter().map(|q| q.id).collect(),
+                        taken: false,
                     });
                     let _ = self.asked.notify();
                 }
@@ -149,12 +152,20 @@ impl<'n> AdviceClient<'n> {
     }
 }
 
-impl AdviceChannel for AdviceClient<'_> {
-    fn ask(&mut self, queries: &[AdviceQuery]) -> bool {
+impl AdviceClient<'_> {
+    /// Now and then, removes what crashed advisors left, so that a dead one does not look
+    /// attached.
+    fn tidy_now_and_then(&mut self) {
         if self.last_cleanup.elapsed() >= CLEANUP_EVERY {
             self.scope.clean_dead_nodes();
             self.last_cleanup = Instant::now();
         }
+    }
+}
+
+impl AdviceChannel for AdviceClient<'_> {
+    fn ask(&mut self, queries: &[AdviceQuery]) -> bool {
+        self.tidy_now_and_then();
         if self.advisors() == 0 {
             return false;
         }
@@ -163,18 +174,30 @@ impl AdviceChannel for AdviceClient<'_> {
         true
     }
 
-    fn collect(&mut self, answers: &mut Vec<AdviceAnswer>) {
-        let _ = self.answered.try_wait(|_| {});
+    fn collect(&mut self, answers: &mut Vec<AdviceAnswer>, abandoned: &mut Vec<u64>) {
+        self.tidy_now_and_then();
         for out in &mut self.out {
             while let Ok(Some(response)) = out.pending.receive() {
+                out.taken = true;
                 for answer in response.payload() {
                     out.open.remove(&answer.id);
                     answers.push(*answer);
                 }
             }
+            let connected = out.pending.is_connected();
+            out.taken |= connected;
+            if out.taken && !connected {
+                // Every advisor that took the request is gone: nobody will answer it.
+                abandoned.extend(out.open.drain());
+            }
         }
-        self.out
-            .retain(|o| !o.open.is_empty() && o.pending.is_connected());
+        if self.advisors() == 0 {
+            for out in &mut self.out {
+                abandoned.extend(out.open.drain());
+            }
+            abandoned.extend(self.queued.drain(..).map(|q| q.id));
+        }
+        self.out.retain(|o| !o.open.is_empty());
         self.flush();
     }
 
@@ -190,7 +213,10 @@ impl AdviceChannel for AdviceClient<'_> {
     }
 
     fn wait(&mut self, until: Instant) -> Result<(), Stopped> {
-        let timeout = until.saturating_duration_since(Instant::now());
+        // Wake at least every cleanup period, to notice advisors that died.
+        let timeout = until
+            .saturating_duration_since(Instant::now())
+            .min(CLEANUP_EVERY);
         let _ = self.answered.timed_wait(|_| {}, timeout);
         if self.node.wait(Duration::ZERO).is_err() {
             return Err(Stopped);
@@ -314,11 +340,16 @@ pub fn require_advisor(scope: &Scope, wait: bool) -> anyhow::Result<()> {
             )));
         }
         if !told {
-            eprintln!("waiting for an advisor to attach to {} …", scope.dir.display());
+            eprintln!(
+                "waiting for an advisor to attach to {} …",
+                scope.dir.display()
+            );
             told = true;
         }
         if node.wait(Duration::from_millis(50)).is_err() {
-            return Err(crate::cli::Interrupted("interrupted while waiting for an advisor".into()).into());
+            return Err(
+                crate::cli::Interrupted("interrupted while waiting for an advisor".into()).into(),
+            );
         }
         scope.clean_dead_nodes();
     }

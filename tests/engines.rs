@@ -237,7 +237,7 @@ mod external {
             }
             true
         }
-        fn collect(&mut self, answers: &mut Vec<AdviceAnswer>) {
+        fn collect(&mut self, answers: &mut Vec<AdviceAnswer>, _abandoned: &mut Vec<u64>) {
             for (wait, a) in &mut self.held {
                 if *wait == 0 {
                     answers.push(*a);

@@ -4,6 +4,7 @@
 mod affordances;
 mod bench;
 mod env;
+mod human_proxy;
 mod run;
 pub mod sweep;
 mod train_trainer;
@@ -94,8 +95,10 @@ pub enum Command {
     Sweep(sweep::SweepArgs),
     /// Work for a running sweep (the coordinator starts these; start more by hand to help).
     Worker(sweep::WorkerArgs),
-    /// Publish a trainer table for an experiment from a process of its own.
+    /// Advise a running experiment like the frozen trainer (Algorithm 4), and publish its table.
     Advisor(sweep::AdvisorArgs),
+    /// Advise a running experiment as a person at this terminal (or a simulated one).
+    HumanProxy(human_proxy::HumanProxyArgs),
 }
 
 /// Runs the parsed command line.
@@ -110,6 +113,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sweep(args) => sweep::sweep(args),
         Command::Worker(args) => sweep::worker(args),
         Command::Advisor(args) => sweep::advisor(args),
+        Command::HumanProxy(args) => human_proxy::run(args),
     }
 }
 

@@ -2,19 +2,19 @@
 
 use super::write_toml;
 use super::{LearningArgs, input_error, parse_method};
+use crate::advice;
+use crate::engine::external::{AdviceTraffic, ExternalAdvice};
 use crate::engine::parallel::{DEFAULT_BATCH, run_threads};
 use crate::engine::{Experiment, Method};
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, TrainerChoice};
+use crate::ipc::Scope;
 use crate::output;
 use crate::params::{ExperimentSpec, check_runs, defaults};
 use crate::results::{self, RunRecords, Tallies};
 use irlab_schemas::files::TRAINER_VERSION;
-use crate::advice;
-use crate::engine::external::{AdviceTraffic, ExternalAdvice};
-use crate::ipc::Scope;
 use irlab_schemas::manifest::{AdviceSummary, Execution, ExperimentParams, RunManifest, Versions};
-use std::time::Duration;
 use std::path::{Path, PathBuf};
+use std::time::Duration;
 use std::time::Instant;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -174,13 +174,23 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         advice::require_advisor(&scope, args.wait_for_advisor)?;
         let timeout = Duration::from_millis(args.advice_timeout_ms);
         let settings = ExternalAdvice { timeout, point: 0 };
-        let result =
-            advice::run_threads(&scope, &exp, 0..args.runs, threads, args.batch, &settings, make_sink);
+        let result = advice::run_threads(
+            &scope,
+            &exp,
+            0..args.runs,
+            threads,
+            args.batch,
+            &settings,
+            make_sink,
+        );
         scope.tidy();
         let (parts, traffic) = result?;
         (parts, Some(traffic))
     } else {
-        (run_threads(&exp, 0..args.runs, threads, args.batch, make_sink), None)
+        (
+            run_threads(&exp, 0..args.runs, threads, args.batch, make_sink),
+            None,
+        )
     };
     let wall_seconds = start.elapsed().as_secs_f64();
     let mut tallies = Tallies::new(exp.episodes);
@@ -281,7 +291,12 @@ pub fn advice_summary(
 ) -> AdviceSummary {
     let sum = |f: fn(&crate::results::EpisodeTally) -> u64| tallies.episodes.iter().map(f).sum();
     AdviceSummary {
-        advisor: if traffic.is_some() { "external" } else { "builtin" }.into(),
+        advisor: if traffic.is_some() {
+            "external"
+        } else {
+            "builtin"
+        }
+        .into(),
         timeout_ms,
         asked: sum(|t| t.asked),
         answered: sum(|t| t.answered),

@@ -21,8 +21,9 @@ pub trait AdviceChannel {
     /// Sends the questions of one step of the batch; false if no advisor is attached (the
     /// questions then time out at once).
     fn ask(&mut self, queries: &[AdviceQuery]) -> bool;
-    /// Appends the answers that have arrived since the last call.
-    fn collect(&mut self, answers: &mut Vec<AdviceAnswer>);
+    /// Appends the answers that have arrived since the last call, and the questions no advisor
+    /// will answer any more (the advisors left): they time out at once.
+    fn collect(&mut self, answers: &mut Vec<AdviceAnswer>, abandoned: &mut Vec<u64>);
     /// These questions timed out: answers to them are no longer wanted.
     fn forget(&mut self, ids: &[u64]);
     /// Waits until an answer may have arrived, or `until`; `Err` if the process is asked to
@@ -296,7 +297,11 @@ impl Engine<'_> {
         sink: &mut impl Sink,
     ) {
         self.answers.clear();
-        channel.collect(&mut self.answers);
+        let mut abandoned = Vec::new();
+        channel.collect(&mut self.answers, &mut abandoned);
+        for id in abandoned {
+            self.resolve(id, None, true, queue, sink);
+        }
         let answers = std::mem::take(&mut self.answers);
         for answer in &answers {
             let Some(&b) = self.open.get(&answer.id) else {
