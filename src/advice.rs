@@ -91,16 +91,27 @@ pub struct AdviceClient<'n> {
     /// Questions waiting for a request to complete.
     queued: VecDeque<AdviceQuery>,
     last_cleanup: Instant,
+    /// With no advisor attached, let questions wait for their deadline (an advisor may come)
+    /// instead of timing them out at once.
+    wait_when_alone: bool,
 }
 
 impl<'n> AdviceClient<'n> {
-    pub fn new(node: &'n Node<Ipc>, scope: &'n Scope, batch: usize) -> anyhow::Result<Self> {
+    pub fn new(
+        node: &'n Node<Ipc>,
+        scope: &'n Scope,
+        batch: usize,
+        wait_when_alone: bool,
+    ) -> anyhow::Result<Self> {
         let service = advice_service(node)?;
         let client = service
             .client_builder()
             .initial_max_slice_len(batch.max(1))
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             .max_active_requests(REQUESTS_IN_FLIGHT)
+            // An advisor that died with a full buffer must not block the apprentice: the
+            // question then times out.
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(|e| anyhow!("cannot ask for advice: {e:?}"))?;
         let asked = crate::ipc::notifier(&event(node, "request")?, EVENT)?;
@@ -115,6 +126,7 @@ impl<'n> AdviceClient<'n> {
             out: Vec::new(),
             queued: VecDeque::new(),
             last_cleanup: Instant::now(),
+            wait_when_alone,
         })
     }
 
@@ -122,8 +134,11 @@ impl<'n> AdviceClient<'n> {
         advisors_attached(&self.service)
     }
 
-    /// Sends queued questions while requests are free.
+    /// Sends queued questions while requests are free (and an advisor is there to take them).
     fn flush(&mut self) {
+        if self.advisors() == 0 {
+            return;
+        }
         while !self.queued.is_empty() && self.out.len() < REQUESTS_IN_FLIGHT {
             let n = self
                 .queued
@@ -166,7 +181,7 @@ impl AdviceClient<'_> {
 impl AdviceChannel for AdviceClient<'_> {
     fn ask(&mut self, queries: &[AdviceQuery]) -> bool {
         self.tidy_now_and_then();
-        if self.advisors() == 0 {
+        if self.advisors() == 0 && !self.wait_when_alone {
             return false;
         }
         self.queued.extend(queries.iter().copied());
@@ -191,7 +206,7 @@ impl AdviceChannel for AdviceClient<'_> {
                 abandoned.extend(out.open.drain());
             }
         }
-        if self.advisors() == 0 {
+        if self.advisors() == 0 && !self.wait_when_alone {
             for out in &mut self.out {
                 abandoned.extend(out.open.drain());
             }
@@ -243,6 +258,8 @@ impl AdviceServer {
             .server_builder()
             .initial_max_slice_len(64)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            // Nor an apprentice that died with a full buffer the advisor.
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(|e| anyhow!("cannot serve advice (at most {MAX_ADVISORS} advisors): {e:?}"))?;
         let requests = crate::ipc::listener(&event(&node, "request")?)?;
@@ -358,6 +375,7 @@ pub fn require_advisor(scope: &Scope, wait: bool) -> anyhow::Result<()> {
 
 /// Runs `runs` of `exp` on `threads` threads, each asking the advisors of `scope` from a node
 /// of its own; returns one sink per thread and the advice traffic of all of them.
+#[allow(clippy::too_many_arguments)]
 pub fn run_threads<S: crate::engine::Sink + Send>(
     scope: &Scope,
     exp: &crate::engine::Experiment,
@@ -365,6 +383,7 @@ pub fn run_threads<S: crate::engine::Sink + Send>(
     threads: usize,
     batch: usize,
     external: &crate::engine::external::ExternalAdvice,
+    wait_when_alone: bool,
     make_sink: impl Fn() -> S + Sync,
 ) -> anyhow::Result<(Vec<S>, crate::engine::external::AdviceTraffic)> {
     let queue = crate::engine::parallel::RangeQueue::new(runs);
@@ -376,7 +395,7 @@ pub fn run_threads<S: crate::engine::Sink + Send>(
                     s.spawn(move || {
                         let node =
                             scope.node(&format!("irlab-apprentice-{}-{i}", std::process::id()))?;
-                        let mut client = AdviceClient::new(&node, scope, batch)?;
+                        let mut client = AdviceClient::new(&node, scope, batch, wait_when_alone)?;
                         let mut sink = make_sink();
                         let traffic = crate::engine::external::run(
                             exp,

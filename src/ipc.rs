@@ -92,11 +92,15 @@ impl Scope {
     pub fn node(&self, name: &str) -> anyhow::Result<Node<Ipc>> {
         let node_name = NodeName::new(name).map_err(|e| anyhow!("node name {name}: {e:?}"))?;
         let _held = HeldSignals::new();
-        NodeBuilder::new()
+        let node = NodeBuilder::new()
             .name(&node_name)
             .config(&self.config)
             .create::<Ipc>()
-            .map_err(|e| anyhow!("cannot create the iceoryx2 node {name}: {e:?}"))
+            .map_err(|e| anyhow!("cannot create the iceoryx2 node {name}: {e:?}"))?;
+        // iceoryx2 installs its handlers at the first wait, not with the node: wait once now,
+        // while the signals are still held back.
+        let _ = node.wait(std::time::Duration::ZERO);
+        Ok(node)
     }
 
     /// Removes what dead processes of this scope left behind; returns the names of the nodes
@@ -175,9 +179,15 @@ impl Scope {
     /// iceoryx2 keeps in /dev/shm, and the root directory's empty folders. Does nothing to what
     /// live processes (an attached advisor, say) still use.
     pub fn tidy(&self) {
+        self.clean_dead_nodes();
         if self.live_nodes().is_empty() {
             // SAFETY: no process of this scope is alive; the scope is ours alone.
             let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<Ipc>(&self.config) };
+            // What is left belongs to no one: a process killed while it was creating its
+            // node leaves files that iceoryx2 cannot attribute to a node, hence not clean.
+            for file in self.leftover_files() {
+                let _ = std::fs::remove_file(file);
+            }
         }
         remove_empty_dirs(&self.root);
     }

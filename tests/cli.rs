@@ -28,7 +28,7 @@ fn run_writes_episodes_runs_and_manifest() {
     let mut lines = episodes.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "episode,runs,success_rate,failure_rate,truncated_rate,mean_steps,std_steps,ci95_steps,mean_steps_success,mean_reward,std_reward,ci95_reward,advice_rate"
+        "episode,runs,success_rate,failure_rate,truncated_rate,mean_steps,std_steps,ci95_steps,mean_steps_success,mean_reward,std_reward,ci95_reward,advice_rate,advice_asked,advice_answered,advice_timed_out,advice_rejected"
     );
     assert_eq!(lines.count(), 12);
     let runs = fs::read_to_string(out.join("runs.csv")).unwrap();

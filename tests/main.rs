@@ -1,5 +1,6 @@
 //! End-to-end and cross-implementation tests; one test binary with a module per area.
 
+mod advice;
 mod cli;
 mod common;
 mod engines;

@@ -43,6 +43,10 @@ pub struct JobSpec {
     pub trainer_checksum: u32,
     /// Environments the worker steps in lockstep.
     pub batch: u32,
+    /// irl: 0 = the built-in trainer advises, 1 = advisors attached to the sweep.
+    pub advisor: u32,
+    /// irl with external advisors: how long a question waits, in milliseconds.
+    pub advice_timeout_ms: u32,
     /// A_s of the 45 acting states, bit a set iff action a is afforded (then 3 bytes padding).
     pub masks: [u8; 48],
 }
@@ -82,8 +86,16 @@ pub struct WorkerReport {
     pub env_steps: u64,
     /// Seconds of engine time the job took.
     pub engine_seconds: f64,
+    /// External advice: answers to questions already answered or past their deadline.
+    pub late_or_duplicate: u64,
+    /// External advice: latencies of answered questions, bucket `i` counting those of
+    /// 2^(i/4) − 1 to 2^((i+1)/4) − 1 microseconds.
+    pub latency: [u32; LATENCY_BUCKETS],
     pub message: [u8; 256],
 }
+
+/// Buckets of `WorkerReport::latency`.
+pub const LATENCY_BUCKETS: usize = 128;
 
 impl Default for WorkerReport {
     fn default() -> Self {
@@ -98,6 +110,8 @@ impl Default for WorkerReport {
             run_end: 0,
             env_steps: 0,
             engine_seconds: 0.0,
+            late_or_duplicate: 0,
+            latency: [0; LATENCY_BUCKETS],
             message: [0; 256],
         }
     }

@@ -6,6 +6,7 @@ mod bench;
 mod env;
 mod human_proxy;
 mod run;
+pub use run::advice_summary;
 pub mod sweep;
 mod train_trainer;
 

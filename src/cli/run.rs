@@ -58,7 +58,9 @@ pub struct RunArgs {
     /// keeps its own action.
     #[arg(long, default_value_t = 1000)]
     pub advice_timeout_ms: u64,
-    /// irl with --advisor external: wait for an advisor to attach instead of refusing to start.
+    /// irl with --advisor external: wait for an advisor to attach instead of refusing to start,
+    /// and while none is attached let questions wait for their deadline (one may come) instead
+    /// of timing them out at once.
     #[arg(long)]
     pub wait_for_advisor: bool,
     /// Threads [default: the number of cores].
@@ -181,6 +183,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             threads,
             args.batch,
             &settings,
+            args.wait_for_advisor,
             make_sink,
         );
         scope.tidy();

@@ -32,6 +32,9 @@ pub struct SweepArgs {
     /// Environments each worker steps in lockstep.
     #[arg(long, default_value_t = DEFAULT_BATCH)]
     pub batch: usize,
+    /// With external advisors: wait for one to attach instead of refusing to start.
+    #[arg(long)]
+    pub wait_for_advisor: bool,
 }
 
 pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
@@ -45,6 +48,7 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         job_runs: args.job_runs,
         batch: args.batch,
         worker_exe: None,
+        wait_for_advisor: args.wait_for_advisor,
     })?;
     eprintln!(
         "sweep {}: {} points, {} runs, {} env-steps in {:.2} s ({:.1} M env-steps/s, {} workers{}); results in {}",

@@ -31,6 +31,21 @@ pub trait AdviceChannel {
     fn wait(&mut self, until: Instant) -> Result<(), Stopped>;
 }
 
+impl<T: AdviceChannel + ?Sized> AdviceChannel for &mut T {
+    fn ask(&mut self, queries: &[AdviceQuery]) -> bool {
+        (**self).ask(queries)
+    }
+    fn collect(&mut self, answers: &mut Vec<AdviceAnswer>, abandoned: &mut Vec<u64>) {
+        (**self).collect(answers, abandoned)
+    }
+    fn forget(&mut self, ids: &[u64]) {
+        (**self).forget(ids)
+    }
+    fn wait(&mut self, until: Instant) -> Result<(), Stopped> {
+        (**self).wait(until)
+    }
+}
+
 /// The process was asked to stop (SIGINT, SIGTERM) while waiting for advice.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Stopped;
@@ -49,7 +64,7 @@ pub struct Latencies {
     pub buckets: [u64; LATENCY_BUCKETS],
 }
 
-pub const LATENCY_BUCKETS: usize = 128;
+pub use irlab_schemas::ipc::LATENCY_BUCKETS;
 
 impl Default for Latencies {
     fn default() -> Self {

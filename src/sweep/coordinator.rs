@@ -8,6 +8,7 @@ use super::plan::{self, SweepPlan};
 use super::{JobKey, job_spec, remaining_jobs, tally_of, worker};
 use crate::advisor::{Publication, TrainerPublisher};
 use crate::cli::{Interrupted, input_error};
+use crate::engine::external::AdviceTraffic;
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
 use crate::ipc::{self, EVENT_RESPONSE, Ipc, MAX_WORKERS, Scope};
 use crate::output::{self, write_csv};
@@ -59,6 +60,8 @@ pub struct SweepOptions {
     pub batch: usize,
     /// The executable to start workers with (default: this one, `irlab worker`).
     pub worker_exe: Option<PathBuf>,
+    /// With external advisors: wait for one to attach instead of refusing to start.
+    pub wait_for_advisor: bool,
 }
 
 /// What a finished sweep did.
@@ -90,6 +93,8 @@ struct Manifest<'a> {
     workers_seen: Vec<WorkerRecord>,
     trainers: Vec<irlab_schemas::manifest::Provenance>,
     affordances: Vec<irlab_schemas::manifest::Provenance>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    advice: Option<irlab_schemas::manifest::AdviceSummary>,
     versions: irlab_schemas::manifest::Versions,
 }
 
@@ -129,8 +134,21 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     if job_runs == 0 {
         return Err(input_error("--job-runs 0: must be at least 1"));
     }
+    let fresh = !opts.out.exists();
     prepare_out(&opts.out, opts.resume, opts.force)?;
     let _lock = lock(&opts.out)?;
+    if plan.points.iter().any(uses_external_advisors) {
+        // Before anything is written, so that a refusal leaves the directory as it was.
+        let scope = Scope::for_dir(&opts.out)?;
+        if let Err(e) = crate::advice::require_advisor(&scope, opts.wait_for_advisor) {
+            drop(_lock);
+            let _ = std::fs::remove_file(opts.out.join(LOCK));
+            if fresh {
+                let _ = std::fs::remove_dir(&opts.out);
+            }
+            return Err(e);
+        }
+    }
 
     let affordances = resolve_affordances(&plan)?;
     let trainers = resolve_trainers(&plan, &affordances)?;
@@ -166,6 +184,8 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     let mut started = 0;
     let mut replaced = 0;
     let mut workers_seen = Vec::new();
+    let mut traffic = AdviceTraffic::default();
+    let external = plan.points.iter().any(uses_external_advisors);
     if !queue.is_empty() {
         let mut server = Coordinator::start(ServerSetup {
             opts,
@@ -183,6 +203,7 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
         started = server.workers_started;
         replaced = server.workers_replaced;
         workers_seen = server.worker_records();
+        traffic = server.traffic.clone();
         results = server.finish(outcome)?;
         tracing::debug!("workers stopped");
     }
@@ -231,6 +252,16 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
         workers_seen,
         trainers: trainers.values().map(|t| t.provenance.clone()).collect(),
         affordances: affordances.values().map(|a| a.provenance.clone()).collect(),
+        advice: plan.points.iter().any(|p| p.advisor.is_some()).then(|| {
+            crate::cli::advice_summary(
+                &all,
+                external.then_some(&traffic),
+                plan.points.iter().find_map(|p| match p.advisor {
+                    Some(plan::Advisor::External { timeout_ms }) => Some(timeout_ms),
+                    _ => None,
+                }),
+            )
+        }),
         versions: irlab_schemas::manifest::Versions {
             irlab: env!("CARGO_PKG_VERSION").into(),
             trainer_format: irlab_schemas::files::TRAINER_VERSION,
@@ -239,6 +270,10 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     crate::cli::write_toml(&opts.out.join(MANIFEST), &manifest)?;
     tracing::debug!("outputs written");
     Ok(summary)
+}
+
+fn uses_external_advisors(point: &plan::Point) -> bool {
+    matches!(point.advisor, Some(plan::Advisor::External { .. }))
 }
 
 /// Checks the output directory: new or empty; with `--resume` a sweep's; with `--force` its
@@ -512,6 +547,8 @@ struct Coordinator<'a> {
     workers_replaced: usize,
     /// Jobs and env-steps per worker process, by pid.
     work_done: BTreeMap<u64, WorkerRecord>,
+    /// External advice of the jobs this coordinator recorded.
+    traffic: AdviceTraffic,
     progress: Progress,
 }
 
@@ -577,6 +614,7 @@ impl<'a> Coordinator<'a> {
             workers_started: 0,
             workers_replaced: 0,
             work_done: BTreeMap::new(),
+            traffic: AdviceTraffic::default(),
             progress,
         };
         let wanted = server.setup.opts.workers.min(server.setup.queue.len());
@@ -778,6 +816,16 @@ impl<'a> Coordinator<'a> {
             });
         record.jobs += 1;
         record.env_steps += report.env_steps;
+        for (bucket, &n) in self
+            .traffic
+            .latencies
+            .buckets
+            .iter_mut()
+            .zip(&report.latency)
+        {
+            *bucket += n as u64;
+        }
+        self.traffic.late_or_duplicate += report.late_or_duplicate;
         Ok(true)
     }
 
@@ -793,7 +841,7 @@ impl<'a> Coordinator<'a> {
             let job = job_spec(
                 self.setup.plan_hash,
                 &key,
-                &point.spec,
+                point,
                 &self.masks_of_point[key.point as usize],
                 self.trainer_of_point[key.point as usize],
                 self.setup.opts.batch,

@@ -12,6 +12,7 @@ pub mod plan;
 pub mod worker;
 
 use crate::affordances::Affordances;
+use crate::engine::external::{self, AdviceChannel, AdviceTraffic, ExternalAdvice, Stopped};
 use crate::engine::{Method, parallel::RangeQueue};
 use crate::params::ExperimentSpec;
 use crate::results::{EpisodeTally, Tallies};
@@ -70,11 +71,16 @@ fn method_from_code(code: u32) -> Option<Method> {
 pub fn job_spec(
     plan_hash: u64,
     key: &JobKey,
-    spec: &ExperimentSpec,
+    point: &plan::Point,
     affordances: &Affordances,
     trainer_checksum: u32,
     batch: usize,
 ) -> JobSpec {
+    let spec = &point.spec;
+    let (advisor, advice_timeout_ms) = match point.advisor {
+        Some(plan::Advisor::External { timeout_ms }) => (1, timeout_ms as u32),
+        _ => (0, 0),
+    };
     let (feedback, consistency, decay) = spec.feedback_params();
     let mut masks = [0u8; 48];
     masks[..ACTING_STATES].copy_from_slice(affordances.masks());
@@ -95,6 +101,8 @@ pub fn job_spec(
         decay,
         trainer_checksum,
         batch: batch as u32,
+        advisor,
+        advice_timeout_ms,
         masks,
     }
 }
@@ -104,6 +112,7 @@ pub fn spec_of_job(job: &JobSpec) -> Result<(ExperimentSpec, Affordances), Strin
     let method = method_from_code(job.method)
         .ok_or_else(|| format!("unknown method code {}", job.method))?;
     let irl = method == Method::Irl;
+    let external = irl && job.advisor == 1;
     let spec = ExperimentSpec {
         method,
         episodes: job.episodes,
@@ -113,7 +122,7 @@ pub fn spec_of_job(job: &JobSpec) -> Result<(ExperimentSpec, Affordances), Strin
         epsilon: job.epsilon,
         max_steps: job.max_steps,
         feedback: irl.then_some(job.feedback),
-        consistency: irl.then_some(job.consistency),
+        consistency: (irl && !external).then_some(job.consistency),
         decay: irl.then_some(job.decay),
     };
     spec.validate().map_err(|e| e.to_string())?;
@@ -128,13 +137,15 @@ pub fn spec_of_job(job: &JobSpec) -> Result<(ExperimentSpec, Affordances), Strin
     Ok((spec, Affordances::from_masks(masks)))
 }
 
-/// Runs a job on this thread; `trainer_q` is required for `irl`. `keep_going` is asked before
-/// each run starts; when it says no, the job is abandoned and `None` returned.
+/// Runs a job on this thread; `trainer_q` is required for `irl` with the built-in advisor,
+/// `channel` for `irl` with external advisors. `keep_going` is asked before each run starts;
+/// when it says no, the job is abandoned and `None` returned.
 pub fn run_job(
     job: &JobSpec,
     trainer_q: Option<&[f32]>,
+    channel: Option<&mut dyn AdviceChannel>,
     keep_going: &dyn Fn() -> bool,
-) -> Result<Option<Tallies>, String> {
+) -> Result<Option<(Tallies, AdviceTraffic)>, String> {
     let (spec, affordances) = spec_of_job(job)?;
     let exp = spec
         .build(affordances, trainer_q)
@@ -145,8 +156,25 @@ pub fn run_job(
         stopped: std::cell::Cell::new(false),
     };
     let mut tallies = Tallies::new(exp.episodes);
-    crate::engine::batch::run(&exp, job.batch.max(1) as usize, &queue, &mut tallies);
-    Ok((!queue.stopped.get()).then_some(tallies))
+    let batch = job.batch.max(1) as usize;
+    let traffic = match channel {
+        Some(channel) => {
+            let settings = ExternalAdvice {
+                timeout: std::time::Duration::from_millis(job.advice_timeout_ms as u64),
+                point: job.point,
+            };
+            let mut channel = channel;
+            match external::run(&exp, batch, &queue, &mut tallies, &mut channel, &settings) {
+                Ok(traffic) => traffic,
+                Err(Stopped) => return Ok(None),
+            }
+        }
+        None => {
+            crate::engine::batch::run(&exp, batch, &queue, &mut tallies);
+            AdviceTraffic::default()
+        }
+    };
+    Ok((!queue.stopped.get()).then_some((tallies, traffic)))
 }
 
 struct StoppableQueue<'a> {

@@ -56,7 +56,21 @@ pub struct Point {
     pub trainer: Option<TrainerChoice>,
     /// `aff` and `irl` only.
     pub affordances: Option<AffordanceChoice>,
+    /// `irl` only: who advises.
+    pub advisor: Option<Advisor>,
 }
+
+/// Who answers an `irl` point's questions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Advisor {
+    /// The frozen trainer, inside the workers.
+    Builtin,
+    /// Advisors attached to the sweep; a question waits at most `timeout_ms`.
+    External { timeout_ms: u64 },
+}
+
+/// How long an external advisor has to answer, unless the file says.
+pub const DEFAULT_ADVICE_TIMEOUT_MS: u64 = 1000;
 
 /// A checked, expanded sweep.
 #[derive(Debug, Clone, PartialEq)]
@@ -73,7 +87,7 @@ pub struct SweepPlan {
 }
 
 /// Parameter keys a sweep file may set per point.
-pub const PARAM_KEYS: [&str; 11] = [
+pub const PARAM_KEYS: [&str; 13] = [
     "method",
     "episodes",
     "alpha",
@@ -85,6 +99,8 @@ pub const PARAM_KEYS: [&str; 11] = [
     "decay",
     "trainer",
     "affordances",
+    "advisor",
+    "advice_timeout_ms",
 ];
 
 type Table = BTreeMap<Spanned<String>, Spanned<Value>>;
@@ -279,6 +295,9 @@ struct Draft {
     spec: ExperimentSpec,
     trainer: Option<(TrainerChoice, Range<usize>)>,
     affordances: Option<(AffordanceChoice, Range<usize>)>,
+    /// `advisor = "external"`.
+    external: Option<bool>,
+    advice_timeout_ms: Option<u64>,
     spans: BTreeMap<&'static str, Range<usize>>,
     table_span: Option<Range<usize>>,
     /// Keys set in [params], as opposed to the point's own table or the grid.
@@ -286,7 +305,14 @@ struct Draft {
 }
 
 /// Parameters that only `irl` uses; a point of another method does not inherit them.
-const IRL_ONLY: [&str; 4] = ["feedback", "consistency", "decay", "trainer"];
+const IRL_ONLY: [&str; 6] = [
+    "feedback",
+    "consistency",
+    "decay",
+    "trainer",
+    "advisor",
+    "advice_timeout_ms",
+];
 
 impl Draft {
     fn set(
@@ -371,6 +397,19 @@ impl Draft {
                 let choice = AffordanceChoice::parse(text()?, base_dir);
                 self.affordances = Some((choice, span.clone()));
             }
+            "advisor" => {
+                self.external = Some(match text()? {
+                    "builtin" => false,
+                    "external" => true,
+                    other => {
+                        return Err(loc.error(
+                            span.clone(),
+                            format!("advisor = \"{other}\": allowed: builtin, external"),
+                        ));
+                    }
+                });
+            }
+            "advice_timeout_ms" => self.advice_timeout_ms = Some(integer(u32::MAX as u64)?),
             _ => unreachable!("every key of PARAM_KEYS is handled"),
         }
         self.spans.insert(name, span);
@@ -388,7 +427,9 @@ impl Draft {
                     "feedback" => self.spec.feedback = None,
                     "consistency" => self.spec.consistency = None,
                     "decay" => self.spec.decay = None,
-                    _ => self.trainer = None,
+                    "trainer" => self.trainer = None,
+                    "advisor" => self.external = None,
+                    _ => self.advice_timeout_ms = None,
                 }
             }
         }
@@ -414,7 +455,43 @@ impl Draft {
             let span = self.spans.get(e.name).cloned().unwrap_or(fallback.clone());
             loc.error(span, format!("point {id}: {e}"))
         })?;
+        let at = |key: &str| self.spans.get(key).cloned().unwrap_or(fallback.clone());
+        let external = self.external == Some(true);
+        for key in ["advisor", "advice_timeout_ms"] {
+            if self.spec.method != Method::Irl && self.spans.contains_key(key) {
+                return Err(loc.error(
+                    at(key),
+                    format!("point {id}: {key} applies only to method irl"),
+                ));
+            }
+        }
+        if !external && self.advice_timeout_ms.is_some() {
+            return Err(loc.error(
+                at("advice_timeout_ms"),
+                format!("point {id}: advice_timeout_ms applies only to advisor = \"external\""),
+            ));
+        }
+        if external {
+            for key in ["trainer", "consistency"] {
+                if self.spans.contains_key(key) {
+                    return Err(loc.error(
+                        at(key),
+                        format!(
+                            "point {id}: {key} belongs to the built-in advisor; an external advisor has its own"
+                        ),
+                    ));
+                }
+            }
+        }
+        let advisor = (self.spec.method == Method::Irl).then_some(if external {
+            Advisor::External {
+                timeout_ms: self.advice_timeout_ms.unwrap_or(DEFAULT_ADVICE_TIMEOUT_MS),
+            }
+        } else {
+            Advisor::Builtin
+        });
         let trainer = match (self.spec.method, self.trainer) {
+            (Method::Irl, _) if external => None,
             (Method::Irl, Some((choice, _))) => Some(choice),
             (Method::Irl, None) => Some(TrainerChoice::Default),
             (method, Some((_, span))) => {
@@ -432,6 +509,7 @@ impl Draft {
             spec: self.spec,
             trainer,
             affordances,
+            advisor,
         })
     }
 }
@@ -449,7 +527,9 @@ impl SweepPlan {
             for (key, value) in point.columns() {
                 if !value.is_empty() {
                     let value = match key {
-                        "method" | "trainer" | "affordances" => Value::from(value).to_string(),
+                        "method" | "trainer" | "affordances" | "advisor" => {
+                            Value::from(value).to_string()
+                        }
                         _ => value,
                     };
                     out.push_str(&format!("{key} = {value}\n"));
@@ -475,6 +555,7 @@ impl Point {
         let s = &self.spec;
         let (l, c, eta) = s.feedback_params();
         let irl = s.method == Method::Irl;
+        let external = matches!(self.advisor, Some(Advisor::External { .. }));
         let opt = |v: f64| if irl { v.to_string() } else { String::new() };
         vec![
             ("method", s.method.name().to_string()),
@@ -484,7 +565,7 @@ impl Point {
             ("epsilon", s.epsilon.to_string()),
             ("max_steps", s.max_steps.to_string()),
             ("feedback", opt(l)),
-            ("consistency", opt(c)),
+            ("consistency", if external { String::new() } else { opt(c) }),
             ("decay", opt(eta)),
             (
                 "trainer",
@@ -500,6 +581,21 @@ impl Point {
                     .as_ref()
                     .map(AffordanceChoice::describe)
                     .unwrap_or_default(),
+            ),
+            (
+                "advisor",
+                match self.advisor {
+                    Some(Advisor::Builtin) => "builtin".into(),
+                    Some(Advisor::External { .. }) => "external".into(),
+                    None => String::new(),
+                },
+            ),
+            (
+                "advice_timeout_ms",
+                match self.advisor {
+                    Some(Advisor::External { timeout_ms }) => timeout_ms.to_string(),
+                    _ => String::new(),
+                },
             ),
         ]
     }
@@ -601,6 +697,19 @@ mod tests {
 
         let e = err("name = \"x\"\n[params]\nmethod = \"rl\"\naffordances = \"oracle\"\n");
         assert_eq!(e.line, 4, "{e}");
+
+        let e = err(
+            "name = \"x\"\n[params]\nmethod = \"irl\"\nadvisor = \"external\"\nconsistency = 0.5\n",
+        );
+        assert_eq!(e.line, 5, "{e}");
+        let e = err("name = \"x\"\n[params]\nmethod = \"irl\"\nadvice_timeout_ms = 5\n");
+        assert_eq!(e.line, 4, "{e}");
+        let p = plan("name = \"x\"\n[params]\nmethod = \"irl\"\nadvisor = \"external\"\nadvice_timeout_ms = 50\n").unwrap();
+        assert_eq!(
+            p.points[0].advisor,
+            Some(Advisor::External { timeout_ms: 50 })
+        );
+        assert_eq!(p.points[0].trainer, None);
 
         let e = err("name = \"x\"\n[grid]\nalpha = 0.3\n");
         assert_eq!(e.line, 3, "{e}");

@@ -3,6 +3,8 @@
 //! jobs is read in place from the advisor service's shared memory.
 
 use super::run_job;
+use crate::advice::AdviceClient;
+use crate::engine::external::AdviceChannel;
 use crate::ipc::{self, EVENT_REQUEST, Ipc, Scope};
 use anyhow::{Context, anyhow, bail};
 use iceoryx2::pending_response::PendingResponse;
@@ -116,6 +118,7 @@ fn serve(dir: &Path, scope: &Scope) -> anyhow::Result<()> {
         ..WorkerReport::default()
     };
     let mut trainers: HashMap<u32, Trainer> = HashMap::new();
+    let mut advice: Option<AdviceClient> = None;
     let mut pending: VecDeque<Pending> = VecDeque::new();
     let mut jobs: VecDeque<JobSpec> = VecDeque::new();
     let mut stop = false;
@@ -139,7 +142,11 @@ fn serve(dir: &Path, scope: &Scope) -> anyhow::Result<()> {
         pending = waiting;
 
         if let Some(job) = jobs.pop_front() {
-            let Some((report, sums)) = run_one(&node, &mut trainers, &job, pid) else {
+            if job.advisor == 1 && advice.is_none() {
+                advice = Some(AdviceClient::new(&node, scope, job.batch as usize, false)?);
+            }
+            let channel = advice.as_mut().map(|c| c as &mut dyn AdviceChannel);
+            let Some((report, sums)) = run_one(&node, &mut trainers, channel, &job, pid) else {
                 return Ok(()); // stopped by a signal; the job is redone elsewhere
             };
             // The results ask for the next job; the answer arrives while the next one runs.
@@ -173,6 +180,7 @@ type Pending = PendingResponse<Ipc, [EpisodeSums], WorkerReport, Assignment, ()>
 fn run_one(
     node: &Node<Ipc>,
     trainers: &mut HashMap<u32, Trainer>,
+    channel: Option<&mut dyn AdviceChannel>,
     job: &JobSpec,
     pid: u32,
 ) -> Option<(WorkerReport, Vec<EpisodeSums>)> {
@@ -185,13 +193,23 @@ fn run_one(
         ..WorkerReport::default()
     };
     let start = Instant::now();
-    let outcome = trainer_for(node, trainers, job)
-        .and_then(|q| run_job(job, q, &|| node.wait(Duration::ZERO).is_ok()));
+    let external = job.advisor == 1;
+    let channel = channel.filter(|_| external);
+    let outcome = if external {
+        run_job(job, None, channel, &|| node.wait(Duration::ZERO).is_ok())
+    } else {
+        trainer_for(node, trainers, job)
+            .and_then(|q| run_job(job, q, None, &|| node.wait(Duration::ZERO).is_ok()))
+    };
     match outcome {
-        Ok(Some(tallies)) => {
+        Ok(Some((tallies, traffic))) => {
             report.kind = REPORT_DONE;
             report.env_steps = tallies.episodes.iter().map(|t| t.steps).sum();
             report.engine_seconds = start.elapsed().as_secs_f64();
+            report.late_or_duplicate = traffic.late_or_duplicate;
+            for (out, &n) in report.latency.iter_mut().zip(&traffic.latencies.buckets) {
+                *out = n.min(u32::MAX as u64) as u32;
+            }
             Some((
                 report,
                 tallies.episodes.iter().map(super::sums_of).collect(),
