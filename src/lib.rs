@@ -4,7 +4,8 @@
 //! `engine` (SARSA in a scalar reference and a struct-of-arrays batch engine), `results`
 //! (exact aggregation), `trainer`, `affordances`, `mlp` and `learned` (the inputs of the
 //! methods), `params` (the one place parameters are checked), `sweep`, `ipc` and `advisor` (the
-//! sweep server over shared memory), and `cli` on top.
+//! sweep server over shared memory), `reproduce` (the paper's experiments, figures and report),
+//! and `cli` on top.
 
 pub mod advisor;
 pub mod affordances;
@@ -18,6 +19,7 @@ pub mod learned;
 pub mod mlp;
 pub mod output;
 pub mod params;
+pub mod reproduce;
 pub mod results;
 pub mod rng;
 pub mod sweep;

@@ -4,6 +4,7 @@
 mod affordances;
 mod bench;
 mod env;
+mod reproduce;
 mod run;
 pub mod sweep;
 mod train_trainer;
@@ -96,6 +97,8 @@ pub enum Command {
     Worker(sweep::WorkerArgs),
     /// Publish a trainer table for an experiment from a process of its own.
     Advisor(sweep::AdvisorArgs),
+    /// Reproduce the paper's experiments, figures and a report.
+    Reproduce(reproduce::ReproduceArgs),
 }
 
 /// Runs the parsed command line.
@@ -110,6 +113,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sweep(args) => sweep::sweep(args),
         Command::Worker(args) => sweep::worker(args),
         Command::Advisor(args) => sweep::advisor(args),
+        Command::Reproduce(args) => reproduce::run(args),
     }
 }
 

@@ -1,0 +1,503 @@
+//! The reproduction report in three forms from one record: `report.json` (every number, for
+//! machines and tests), `report.md` and `report.html` (a standalone page with the figures
+//! inline). The Markdown and HTML are rendered from the same blocks, so they say the same.
+
+use super::findings::{Findings, OrderingCheck, Side, Unit, Verdict};
+use serde::{Deserialize, Serialize};
+
+/// Where an input came from and what making it cost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct InputRecord {
+    pub source: String,
+    pub checksum: Option<String>,
+    pub detail: Option<String>,
+    pub seconds: f64,
+}
+
+/// The learned affordances against the task's rules.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MaskCheck {
+    /// (state, action) pairs the model affords that fail in the task.
+    pub afforded_but_failing: u32,
+    /// Pairs that work in the task but the model forbids.
+    pub forbidden_but_working: u32,
+    pub pairs: u32,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Inputs {
+    pub affordances: InputRecord,
+    pub trainer: InputRecord,
+    pub masks: MaskCheck,
+}
+
+/// One experiment as run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExperimentRecord {
+    pub name: String,
+    pub description: String,
+    /// Relative to the output directory.
+    pub sweep_file: String,
+    pub data_dir: String,
+    pub curves: Vec<String>,
+    pub runs: u64,
+    pub episodes: u32,
+    pub env_steps: u64,
+    pub seconds: f64,
+    /// The command that reruns just this sweep.
+    pub rerun: String,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Timings {
+    /// Training (or loading from the cache) the affordance model.
+    pub affordances: f64,
+    pub trainer: f64,
+    /// All sweeps (each one's time is in its `ExperimentRecord`).
+    pub sweeps: f64,
+    /// Reading the data back, computing the findings and drawing the figures.
+    pub figures: f64,
+    /// Everything up to writing the report.
+    pub total: f64,
+}
+
+/// Everything `report.json` holds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub irlab_version: String,
+    pub command: String,
+    pub runs: u64,
+    pub seed: u64,
+    pub workers: usize,
+    /// Whether the experiments have the paper's lengths (1000 and 100 episodes).
+    pub paper_length: bool,
+    pub inputs: Inputs,
+    pub experiments: Vec<ExperimentRecord>,
+    pub timings: Timings,
+    pub findings: Findings,
+}
+
+/// A piece of the document; inline text uses Markdown's `**bold**`, `` `code` `` and
+/// `[text](link)`, which the HTML rendering translates.
+enum Block {
+    Heading(u8, String),
+    Paragraph(String),
+    List(Vec<String>),
+    /// Header, rows; columns after the first are right-aligned when `numeric`.
+    Table {
+        header: Vec<String>,
+        rows: Vec<Vec<String>>,
+        numeric: bool,
+    },
+    Code(String),
+    /// An SVG figure: id (file stem) and caption.
+    Figure(String, String),
+}
+
+fn seconds(s: f64) -> String {
+    if s < 0.1 {
+        format!("{:.1} ms", s * 1000.0)
+    } else {
+        format!("{s:.2} s")
+    }
+}
+
+fn cell(text: &str) -> String {
+    text.replace('|', "\\|")
+}
+
+fn side_text(side: &Side, unit: Unit) -> String {
+    let bound =
+        |v: Option<f64>, open: &str| v.map_or(open.to_string(), |v| unit.format(Some(v), 0));
+    match (side.value, side.curve.is_some()) {
+        (Some(v), true) => format!(
+            "{} [{}, {}]",
+            unit.format(Some(v), 0),
+            bound(side.low, "−∞"),
+            bound(side.high, "∞")
+        ),
+        (Some(v), false) => unit.format(Some(v), 0),
+        (None, _) => "—".into(),
+    }
+}
+
+/// The unit an ordering compares, from the key of its measured side.
+fn ordering_unit(check: &OrderingCheck) -> Unit {
+    let key = check
+        .lower
+        .key
+        .as_deref()
+        .or(check.higher.key.as_deref())
+        .unwrap_or("");
+    if key.contains("reward") {
+        Unit::Reward
+    } else if key.contains("success") && !key.contains("actions") {
+        Unit::Rate
+    } else {
+        Unit::Actions
+    }
+}
+
+fn verdict_text(v: Verdict) -> String {
+    match v {
+        Verdict::Holds => "**holds**".into(),
+        other => format!("**{}**", other.describe()),
+    }
+}
+
+fn blocks(report: &Report) -> Vec<Block> {
+    let mut b = Vec::new();
+    b.push(Block::Heading(
+        1,
+        "Reproducing Cruz et al. (2016): interactive RL with contextual affordances".into(),
+    ));
+    b.push(Block::Paragraph(format!(
+        "The experiments of SPEC.md §4 (the paper's Fig. 10–17) on the table-cleaning task, measured by irlab {}. Every curve is the mean of **{} independent runs** per episode; every point of every experiment uses **seed {}**, so all curves share random numbers and differ by method only. Sweeps ran on {} worker processes.",
+        report.irlab_version, report.runs, report.seed, report.workers
+    )));
+    if !report.paper_length {
+        let base = report.experiments.iter().find(|e| e.name == "baseline");
+        let irl = report.experiments.iter().find(|e| e.name == "feedback");
+        b.push(Block::Paragraph(format!(
+            "**Shortened run:** the baseline has {} episodes and the interactive experiments {} (the paper's are 1000 and 100); its numbers are not comparable with the paper's.",
+            base.map_or(0, |e| e.episodes),
+            irl.map_or(0, |e| e.episodes)
+        )));
+    }
+    b.push(Block::Paragraph("Rerun everything with:".into()));
+    b.push(Block::Code(report.command.clone()));
+
+    b.push(Block::Heading(2, "Inputs".into()));
+    let input_row = |name: &str, r: &InputRecord| {
+        vec![
+            name.to_string(),
+            cell(&r.source),
+            r.checksum.as_ref().map_or("—".into(), |c| format!("`{c}`")),
+            cell(r.detail.as_deref().unwrap_or("")),
+            seconds(r.seconds),
+        ]
+    };
+    b.push(Block::Table {
+        header: ["input", "source", "checksum", "how it was made", "time"]
+            .map(String::from)
+            .to_vec(),
+        rows: vec![
+            input_row("affordance model", &report.inputs.affordances),
+            input_row("trainer", &report.inputs.trainer),
+        ],
+        numeric: false,
+    });
+    let m = &report.inputs.masks;
+    b.push(Block::Paragraph(format!(
+        "The learned affordances against the task's rules, over all {} (state, action) pairs: {} afforded pairs fail in the task, {} working pairs are forbidden.",
+        m.pairs, m.afforded_but_failing, m.forbidden_but_working
+    )));
+
+    b.push(Block::Heading(2, "Experiments".into()));
+    b.push(Block::Table {
+        header: [
+            "experiment",
+            "sweep file",
+            "data",
+            "curves",
+            "runs × episodes",
+            "env-steps",
+            "time",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows: report
+            .experiments
+            .iter()
+            .map(|e| {
+                vec![
+                    e.name.clone(),
+                    format!("[{0}]({0})", e.sweep_file),
+                    format!("[{0}]({0})", e.data_dir),
+                    e.curves.join(", "),
+                    format!("{} × {}", e.runs, e.episodes),
+                    e.env_steps.to_string(),
+                    seconds(e.seconds),
+                ]
+            })
+            .collect(),
+        numeric: false,
+    });
+    b.push(Block::Paragraph(
+        "Each data directory holds the sweep's `episodes.csv` (one row per point and episode), `points.csv` (the parameters of each point), `sweep.toml` and `manifest.toml`. `scripts/plot.py` in the irlab repository re-plots Fig. 13 from them with matplotlib. Rerun one sweep with:".into(),
+    ));
+    b.push(Block::Code(
+        report
+            .experiments
+            .iter()
+            .map(|e| e.rerun.clone())
+            .collect::<Vec<_>>()
+            .join("\n"),
+    ));
+
+    b.push(Block::Heading(2, "The paper's orderings".into()));
+    b.push(Block::Paragraph(
+        "Each check compares two numbers of this run with their 95 % intervals in brackets (an interval of a mean over several episodes is the mean of the per-episode intervals, an upper bound). An ordering **holds** when it goes the paper's way and the intervals do not overlap.".into(),
+    ));
+    b.push(ordering_table(&report.findings.orderings));
+
+    for figure in &report.findings.figures {
+        b.push(Block::Heading(2, figure.title.clone()));
+        b.push(Block::Figure(figure.id.clone(), figure.title.clone()));
+        b.push(Block::Paragraph(format!("**Paper:** {}", figure.paper)));
+        let mut header = vec!["measure".to_string()];
+        header.extend(figure.curves.iter().cloned());
+        b.push(Block::Table {
+            header,
+            rows: figure
+                .measures
+                .iter()
+                .map(|m| {
+                    let mut row = vec![cell(&m.description)];
+                    row.extend(m.cells.iter().map(|c| cell(&c.text)));
+                    row
+                })
+                .collect(),
+            numeric: true,
+        });
+        if !figure.remarks.is_empty() {
+            b.push(Block::Paragraph("**This run against the paper:**".into()));
+            b.push(Block::List(figure.remarks.clone()));
+        }
+        let checks: Vec<String> = report
+            .findings
+            .orderings
+            .iter()
+            .filter(|o| o.figure == figure.id)
+            .map(|o| {
+                let unit = ordering_unit(o);
+                format!(
+                    "{}: {} vs {} — {}",
+                    o.statement,
+                    side_text(&o.lower, unit),
+                    side_text(&o.higher, unit),
+                    verdict_text(o.verdict)
+                )
+            })
+            .collect();
+        if !checks.is_empty() {
+            b.push(Block::Paragraph("**Orderings:**".into()));
+            b.push(Block::List(checks));
+        }
+    }
+
+    b.push(Block::Heading(2, "Timings".into()));
+    let t = &report.timings;
+    let mut rows = vec![
+        vec![
+            "affordance model (train or load from the cache)".to_string(),
+            seconds(t.affordances),
+        ],
+        vec!["trainer".into(), seconds(t.trainer)],
+    ];
+    rows.extend(
+        report
+            .experiments
+            .iter()
+            .map(|e| vec![format!("sweep {}", e.name), seconds(e.seconds)]),
+    );
+    rows.push(vec!["all sweeps".into(), seconds(t.sweeps)]);
+    rows.push(vec![
+        "findings and figures (read the CSVs, compute, draw)".into(),
+        seconds(t.figures),
+    ]);
+    rows.push(vec![
+        "total, before writing the report".into(),
+        seconds(t.total),
+    ]);
+    b.push(Block::Table {
+        header: vec!["part".into(), "wall time".into()],
+        rows,
+        numeric: true,
+    });
+    b
+}
+
+fn ordering_table(orderings: &[OrderingCheck]) -> Block {
+    Block::Table {
+        header: [
+            "figure",
+            "paper",
+            "checked here",
+            "lower",
+            "higher",
+            "verdict",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows: orderings
+            .iter()
+            .map(|o| {
+                let unit = ordering_unit(o);
+                vec![
+                    o.figure.clone(),
+                    cell(&o.claim),
+                    cell(&o.statement),
+                    side_text(&o.lower, unit),
+                    side_text(&o.higher, unit),
+                    verdict_text(o.verdict),
+                ]
+            })
+            .collect(),
+        numeric: false,
+    }
+}
+
+/// `report.md`.
+pub fn markdown(report: &Report) -> String {
+    let mut out = String::new();
+    for block in blocks(report) {
+        match block {
+            Block::Heading(level, text) => {
+                out.push_str(&format!("{} {text}\n\n", "#".repeat(level as usize)))
+            }
+            Block::Paragraph(text) => out.push_str(&format!("{text}\n\n")),
+            Block::List(items) => {
+                for item in items {
+                    out.push_str(&format!("- {item}\n"));
+                }
+                out.push('\n');
+            }
+            Block::Table {
+                header,
+                rows,
+                numeric,
+            } => {
+                out.push_str(&format!("| {} |\n", header.join(" | ")));
+                let rule: Vec<&str> = (0..header.len())
+                    .map(|i| if numeric && i > 0 { "---:" } else { "---" })
+                    .collect();
+                out.push_str(&format!("|{}|\n", rule.join("|")));
+                for row in rows {
+                    out.push_str(&format!("| {} |\n", row.join(" | ")));
+                }
+                out.push('\n');
+            }
+            Block::Code(text) => out.push_str(&format!("```\n{text}\n```\n\n")),
+            Block::Figure(id, caption) => out.push_str(&format!("![{caption}]({id}.svg)\n\n")),
+        }
+    }
+    out
+}
+
+fn escape(text: &str) -> String {
+    text.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// Inline Markdown (bold, code, links) to HTML, escaping everything else.
+fn inline_html(text: &str) -> String {
+    let text = text.replace("\\|", "|");
+    let mut out = String::new();
+    let mut rest = text.as_str();
+    while !rest.is_empty() {
+        if let Some(after) = rest.strip_prefix("**")
+            && let Some(end) = after.find("**")
+        {
+            out.push_str(&format!("<strong>{}</strong>", inline_html(&after[..end])));
+            rest = &after[end + 2..];
+        } else if let Some(after) = rest.strip_prefix('`')
+            && let Some(end) = after.find('`')
+        {
+            out.push_str(&format!("<code>{}</code>", escape(&after[..end])));
+            rest = &after[end + 1..];
+        } else if let Some(after) = rest.strip_prefix('[')
+            && let Some(mid) = after.find("](")
+            && let Some(end) = after[mid..].find(')')
+        {
+            let (label, link) = (&after[..mid], &after[mid + 2..mid + end]);
+            out.push_str(&format!(
+                "<a href=\"{}\">{}</a>",
+                escape(link),
+                escape(label)
+            ));
+            rest = &after[mid + end + 1..];
+        } else {
+            let ch = rest.chars().next().expect("not empty");
+            out.push_str(&escape(&ch.to_string()));
+            rest = &rest[ch.len_utf8()..];
+        }
+    }
+    out
+}
+
+const STYLE: &str = "body{font-family:system-ui,sans-serif;max-width:1060px;margin:2em auto;padding:0 1em;color:#222;line-height:1.45}\
+table{border-collapse:collapse;margin:0.8em 0;font-size:0.92em}th,td{border:1px solid #ccc;padding:0.25em 0.6em;vertical-align:top}\
+th{background:#f3f3f3}td.n{text-align:right;white-space:nowrap}code,pre{background:#f6f6f6;font-size:0.9em}\
+pre{padding:0.6em;overflow-x:auto}figure{margin:1em 0}figure svg{max-width:100%;height:auto;border:1px solid #eee}";
+
+/// `report.html`: one file, the figures inline. `svg(id)` gives a figure's SVG text.
+pub fn html(report: &Report, svg: impl Fn(&str) -> String) -> String {
+    let mut out = format!(
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>irlab reproduction report</title>\n<style>{STYLE}</style>\n</head>\n<body>\n"
+    );
+    for block in blocks(report) {
+        match block {
+            Block::Heading(level, text) => {
+                out.push_str(&format!("<h{level}>{}</h{level}>\n", inline_html(&text)))
+            }
+            Block::Paragraph(text) => out.push_str(&format!("<p>{}</p>\n", inline_html(&text))),
+            Block::List(items) => {
+                out.push_str("<ul>\n");
+                for item in items {
+                    out.push_str(&format!("<li>{}</li>\n", inline_html(&item)));
+                }
+                out.push_str("</ul>\n");
+            }
+            Block::Table {
+                header,
+                rows,
+                numeric,
+            } => {
+                out.push_str("<table>\n<tr>");
+                for h in &header {
+                    out.push_str(&format!("<th>{}</th>", inline_html(h)));
+                }
+                out.push_str("</tr>\n");
+                for row in rows {
+                    out.push_str("<tr>");
+                    for (i, c) in row.iter().enumerate() {
+                        let class = if numeric && i > 0 { " class=\"n\"" } else { "" };
+                        out.push_str(&format!("<td{class}>{}</td>", inline_html(c)));
+                    }
+                    out.push_str("</tr>\n");
+                }
+                out.push_str("</table>\n");
+            }
+            Block::Code(text) => out.push_str(&format!("<pre>{}</pre>\n", escape(&text))),
+            Block::Figure(id, caption) => {
+                let text = svg(&id);
+                // The XML declaration may not stand inside an HTML document.
+                let body = text
+                    .find("<svg")
+                    .map_or(text.as_str(), |start| &text[start..]);
+                out.push_str(&format!(
+                    "<figure id=\"{id}\">\n{body}\n<figcaption>{}</figcaption>\n</figure>\n",
+                    escape(&caption)
+                ));
+            }
+        }
+    }
+    out.push_str("</body>\n</html>\n");
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn inline_markdown_becomes_escaped_html() {
+        assert_eq!(
+            inline_html("**a** `b<c` [d](e.svg) x<y \\| z"),
+            "<strong>a</strong> <code>b&lt;c</code> <a href=\"e.svg\">d</a> x&lt;y | z"
+        );
+    }
+}
