@@ -34,8 +34,10 @@ def main():
     with open(data / "points.csv", newline="") as f:
         points = {row["point"]: row for row in csv.DictReader(f)}
     curves = defaultdict(lambda: ([], [], []))  # episode, mean, 95 % half-width
+    runs = 0
     with open(data / "episodes.csv", newline="") as f:
         for row in csv.DictReader(f):
+            runs = int(row["runs"])
             episode, mean, half = curves[row["point"]]
             episode.append(int(row["episode"]))
             mean.append(float(row["mean_steps"]))
@@ -48,19 +50,18 @@ def main():
         low = [m - h for m, h in zip(mean, half)]
         high = [m + h for m, h in zip(mean, half)]
         ax.fill_between(episode, low, high, color=line.get_color(), alpha=0.15, lw=0)
-    runs = next(iter(points.values()))
     ax.set_yscale("log")
     ax.set_xlabel("episode")
     ax.set_ylabel("actions per episode (log scale)")
     ax.set_title(
         "Fig. 13: actions per episode by probability of feedback L (C = 1)\n"
-        "mean over runs; shaded: 95 % confidence interval"
+        f"mean over {runs} runs; shaded: 95 % confidence interval"
     )
     ax.grid(alpha=0.3, which="both")
     ax.legend()
     fig.tight_layout()
     fig.savefig(target, dpi=110)
-    print(f"wrote {target} ({len(curves)} curves, {runs['episodes']} episodes)")
+    print(f"wrote {target} ({len(curves)} curves, {runs} runs)")
 
 
 if __name__ == "__main__":

@@ -645,3 +645,61 @@ fn axis_number(v: f64) -> String {
 fn draw_error<E: std::error::Error + Send + Sync>(e: DrawingAreaErrorKind<E>) -> anyhow::Error {
     anyhow::anyhow!("drawing a figure: {e}")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn log_axes_have_labelled_ticks_at_one_two_five() {
+        let (bold, light) = log_ticks(&(10.0..1000.0));
+        assert_eq!(bold, [10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0]);
+        assert_eq!(light.len(), 12);
+        let range = y_range(
+            &[Series {
+                label: String::new(),
+                color: REFERENCE,
+                mark: Mark::Dashed,
+                points: vec![(1.0, 16.2), (2.0, 562.1)],
+                band: Vec::new(),
+            }],
+            true,
+            None,
+        );
+        assert_eq!(range, 10.0..1000.0);
+    }
+
+    #[test]
+    fn axis_numbers_carry_no_float_noise() {
+        assert_eq!(axis_number(0.8000000000000002), "0.8");
+        assert_eq!(axis_number(200.0), "200");
+        assert_eq!(axis_number(-0.25), "-0.25");
+    }
+
+    #[test]
+    fn a_figure_is_an_svg_document_with_its_legend() {
+        let figure = Figure {
+            id: "fig99",
+            caption: "Fig. 99 — a test".into(),
+            subtitle: subtitle(3),
+            y_label: "reward".into(),
+            episodes: 3,
+            log_y: false,
+            y_floor: Some(REWARD_FLOOR),
+            series: vec![Series {
+                label: "curve one".into(),
+                color: RL,
+                mark: Mark::Line { width: 2 },
+                points: vec![(1.0, -5.0), (2.0, 0.5), (3.0, 0.9)],
+                band: vec![(1.0, -6.0, -4.0), (2.0, 0.4, 0.6), (3.0, 0.8, 1.0)],
+            }],
+            secondary: None,
+            legend: SeriesLabelPosition::LowerRight,
+        };
+        let svg = figure.to_svg().unwrap();
+        assert!(svg.starts_with("<svg"), "{}", &svg[..80]);
+        assert!(svg.contains("curve one"));
+        assert!(svg.contains("axis cut at -2 (lowest mean -5)"));
+        assert!(svg.contains("<polygon"), "the band is drawn");
+    }
+}

@@ -1104,7 +1104,7 @@ mod tests {
             Quantity::SuccessActions(Window::Last(100)).value(&r),
             Some(18.5)
         );
-        // 132 actions over 5 episodes, 1 success in 5 episodes of 4 runs... per episode: 26.4 / 0.2
+        // 26.4 actions per episode and 0.2 successes per episode: 132 actions per success.
         let per_success = Quantity::ActionsPerSuccess(Window::Last(5))
             .value(&r)
             .unwrap();
