@@ -6,4 +6,5 @@ mod common;
 mod engines;
 mod learned;
 mod learning;
+mod reproduce;
 mod sweep;

@@ -5,6 +5,7 @@ mod affordances;
 mod bench;
 mod env;
 mod human_proxy;
+mod reproduce;
 mod run;
 pub use run::advice_summary;
 pub mod sweep;
@@ -100,6 +101,8 @@ pub enum Command {
     Advisor(sweep::AdvisorArgs),
     /// Advise a running experiment as a person at this terminal (or a simulated one).
     HumanProxy(human_proxy::HumanProxyArgs),
+    /// Reproduce the paper's experiments, figures and a report.
+    Reproduce(reproduce::ReproduceArgs),
 }
 
 /// Runs the parsed command line.
@@ -115,6 +118,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Worker(args) => sweep::worker(args),
         Command::Advisor(args) => sweep::advisor(args),
         Command::HumanProxy(args) => human_proxy::run(args),
+        Command::Reproduce(args) => reproduce::run(args),
     }
 }
 
