@@ -8,6 +8,7 @@ mod human_proxy;
 mod run;
 pub mod sweep;
 mod train_trainer;
+mod trainer_table;
 
 use crate::engine::Method;
 use clap::{Parser, Subcommand};
@@ -83,6 +84,8 @@ pub enum Command {
     Run(run::RunArgs),
     /// Train a trainer for interactive RL and save its frozen Q-table.
     TrainTrainer(train_trainer::TrainTrainerArgs),
+    /// Print a trainer file's Q-table as CSV: `state,a0..a7`, 46 rows, f32 values exactly.
+    TrainerTable(trainer_table::TrainerTableArgs),
     /// Show the task: its states and the transition table.
     Env(env::EnvArgs),
     /// Collect the (state, action, effect) triples exploring rl agents observe.
@@ -106,6 +109,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Run(args) => run::run(args),
         Command::TrainTrainer(args) => train_trainer::run(args),
+        Command::TrainerTable(args) => trainer_table::run(args),
         Command::Env(args) => env::run(args),
         Command::CollectAffordances(args) => affordances::collect(args),
         Command::TrainAffordances(args) => affordances::train(args),
