@@ -5,4 +5,5 @@ mod common;
 mod engines;
 mod learned;
 mod learning;
+mod python;
 mod sweep;
