@@ -6,5 +6,6 @@ mod common;
 mod engines;
 mod learned;
 mod learning;
+mod python;
 mod reproduce;
 mod sweep;

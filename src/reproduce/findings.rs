@@ -1069,6 +1069,10 @@ mod tests {
                 std_reward: Some(0.1),
                 ci95_reward: Some(0.2),
                 advice_rate: 0.0,
+                advice_asked: 0,
+                advice_answered: 0,
+                advice_timed_out: 0,
+                advice_rejected: 0,
             })
             .collect()
     }
