@@ -192,6 +192,10 @@ impl AdviceChannel for AdviceClient<'_> {
     fn collect(&mut self, answers: &mut Vec<AdviceAnswer>, abandoned: &mut Vec<u64>) {
         self.tidy_now_and_then();
         for out in &mut self.out {
+            // Whether the advisors still hold the request, asked before taking the answers: an
+            // advisor sends its last answers and then lets go, so answers sent before it let
+            // go are seen below.
+            let connected = out.pending.is_connected();
             while let Ok(Some(response)) = out.pending.receive() {
                 out.taken = true;
                 for answer in response.payload() {
@@ -199,7 +203,6 @@ impl AdviceChannel for AdviceClient<'_> {
                     answers.push(*answer);
                 }
             }
-            let connected = out.pending.is_connected();
             out.taken |= connected;
             if out.taken && !connected {
                 // Every advisor that took the request is gone: nobody will answer it.

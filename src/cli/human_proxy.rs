@@ -167,16 +167,29 @@ impl Requests {
 
     /// Sends one answer; releases the request once all its questions are done.
     fn answer(&mut self, server: &AdviceServer, q: &Question, action: Option<u8>) -> bool {
-        let Some((request, open)) = self.held[q.request].as_mut() else {
+        let answers: Vec<AdviceAnswer> = action
+            .map(|a| AdviceAnswer::new(q.query.id, a))
+            .into_iter()
+            .collect();
+        self.answer_many(server, q.request, &answers, 1)
+    }
+
+    /// Sends answers to questions of request `index` in one response (the apprentice buffers
+    /// only a few responses per request); `done` questions of it are finished with this.
+    fn answer_many(
+        &mut self,
+        server: &AdviceServer,
+        index: usize,
+        answers: &[AdviceAnswer],
+        done: usize,
+    ) -> bool {
+        let Some((request, open)) = self.held[index].as_mut() else {
             return false;
         };
-        let sent = match action {
-            Some(a) => server.answer(request, &[AdviceAnswer::new(q.query.id, a)]),
-            None => request.is_connected(),
-        };
-        *open -= 1;
+        let sent = server.answer(request, answers);
+        *open -= done.min(*open);
         if *open == 0 {
-            self.held[q.request] = None;
+            self.held[index] = None;
         }
         sent
     }
@@ -260,13 +273,24 @@ fn simulate(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
         let now = Instant::now();
         let (ready, waiting): (Vec<_>, Vec<_>) = due.into_iter().partition(|(t, _, _)| *t <= now);
         due = waiting;
+        // One response per request with every answer due now.
+        let mut by_request: Vec<(usize, Vec<Question>, Vec<AdviceAnswer>)> = Vec::new();
         for (_, q, action) in ready {
-            let outcome = if requests.answer(server, &q, action) {
-                "answered"
-            } else {
-                "dropped"
-            };
-            log.write(&q.query, action, outcome, q.arrived)?;
+            let answer = AdviceAnswer::new(q.query.id, action.unwrap_or(NO_ADVICE));
+            match by_request.iter_mut().find(|(r, _, _)| *r == q.request) {
+                Some((_, questions, answers)) => {
+                    questions.push(q);
+                    answers.push(answer);
+                }
+                None => by_request.push((q.request, vec![q], vec![answer])),
+            }
+        }
+        for (index, questions, answers) in by_request {
+            let sent = requests.answer_many(server, index, &answers, questions.len());
+            let outcome = if sent { "answered" } else { "dropped" };
+            for (q, a) in questions.iter().zip(&answers) {
+                log.write(&q.query, Some(a.action), outcome, q.arrived)?;
+            }
         }
     }
 }
