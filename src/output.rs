@@ -117,24 +117,86 @@ fn into_io(e: OutputError) -> io::Error {
     }
 }
 
-/// Writes a CSV file atomically from a header and rows of cells.
-pub fn write_csv<I, R>(path: &Path, header: &[&str], rows: I) -> Result<(), OutputError>
-where
-    I: IntoIterator<Item = R>,
-    R: IntoIterator,
-    R::Item: AsRef<[u8]>,
-{
-    let file = AtomicFile::create(path)?;
-    let mut writer = csv::Writer::from_writer(file);
-    let csv_err = |e: csv::Error| OutputError::io(path, io::Error::other(e));
-    writer.write_record(header).map_err(csv_err)?;
-    for row in rows {
-        writer.write_record(row).map_err(csv_err)?;
+/// Writes a CSV file atomically: the header, then one line per row, its cells appended by
+/// `fill`.
+pub fn write_csv<T>(
+    path: &Path,
+    header: &[&str],
+    rows: impl IntoIterator<Item = T>,
+    mut fill: impl FnMut(&mut Cells, T),
+) -> Result<(), OutputError> {
+    let mut file = AtomicFile::create(path)?;
+    let io = |e| OutputError::io(path, e);
+    let mut line = String::new();
+    let mut header_cells = Cells::new(&mut line);
+    for name in header {
+        header_cells.text(name);
     }
-    let file = writer
-        .into_inner()
-        .map_err(|e| OutputError::io(path, io::Error::other(e.to_string())))?;
+    line.push('\n');
+    file.write_all(line.as_bytes()).map_err(io)?;
+    for row in rows {
+        line.clear();
+        fill(&mut Cells::new(&mut line), row);
+        line.push('\n');
+        file.write_all(line.as_bytes()).map_err(io)?;
+    }
     file.commit()
+}
+
+/// Appends the cells of CSV rows: numbers with the shortest text that reads back as the same
+/// value (Ryū; `{}` gives the same digits at ten times the cost, which shows in sweeps with
+/// tens of thousands of rows), empty for "not defined", commas between; text is quoted only
+/// when it holds a comma, a quote or a line break.
+pub struct Cells<'a> {
+    line: &'a mut String,
+    first: bool,
+}
+
+impl<'a> Cells<'a> {
+    pub fn new(line: &'a mut String) -> Cells<'a> {
+        Cells { line, first: true }
+    }
+
+    fn comma(&mut self) {
+        if !self.first {
+            self.line.push(',');
+        }
+        self.first = false;
+    }
+
+    pub fn float(&mut self, v: f64) -> &mut Self {
+        self.comma();
+        self.line.push_str(ryu::Buffer::new().format(v));
+        self
+    }
+
+    pub fn maybe(&mut self, v: Option<f64>) -> &mut Self {
+        match v {
+            Some(v) => self.float(v),
+            None => {
+                self.comma();
+                self
+            }
+        }
+    }
+
+    pub fn int(&mut self, v: impl itoa::Integer) -> &mut Self {
+        self.comma();
+        self.line.push_str(itoa::Buffer::new().format(v));
+        self
+    }
+
+    pub fn text(&mut self, v: &str) -> &mut Self {
+        self.comma();
+        if v.contains([',', '"', '\n', '\r']) {
+            self.line.push('"');
+            self.line.push_str(&v.replace('"', "\"\""));
+            self.line.push('"');
+        } else {
+            self.line.push_str(v);
+        }
+        self
+    }
 }
 
 #[cfg(test)]
@@ -162,5 +224,32 @@ mod tests {
         assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 0);
         write_atomic(&path, b"done").unwrap();
         assert_eq!(fs::read(&path).unwrap(), b"done");
+    }
+
+    #[test]
+    fn csv_rows_read_back_with_a_standard_reader() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("t.csv");
+        let rows = [
+            ("plain", 1u32, Some(0.1)),
+            ("a, \"quoted\"\nname", 20, None),
+        ];
+        write_csv(&path, &["name", "n", "x"], rows, |cells, (name, n, x)| {
+            cells.text(name).int(n).maybe(x);
+        })
+        .unwrap();
+        let mut reader = csv::Reader::from_path(&path).unwrap();
+        assert_eq!(reader.headers().unwrap(), vec!["name", "n", "x"]);
+        let read: Vec<Vec<String>> = reader
+            .records()
+            .map(|r| r.unwrap().iter().map(String::from).collect())
+            .collect();
+        assert_eq!(
+            read,
+            vec![
+                vec!["plain", "1", "0.1"],
+                vec!["a, \"quoted\"\nname", "20", ""]
+            ]
+        );
     }
 }

@@ -6,6 +6,7 @@
 //! however runs were split over threads, batches, jobs or workers.
 
 use crate::engine::{EpisodeRecord, Outcome, Sink};
+use crate::output::Cells;
 use irlab_schemas::rows::{EpisodeRow, RunRow};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
@@ -240,17 +241,6 @@ impl<S: Sink> Sink for Option<S> {
     }
 }
 
-/// Formats a float for the CSV files: the shortest text that reads back as the same value
-/// (Ryū; `{}` gives the same digits but costs ten times as much, which shows in sweeps with
-/// tens of thousands of rows).
-pub fn format_f64(v: f64) -> String {
-    ryu::Buffer::new().format(v).to_owned()
-}
-
-fn format_opt(v: Option<f64>) -> String {
-    v.map(format_f64).unwrap_or_default()
-}
-
 /// Column names of `episodes.csv`.
 pub const EPISODE_COLUMNS: [&str; 17] = [
     "episode",
@@ -272,41 +262,39 @@ pub const EPISODE_COLUMNS: [&str; 17] = [
     "advice_rejected",
 ];
 
-/// The cells of an `episodes.csv` row in column order.
-pub fn episode_cells(row: &EpisodeRow) -> [String; 17] {
-    [
-        row.episode.to_string(),
-        row.runs.to_string(),
-        format_f64(row.success_rate),
-        format_f64(row.failure_rate),
-        format_f64(row.truncated_rate),
-        format_f64(row.mean_steps),
-        format_opt(row.std_steps),
-        format_opt(row.ci95_steps),
-        format_opt(row.mean_steps_success),
-        format_f64(row.mean_reward),
-        format_opt(row.std_reward),
-        format_opt(row.ci95_reward),
-        format_f64(row.advice_rate),
-        row.advice_asked.to_string(),
-        row.advice_answered.to_string(),
-        row.advice_timed_out.to_string(),
-        row.advice_rejected.to_string(),
-    ]
+/// Appends the cells of an `episodes.csv` row in column order.
+pub fn episode_cells(cells: &mut Cells, row: &EpisodeRow) {
+    cells
+        .int(row.episode)
+        .int(row.runs)
+        .float(row.success_rate)
+        .float(row.failure_rate)
+        .float(row.truncated_rate)
+        .float(row.mean_steps)
+        .maybe(row.std_steps)
+        .maybe(row.ci95_steps)
+        .maybe(row.mean_steps_success)
+        .float(row.mean_reward)
+        .maybe(row.std_reward)
+        .maybe(row.ci95_reward)
+        .float(row.advice_rate)
+        .int(row.advice_asked)
+        .int(row.advice_answered)
+        .int(row.advice_timed_out)
+        .int(row.advice_rejected);
 }
 
 /// Column names of `runs.csv`.
 pub const RUN_COLUMNS: [&str; 6] = ["run", "episode", "steps", "outcome", "reward", "advised"];
 
-pub fn run_cells(row: &RunRow) -> [String; 6] {
-    [
-        row.run.to_string(),
-        row.episode.to_string(),
-        row.steps.to_string(),
-        row.outcome.clone(),
-        format_f64(row.reward),
-        row.advised.to_string(),
-    ]
+pub fn run_cells(cells: &mut Cells, row: &RunRow) {
+    cells
+        .int(row.run)
+        .int(row.episode)
+        .int(row.steps)
+        .text(&row.outcome)
+        .float(row.reward)
+        .int(row.advised);
 }
 
 #[cfg(test)]
@@ -366,8 +354,13 @@ mod tests {
             (row.std_steps, row.ci95_steps, row.mean_steps_success),
             (None, None, None)
         );
-        assert_eq!(episode_cells(&row)[8], "");
-        assert_eq!(episode_cells(&row)[13], "2");
+        let mut line = String::new();
+        episode_cells(&mut Cells::new(&mut line), &row);
+        let cells: Vec<&str> = line.split(',').collect();
+        assert_eq!(cells.len(), EPISODE_COLUMNS.len());
+        assert_eq!(cells[8], "");
+        assert_eq!(cells[13], "2");
+        assert_eq!(cells[2], "0.0");
     }
 
     #[test]

@@ -211,7 +211,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         output::write_csv(
             &args.out.join("runs.csv"),
             &results::RUN_COLUMNS,
-            records.into_rows().map(|r| results::run_cells(&r)),
+            records.into_rows(),
+            |cells, r| results::run_cells(cells, &r),
         )?;
     }
     let (feedback, consistency, decay) = match spec.method {
@@ -327,7 +328,8 @@ pub fn write_episodes(path: &Path, tallies: &Tallies) -> anyhow::Result<()> {
     output::write_csv(
         path,
         &results::EPISODE_COLUMNS,
-        tallies.rows().map(|r| results::episode_cells(&r)),
+        tallies.rows(),
+        |cells, r| results::episode_cells(cells, &r),
     )?;
     Ok(())
 }

@@ -209,19 +209,22 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     }
 
     let mut all = Tallies::new(0);
-    let mut rows = Vec::new();
     for point in &plan.points {
         let tallies = &results.tallies[point.id as usize];
-        for row in tallies.rows() {
-            let mut cells = vec![point.id.to_string()];
-            cells.extend(results::episode_cells(&row));
-            rows.push(cells);
-        }
         all.episodes.extend(tallies.episodes.iter().copied());
     }
+    let rows = plan.points.iter().flat_map(|point| {
+        let tallies = &results.tallies[point.id as usize];
+        tallies.rows().map(move |row| (point.id, row))
+    });
     let mut header = vec!["point"];
     header.extend(results::EPISODE_COLUMNS);
-    write_csv(&opts.out.join(EPISODES), &header, rows)?;
+    write_csv(
+        &opts.out.join(EPISODES),
+        &header,
+        rows,
+        |cells, (id, row)| results::episode_cells(cells.int(id), &row),
+    )?;
 
     let summary = SweepSummary {
         points: plan.points.len(),
@@ -404,12 +407,12 @@ fn write_points(path: &Path, plan: &SweepPlan) -> anyhow::Result<()> {
     };
     let mut header = vec!["point"];
     header.extend(first.columns().iter().map(|(k, _)| *k));
-    let rows = plan.points.iter().map(|p| {
-        let mut cells = vec![p.id.to_string()];
-        cells.extend(p.columns().into_iter().map(|(_, v)| v));
-        cells
-    });
-    write_csv(path, &header, rows)?;
+    write_csv(path, &header, &plan.points, |cells, p| {
+        cells.int(p.id);
+        for (_, v) in p.columns() {
+            cells.text(&v);
+        }
+    })?;
     Ok(())
 }
 
