@@ -1,11 +1,13 @@
-//! `irlab bench`: engine throughput, implementations side by side in one run.
+//! `irlab bench`: throughput, implementations side by side in one run (see `crate::bench`).
 
-use crate::bench::{self, Implementation};
+use crate::bench::{self, Measurement};
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct BenchArgs {
-    /// Which workload: rl, aff, irl or all.
-    #[arg(long, default_value = "all", value_parser = ["rl", "aff", "irl", "all"])]
+    /// rl, aff, irl (kernels against the reference), sweep (1 and 2 worker processes against
+    /// the engine alone), advice (an attached advisor against the built-in one), scaling (cost
+    /// against runs, episodes and batch size), or all (every one but scaling).
+    #[arg(long, default_value = "all", value_parser = ["rl", "aff", "irl", "sweep", "advice", "scaling", "all"])]
     pub workload: String,
     /// Print one JSON object per measurement instead of a table.
     #[arg(long)]
@@ -13,57 +15,101 @@ pub struct BenchArgs {
     /// Timed repetitions of each implementation; the median is reported.
     #[arg(long, default_value_t = 5)]
     pub repeat: usize,
-    /// Divide the standard runs by this (a quick look, not a benchmark).
-    #[arg(long, default_value_t = 1, hide = true)]
-    pub scale: u64,
+    /// Points of the sweep workload (each 100 runs × 1000 episodes of aff).
+    #[arg(long, default_value_t = 125)]
+    pub sweep_points: usize,
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
-    let names: Vec<&'static str> = match args.workload.as_str() {
-        "all" => vec!["rl", "aff", "irl"],
-        "rl" => vec!["rl"],
-        "aff" => vec!["aff"],
-        _ => vec!["irl"],
-    };
     if args.repeat == 0 {
         return Err(super::input_error("--repeat 0: must be at least 1"));
     }
-    let workloads = bench::standard_workloads(&names, args.scale)?;
-    if !args.json {
-        println!(
-            "{:<8} {:<10} {:>7} {:>12} {:>10} {:>10}   (median of {}, min–max s)",
-            "workload", "impl", "threads", "env-steps", "seconds", "Msteps/s", args.repeat
-        );
+    if args.sweep_points == 0 {
+        return Err(super::input_error("--sweep-points 0: must be at least 1"));
     }
-    for w in &workloads {
-        let results = bench::measure(
-            w,
-            &[Implementation::Reference, Implementation::Batch],
-            args.repeat,
-        );
-        for m in &results {
-            if args.json {
+    let w = args.workload.as_str();
+    let wants = |name: &str| w == name || (w == "all" && name != "scaling");
+    let engines: Vec<&'static str> = ["rl", "aff", "irl"]
+        .into_iter()
+        .filter(|n| wants(n))
+        .collect();
+    let mut measured: Vec<Measurement> = Vec::new();
+    let mut show = |batch: Vec<Measurement>, json: bool| -> anyhow::Result<()> {
+        for m in &batch {
+            if json {
                 println!("{}", serde_json::to_string(m)?);
             } else {
+                let who = match (m.threads, m.workers) {
+                    (_, Some(w)) => format!("{w} workers"),
+                    (Some(t), _) => format!("{t} thread"),
+                    _ => String::new(),
+                };
+                let extra: Vec<String> = m
+                    .extra
+                    .iter()
+                    .map(|(k, v)| match v.as_f64() {
+                        Some(f) if !v.is_i64() && !v.is_u64() => format!("{k} {f:.3}"),
+                        _ => format!("{k} {v}"),
+                    })
+                    .collect();
                 println!(
-                    "{:<8} {:<10} {:>7} {:>12} {:>10.4} {:>10.1}   ({:.4}–{:.4})",
+                    "{:<8} {:<28} {:<10} {:>11} steps {:>8.4} s {:>8.1} M/s  (min {:.4}, max {:.4}, n {})  {}",
                     m.workload,
                     m.implementation,
-                    m.threads,
+                    who,
                     m.steps,
                     m.seconds,
                     m.msteps_per_s,
                     m.min_seconds,
-                    m.max_seconds
+                    m.max_seconds,
+                    m.repetitions,
+                    extra.join(", ")
                 );
             }
         }
-        if !args.json {
-            println!(
-                "{:<8} soa / reference: {:.2}×",
-                w.name,
-                results[1].msteps_per_s / results[0].msteps_per_s
-            );
+        measured.extend(batch);
+        Ok(())
+    };
+    if !engines.is_empty() {
+        show(bench::engines(&engines, args.repeat)?, args.json)?;
+    }
+    if wants("sweep") {
+        show(
+            bench::sweep(args.sweep_points, args.repeat.min(3))?,
+            args.json,
+        )?;
+    }
+    if wants("advice") {
+        show(bench::advice(args.repeat.min(3))?, args.json)?;
+    }
+    if wants("scaling") {
+        show(bench::scaling(args.repeat.min(3))?, args.json)?;
+    }
+    let memory = bench::memory_per_environment();
+    if args.json {
+        println!("{memory}");
+    } else {
+        println!("memory   {memory}");
+        for name in &engines {
+            let rate = |imp: &str| {
+                measured
+                    .iter()
+                    .find(|m| m.workload == *name && m.implementation == imp)
+                    .map(|m| m.msteps_per_s)
+            };
+            let Some(reference) = rate("reference") else {
+                continue;
+            };
+            for m in measured
+                .iter()
+                .filter(|m| m.workload == *name && m.implementation != "reference")
+            {
+                println!(
+                    "{name:<8} {} / reference: {:.2}×",
+                    m.implementation,
+                    m.msteps_per_s / reference
+                );
+            }
         }
     }
     Ok(())
