@@ -127,13 +127,8 @@ pub fn write_csv<T>(
 ) -> Result<(), OutputError> {
     let mut file = AtomicFile::create(path)?;
     let io = |e| OutputError::io(path, e);
+    file.write_all(header_line(header).as_bytes()).map_err(io)?;
     let mut line = String::new();
-    let mut header_cells = Cells::new(&mut line);
-    for name in header {
-        header_cells.text(name);
-    }
-    line.push('\n');
-    file.write_all(line.as_bytes()).map_err(io)?;
     for row in rows {
         line.clear();
         fill(&mut Cells::new(&mut line), row);
@@ -141,6 +136,54 @@ pub fn write_csv<T>(
         file.write_all(line.as_bytes()).map_err(io)?;
     }
     file.commit()
+}
+
+/// `write_csv` for many rows, with the same bytes: the rows are cut into one part per core,
+/// the parts formatted at the same time and written in order. (A sweep's episodes.csv has a
+/// row per point and episode; formatting them one after the other is most of the time between
+/// the last result and the end of a sweep.)
+pub fn write_csv_parallel<T: Sync>(
+    path: &Path,
+    header: &[&str],
+    rows: &[T],
+    fill: impl Fn(&mut Cells, &T) + Sync,
+) -> Result<(), OutputError> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let format = |part: &[T]| {
+        let mut text = String::with_capacity(part.len() * 128);
+        for row in part {
+            fill(&mut Cells::new(&mut text), row);
+            text.push('\n');
+        }
+        text
+    };
+    let parts: Vec<String> = std::thread::scope(|scope| {
+        let handles: Vec<_> = rows
+            .chunks(rows.len().div_ceil(cores).max(1))
+            .map(|part| scope.spawn(move || format(part)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("formatting CSV rows does not panic"))
+            .collect()
+    });
+    let mut file = AtomicFile::create(path)?;
+    let io = |e| OutputError::io(path, e);
+    file.write_all(header_line(header).as_bytes()).map_err(io)?;
+    for part in &parts {
+        file.write_all(part.as_bytes()).map_err(io)?;
+    }
+    file.commit()
+}
+
+fn header_line(header: &[&str]) -> String {
+    let mut line = String::new();
+    let mut cells = Cells::new(&mut line);
+    for name in header {
+        cells.text(name);
+    }
+    line.push('\n');
+    line
 }
 
 /// Appends the cells of CSV rows: numbers with the shortest text that reads back as the same
@@ -251,5 +294,20 @@ mod tests {
                 vec!["a, \"quoted\"\nname", "20", ""]
             ]
         );
+    }
+
+    #[test]
+    fn rows_formatted_in_parallel_are_the_same_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let rows: Vec<(u64, f64)> = (0..1001).map(|i| (i, i as f64 / 7.0)).collect();
+        let fill = |cells: &mut Cells, &(i, x): &(u64, f64)| {
+            cells.int(i).float(x);
+        };
+        let (one, many) = (dir.path().join("one.csv"), dir.path().join("many.csv"));
+        write_csv(&one, &["i", "x"], &rows, fill).unwrap();
+        write_csv_parallel(&many, &["i", "x"], &rows, fill).unwrap();
+        assert_eq!(fs::read(&one).unwrap(), fs::read(&many).unwrap());
+        write_csv_parallel(&many, &["i", "x"], &rows[..0], fill).unwrap();
+        assert_eq!(fs::read_to_string(&many).unwrap(), "i,x\n");
     }
 }

@@ -12,7 +12,7 @@ use crate::engine::external::AdviceTraffic;
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
 use crate::ipc::{self, EVENT_RESPONSE, Ipc, MAX_WORKERS, Scope};
 use crate::output::{self, write_csv};
-use crate::results::{self, Tallies};
+use crate::results::{self, EpisodeTally, Tallies};
 use anyhow::{Context, anyhow, bail};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::port::notifier::Notifier;
@@ -108,11 +108,16 @@ pub struct WorkerRecord {
     pub env_steps: u64,
 }
 
-/// The default job size: enough jobs for every worker to stay busy, none tiny.
+/// The default job size: about four jobs per worker, so that all stay busy to the end, and
+/// otherwise as big as a point. Every job ends with lanes idle while its last runs finish, so
+/// small jobs cost throughput (25-run jobs make a 125-point sweep 20 % slower than whole
+/// points); the cap bounds what a crash has to redo.
 pub fn default_job_runs(runs: u64, points: usize, workers: usize) -> u64 {
     let jobs_wanted = (4 * workers as u64).div_ceil(points.max(1) as u64).max(1);
-    runs.div_ceil(jobs_wanted).clamp(1, 25)
+    runs.div_ceil(jobs_wanted).clamp(1, MAX_DEFAULT_JOB_RUNS)
 }
+
+const MAX_DEFAULT_JOB_RUNS: u64 = 1000;
 
 /// Runs a sweep to completion.
 pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
@@ -208,22 +213,31 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
         tracing::debug!("workers stopped");
     }
 
-    let mut all = Tallies::new(0);
+    // Every point's every episode in one tally, for the summary and the manifest.
+    let mut total = EpisodeTally::default();
     for point in &plan.points {
-        let tallies = &results.tallies[point.id as usize];
-        all.episodes.extend(tallies.episodes.iter().copied());
+        for tally in &results.tallies[point.id as usize].episodes {
+            total.merge(tally);
+        }
     }
-    let rows = plan.points.iter().flat_map(|point| {
-        let tallies = &results.tallies[point.id as usize];
-        tallies.rows().map(move |row| (point.id, row))
-    });
+    let all = Tallies {
+        episodes: vec![total],
+    };
+    let rows: Vec<(u32, u32, &EpisodeTally)> = plan
+        .points
+        .iter()
+        .flat_map(|point| {
+            let tallies = &results.tallies[point.id as usize];
+            (1..).zip(&tallies.episodes).map(|(e, t)| (point.id, e, t))
+        })
+        .collect();
     let mut header = vec!["point"];
     header.extend(results::EPISODE_COLUMNS);
-    write_csv(
+    output::write_csv_parallel(
         &opts.out.join(EPISODES),
         &header,
-        rows,
-        |cells, (id, row)| results::episode_cells(cells.int(id), &row),
+        &rows,
+        |cells, &(id, episode, tally)| results::episode_cells(cells.int(id), &tally.row(episode)),
     )?;
 
     let summary = SweepSummary {
@@ -506,7 +520,7 @@ impl Drop for Spawned {
             terminate(self.pid);
             let deadline = Instant::now() + GRACE;
             while matches!(self.child.try_wait(), Ok(None)) && Instant::now() < deadline {
-                std::thread::sleep(Duration::from_millis(5));
+                std::thread::sleep(Duration::from_millis(1));
             }
             let _ = self.child.kill();
             let _ = self.child.wait();
@@ -964,7 +978,7 @@ impl<'a> Coordinator<'a> {
             self.children
                 .retain_mut(|c| !matches!(c.child.try_wait(), Ok(Some(_))));
             // Not node.wait: after a termination request it no longer sleeps.
-            std::thread::sleep(Duration::from_millis(5));
+            std::thread::sleep(Duration::from_millis(1));
         }
         // Whoever is left is stopped by dropping it.
         self.children.clear();
