@@ -1,6 +1,6 @@
 //! The `irlab` binary: outputs, and clear errors with exit code 2 for bad input.
 
-use crate::common::{irlab, stderr};
+use crate::common::{irlab, irlab_command, stderr};
 use std::fs;
 
 fn out_dir() -> tempfile::TempDir {
@@ -313,4 +313,25 @@ fn env_lists_every_pair_as_csv() {
     let o = irlab(&["env"]);
     let text = String::from_utf8(o.stdout).unwrap();
     assert!(text.contains("both sides dirty; cup on the left side; hand at home holding nothing"));
+}
+
+#[test]
+fn an_unknown_kernel_is_refused() {
+    let o = irlab_command()
+        .env("IRLAB_KERNEL", "avx513")
+        .args(["env", "--format", "csv"])
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("IRLAB_KERNEL=avx513") && err.contains("portable"),
+        "{err}"
+    );
+    let o = irlab_command()
+        .env("IRLAB_KERNEL", "portable")
+        .args(["env", "--format", "csv"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", stderr(&o));
 }

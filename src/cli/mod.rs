@@ -110,6 +110,7 @@ pub enum Command {
 
 /// Runs the parsed command line.
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    crate::engine::kernel::Kernel::requested().map_err(input_error)?;
     match cli.command {
         Command::Run(args) => run::run(args),
         Command::TrainTrainer(args) => train_trainer::run(args),

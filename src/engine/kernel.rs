@@ -77,15 +77,44 @@ impl Kernel {
         }
     }
 
-    /// The best kernel this processor can run. `IRLAB_KERNEL=portable|avx2|avx512` chooses one
-    /// (for comparisons); an unavailable choice falls back to the best available one.
+    /// The kernel to step with: the one `IRLAB_KERNEL` names (for comparisons), else the best
+    /// this processor can run. The command line checks `IRLAB_KERNEL` first (`requested`), so
+    /// a bad value never gets this far.
     pub fn detect() -> Kernel {
-        let wanted = std::env::var("IRLAB_KERNEL").ok();
-        Kernel::ALL
-            .into_iter()
-            .find(|k| Some(k.name()) == wanted.as_deref() && k.is_available())
-            .or_else(|| Kernel::ALL.into_iter().find(|k| k.is_available()))
-            .unwrap_or(Kernel::Portable)
+        Kernel::requested().ok().flatten().unwrap_or_else(|| {
+            Kernel::ALL
+                .into_iter()
+                .find(|k| k.is_available())
+                .unwrap_or(Kernel::Portable)
+        })
+    }
+
+    /// The kernel `IRLAB_KERNEL` names, checked; `None` when it is not set.
+    pub fn requested() -> Result<Option<Kernel>, String> {
+        let Some(wanted) = std::env::var_os("IRLAB_KERNEL") else {
+            return Ok(None);
+        };
+        let wanted = wanted.to_string_lossy();
+        let names = |kernels: Vec<Kernel>| {
+            kernels
+                .iter()
+                .map(|k| k.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let Some(kernel) = Kernel::ALL.into_iter().find(|k| k.name() == wanted) else {
+            return Err(format!(
+                "IRLAB_KERNEL={wanted}: no such kernel (allowed: {})",
+                names(Kernel::ALL.to_vec())
+            ));
+        };
+        if !kernel.is_available() {
+            return Err(format!(
+                "IRLAB_KERNEL={wanted}: this processor cannot run it (it can run: {})",
+                names(Kernel::available())
+            ));
+        }
+        Ok(Some(kernel))
     }
 
     /// Every kernel this processor can run.
