@@ -26,7 +26,9 @@ use std::time::{Duration, Instant};
 const MAX_APPRENTICES: usize = MAX_WORKERS + 16;
 /// Advisors attached at once.
 pub const MAX_ADVISORS: usize = 8;
-/// Requests an apprentice keeps out; more questions wait for one to complete.
+/// Requests an apprentice keeps out; more questions wait for one to complete. One: iceoryx2
+/// sizes every client-server connection for the requests a client may keep out, and with 20 a
+/// client took 770 000 page faults to connect, more than the questions it saved.
 const REQUESTS_IN_FLIGHT: usize = 1;
 /// How often an apprentice removes what crashed advisors left (so it sees who is there).
 const CLEANUP_EVERY: Duration = Duration::from_millis(250);

@@ -4,7 +4,8 @@
 //! Workloads: the engine kernels against the scalar reference (`rl`, `aff`, `irl`, one thread),
 //! the sweep server with 1 and 2 worker processes against the engine alone on the same work
 //! (`sweep`), advice round trips to an attached simulated advisor against the built-in advisor
-//! (`advice`), and how the cost grows with runs, episodes and batch size (`scaling`).
+//! (`advice`), and how the cost grows with runs, episodes and batch size (`scaling`); and the
+//! memory an environment takes (`memory_per_environment`, printed with every workload).
 
 use crate::affordances::Affordances;
 use crate::engine::batch::{self, Chunk};

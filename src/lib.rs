@@ -3,9 +3,10 @@
 //! Layers, from the bottom: `task` (the environment), `rng` (streams and random decisions),
 //! `engine` (SARSA in a scalar reference and a struct-of-arrays batch engine), `results`
 //! (exact aggregation), `trainer`, `affordances`, `mlp` and `learned` (the inputs of the
-//! methods), `params` (the one place parameters are checked), `sweep`, `ipc` and `advisor` (the
-//! sweep server over shared memory), `reproduce` (the paper's experiments, figures and report),
-//! and `cli` on top.
+//! methods), `inputs` (which trainer and affordances, with provenance), `params` (the one place
+//! parameters are checked), `fileformat` and `output` (files in and out), `sweep`, `ipc` and
+//! `advisor` (the sweep server over shared memory), `advice` (external advisors), `reproduce`
+//! (the paper's experiments, figures and report), `bench` (throughput), and `cli` on top.
 
 pub mod advice;
 pub mod advisor;

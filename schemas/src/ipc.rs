@@ -18,7 +18,7 @@ use iceoryx2::prelude::ZeroCopySend;
 #[type_name("IrlabJobSpec")]
 #[repr(C)]
 pub struct JobSpec {
-    /// Identifies the sweep plan; a worker refuses jobs of another plan.
+    /// Identifies the sweep plan; the coordinator ignores results that name another plan.
     pub plan_hash: u64,
     /// Point id (0-based, as in points.csv).
     pub point: u32,

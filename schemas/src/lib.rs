@@ -2,7 +2,8 @@
 //! its CSV outputs (`rows`), the manifests that record how results were made (`manifest`), and the
 //! shared-memory messages between its processes (`ipc`), and the advice protocol external
 //! advisors speak (`advice`).
-//! The simulation core never sees these types; it converts at the edge.
+//! The task, the random streams and the engines do not see these types; the edges convert
+//! (only `engine::external`, which asks advisors, speaks the advice records directly).
 
 pub mod advice;
 pub mod files;
