@@ -42,6 +42,8 @@ const OUTPUTS: [&str; 5] = [JOURNAL, EPISODES, POINTS, RESOLVED, MANIFEST];
 
 /// How often the coordinator wakes without an event to check on its workers.
 const TICK: Duration = Duration::from_millis(100);
+/// How often the journal is flushed to disk while jobs complete (see `Journal::sync_every`).
+const SYNC_EVERY: Duration = Duration::from_millis(200);
 /// How long finished or interrupted workers get to exit before they are killed.
 const GRACE: Duration = Duration::from_secs(5);
 
@@ -718,6 +720,10 @@ impl<'a> Coordinator<'a> {
             // Requests are answered at once; looking after workers (listing nodes, reaping
             // processes) waits for the tick so that it never delays an answer.
             if ticked {
+                self.setup
+                    .journal
+                    .sync_every(SYNC_EVERY)
+                    .context("syncing the journal")?;
                 self.check_workers()?;
                 for p in &self.publishers {
                     p.update_connections();
@@ -732,7 +738,6 @@ impl<'a> Coordinator<'a> {
     }
 
     fn serve_requests(&mut self) -> anyhow::Result<()> {
-        let mut journaled = false;
         while let Some(request) = self
             .server
             .receive()
@@ -761,7 +766,7 @@ impl<'a> Coordinator<'a> {
                 let _ = self.wake_workers.notify();
             }
             if report.kind == REPORT_DONE {
-                journaled |= self.complete(&report, request.payload())?;
+                self.complete(&report, request.payload())?;
             }
             if answer.is_none() {
                 self.held.push((report.worker, request));
@@ -776,14 +781,16 @@ impl<'a> Coordinator<'a> {
             }
         }
         self.held.retain(|(_, r)| r.is_connected());
-        if journaled {
-            self.setup.journal.sync().context("syncing the journal")?;
-        }
-        Ok(())
+        // After the answers, so that the disk never keeps a worker waiting.
+        self.setup
+            .journal
+            .sync_every(SYNC_EVERY)
+            .context("syncing the journal")
     }
 
-    /// Records a completed job; returns whether it was written to the journal (not yet synced).
-    fn complete(&mut self, report: &WorkerReport, sums: &[EpisodeSums]) -> anyhow::Result<bool> {
+    /// Records a completed job (in the journal, not yet synced), or ignores results it has or
+    /// did not ask for.
+    fn complete(&mut self, report: &WorkerReport, sums: &[EpisodeSums]) -> anyhow::Result<()> {
         let key = JobKey {
             point: report.point,
             runs: report.run_start..report.run_end,
@@ -793,19 +800,19 @@ impl<'a> Coordinator<'a> {
                 worker = report.worker,
                 "ignoring results of another sweep plan"
             );
-            return Ok(false);
+            return Ok(());
         }
         if self.setup.results.done_keys.contains(&key) {
             tracing::debug!(%key, "ignoring results of a job already recorded");
             self.in_flight.remove(&key);
-            return Ok(false);
+            return Ok(());
         }
         if self.in_flight.remove(&key).is_none() {
             // Results from a worker of an earlier coordinator of this sweep: welcome if they are
             // exactly a job still waiting in the queue.
             let Some(pos) = self.setup.queue.iter().position(|k| *k == key) else {
                 tracing::warn!(%key, "ignoring results that match no open job");
-                return Ok(false);
+                return Ok(());
             };
             self.setup.queue.remove(pos);
         }
@@ -818,8 +825,6 @@ impl<'a> Coordinator<'a> {
             episodes: sums.to_vec(),
         };
         self.setup.results.add(&entry)?;
-        // Synced once per batch of requests, after the workers have their next jobs: the disk
-        // does not keep a worker waiting, and a job counts as done for --resume once synced.
         self.setup
             .journal
             .write(&entry)
@@ -843,7 +848,7 @@ impl<'a> Coordinator<'a> {
             *bucket += n as u64;
         }
         self.traffic.late_or_duplicate += report.late_or_duplicate;
-        Ok(true)
+        Ok(())
     }
 
     fn worker_records(&self) -> Vec<WorkerRecord> {

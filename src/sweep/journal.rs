@@ -1,5 +1,8 @@
-//! The journal of a sweep: completed jobs, appended and synced to disk as they complete, so that
-//! a coordinator killed at any moment loses no finished work and `--resume` redoes none.
+//! The journal of a sweep: completed jobs, appended as they complete, so that a coordinator
+//! killed at any moment loses no finished work and `--resume` redoes none. Written records are
+//! the kernel's as soon as `write` returns, so a crashed process loses none; `sync_every`
+//! bounds what a machine that goes down can lose (redone by `--resume`) without a disk flush per
+//! job.
 //!
 //! ```text
 //! header:  magic "IRLJRNL\0" | version u32 | plan hash u64
@@ -13,6 +16,7 @@ use irlab_schemas::files::JournalEntry;
 use std::fs::{File, OpenOptions};
 use std::io::{Read, Seek, SeekFrom, Write};
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 const MAGIC: [u8; 8] = *b"IRLJRNL\0";
 const VERSION: u32 = 1;
@@ -41,6 +45,9 @@ pub enum JournalError {
 pub struct Journal {
     file: File,
     path: String,
+    /// Records written since the last sync.
+    unsynced: bool,
+    last_sync: Instant,
 }
 
 fn config() -> impl bincode::config::Config {
@@ -67,7 +74,7 @@ impl Journal {
         header.extend_from_slice(&plan_hash.to_le_bytes());
         file.write_all(&header).map_err(io)?;
         file.sync_all().map_err(io)?;
-        Ok(Journal { file, path: shown })
+        Ok(Journal::open(file, shown))
     }
 
     /// Opens an existing journal of `plan_hash`: returns it with every complete entry, after
@@ -118,7 +125,16 @@ impl Journal {
             file.set_len(at as u64).map_err(io)?;
         }
         file.seek(SeekFrom::End(0)).map_err(io)?;
-        Ok((Journal { file, path: shown }, entries))
+        Ok((Journal::open(file, shown), entries))
+    }
+
+    fn open(file: File, path: String) -> Journal {
+        Journal {
+            file,
+            path,
+            unsynced: false,
+            last_sync: Instant::now(),
+        }
     }
 
     /// Appends one entry and syncs it to disk before returning.
@@ -138,7 +154,9 @@ impl Journal {
             path: self.path.clone(),
             source,
         };
-        self.file.write_all(&record).map_err(io)
+        self.file.write_all(&record).map_err(io)?;
+        self.unsynced = true;
+        Ok(())
     }
 
     /// Waits until every entry written so far is on disk.
@@ -146,7 +164,19 @@ impl Journal {
         self.file.sync_data().map_err(|source| JournalError::Io {
             path: self.path.clone(),
             source,
-        })
+        })?;
+        self.unsynced = false;
+        self.last_sync = Instant::now();
+        Ok(())
+    }
+
+    /// Syncs what was written, if the last sync is at least `every` ago.
+    pub fn sync_every(&mut self, every: Duration) -> Result<(), JournalError> {
+        if self.unsynced && self.last_sync.elapsed() >= every {
+            self.sync()
+        } else {
+            Ok(())
+        }
     }
 }
 
