@@ -198,18 +198,6 @@ fn batch_default() -> usize {
     crate::engine::parallel::DEFAULT_BATCH
 }
 
-/// CPU seconds of this process and of its reaped children.
-fn cpu_seconds() -> (f64, f64) {
-    let usage = |who| {
-        // SAFETY: getrusage writes a plain struct.
-        let mut u: libc::rusage = unsafe { std::mem::zeroed() };
-        unsafe { libc::getrusage(who, &mut u) };
-        let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 / 1e6;
-        t(u.ru_utime) + t(u.ru_stime)
-    };
-    (usage(libc::RUSAGE_SELF), usage(libc::RUSAGE_CHILDREN))
-}
-
 /// The sweep of the `sweep` workload: `points` aff points × 100 runs × 1000 episodes (oracle
 /// affordances, learning rates spread over a grid).
 fn sweep_file(dir: &Path, points: usize) -> anyhow::Result<std::path::PathBuf> {
@@ -241,6 +229,10 @@ pub fn sweep(points: usize, repetitions: usize) -> anyhow::Result<Vec<Measuremen
     let mut sweep_times = [Vec::new(), Vec::new()];
     let mut cpu = [Vec::new(), Vec::new()];
     let mut coordinator_cpu = [Vec::new(), Vec::new()];
+    // The coordinator's CPU while workers step (of the serving wall time), and the wall time
+    // outside serving (start-up, stopping workers, writing the outputs).
+    let mut serving_cpu = [Vec::new(), Vec::new()];
+    let mut output_seconds = [Vec::new(), Vec::new()];
     let mut steps = 0;
     for rep in 0..repetitions.max(1) {
         let start = Instant::now();
@@ -257,26 +249,29 @@ pub fn sweep(points: usize, repetitions: usize) -> anyhow::Result<Vec<Measuremen
         engine_times.push(start.elapsed().as_secs_f64());
         for (i, workers) in [1usize, 2].into_iter().enumerate() {
             let out = dir.path().join(format!("out-{rep}-{workers}"));
-            let (self_before, children_before) = cpu_seconds();
+            let (self_before, children_before) = crate::sweep::cpu_seconds();
             let start = Instant::now();
-            crate::sweep::coordinator::run(&crate::sweep::coordinator::SweepOptions {
-                file: file.clone(),
-                out: out.clone(),
-                workers,
-                resume: false,
-                force: false,
-                job_runs: None,
-                batch: batch_default(),
-                worker_exe: None,
-                wait_for_advisor: false,
-            })?;
+            let summary =
+                crate::sweep::coordinator::run(&crate::sweep::coordinator::SweepOptions {
+                    file: file.clone(),
+                    out: out.clone(),
+                    workers,
+                    resume: false,
+                    force: false,
+                    job_runs: None,
+                    batch: batch_default(),
+                    worker_exe: None,
+                    wait_for_advisor: false,
+                })?;
             let wall = start.elapsed().as_secs_f64();
-            let (self_after, children_after) = cpu_seconds();
+            let (self_after, children_after) = crate::sweep::cpu_seconds();
             sweep_times[i].push(wall);
             let coordinator = self_after - self_before;
             let total = coordinator + children_after - children_before;
             cpu[i].push(100.0 * total / wall);
             coordinator_cpu[i].push(100.0 * coordinator / wall);
+            serving_cpu[i].push(100.0 * summary.serving_cpu_seconds / summary.serving_seconds);
+            output_seconds[i].push(summary.wall_seconds - summary.serving_seconds);
             let _ = std::fs::remove_dir_all(&out);
         }
     }
@@ -314,6 +309,11 @@ pub fn sweep(points: usize, repetitions: usize) -> anyhow::Result<Vec<Measuremen
                 "coordinator_cpu_percent",
                 median(coordinator_cpu[i].clone()),
             )
+            .with(
+                "coordinator_cpu_percent_serving",
+                median(serving_cpu[i].clone()),
+            )
+            .with("seconds_outside_serving", median(output_seconds[i].clone()))
             .with("speedup_vs_1_worker", speedup)
             .with("vs_engine_rate_times_workers", vs_engine)
             .with("overhead_vs_engine_alone", overhead);

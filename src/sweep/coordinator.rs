@@ -76,6 +76,11 @@ pub struct SweepSummary {
     pub env_steps: u64,
     pub engine_seconds: f64,
     pub wall_seconds: f64,
+    /// Wall time from the start of serving to the last result.
+    pub serving_seconds: f64,
+    /// CPU time of the coordinator in that time, and in all.
+    pub serving_cpu_seconds: f64,
+    pub coordinator_cpu_seconds: f64,
     pub workers_started: usize,
     pub workers_replaced: usize,
 }
@@ -124,6 +129,7 @@ const MAX_DEFAULT_JOB_RUNS: u64 = 1000;
 /// Runs a sweep to completion.
 pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     let start = Instant::now();
+    let cpu_start = super::cpu_seconds().0;
     let plan = plan::load(&opts.file).map_err(input_error)?;
     if opts.workers == 0 || opts.workers > MAX_WORKERS {
         return Err(input_error(format!(
@@ -192,6 +198,7 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     let mut replaced = 0;
     let mut workers_seen = Vec::new();
     let mut traffic = AdviceTraffic::default();
+    let mut serving = (0.0, 0.0);
     let external = plan.points.iter().any(uses_external_advisors);
     if !queue.is_empty() {
         let mut server = Coordinator::start(ServerSetup {
@@ -205,7 +212,12 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
             journal,
             total_runs: plan.runs * plan.points.len() as u64,
         })?;
+        let (serve_start, serve_cpu_start) = (Instant::now(), super::cpu_seconds().0);
         let outcome = server.serve();
+        serving = (
+            serve_start.elapsed().as_secs_f64(),
+            super::cpu_seconds().0 - serve_cpu_start,
+        );
         tracing::debug!("serving ended");
         started = server.workers_started;
         replaced = server.workers_replaced;
@@ -250,6 +262,9 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
         env_steps: all.episodes.iter().map(|t| t.steps).sum(),
         engine_seconds: results.engine_seconds,
         wall_seconds: start.elapsed().as_secs_f64(),
+        serving_seconds: serving.0,
+        serving_cpu_seconds: serving.1,
+        coordinator_cpu_seconds: super::cpu_seconds().0 - cpu_start,
         workers_started: started,
         workers_replaced: replaced,
     };

@@ -263,6 +263,18 @@ pub fn remaining_jobs(point: u32, runs: u64, done: &[Range<u64>], job_runs: u64)
     jobs
 }
 
+/// CPU seconds of this process and of its reaped children.
+pub fn cpu_seconds() -> (f64, f64) {
+    let usage = |who| {
+        // SAFETY: getrusage writes a plain struct.
+        let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+        unsafe { libc::getrusage(who, &mut u) };
+        let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 / 1e6;
+        t(u.ru_utime) + t(u.ru_stime)
+    };
+    (usage(libc::RUSAGE_SELF), usage(libc::RUSAGE_CHILDREN))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
