@@ -5,15 +5,16 @@
 //!   vector max and compare over the 8 Q-values of the slot's row (one 256-bit vector), and
 //!   the chunk's random streams advance together;
 //! - **across environments** (`Avx512`): the whole chunk in 512-bit registers, one lane per
-//!   environment — table look-ups and Q-values are gathered, the greedy choice is a tree of
-//!   lane-wise compares over the 8 actions, the update is scattered back.
+//!   environment — the transition is gathered, the per-state tables are permuted out of
+//!   registers, the next state's Q rows are loaded one per lane and transposed, the greedy
+//!   choice is a tree of lane-wise compares over the 8 actions, the update is scattered back.
 //!
 //! Both give exactly the bits of the scalar reference: the same integer decisions on the same
 //! draws, the same f32 operations in the same order. The batch engine stores −∞ for actions
 //! that are not afforded, so no kernel needs the affordance mask to take an argmax.
 
 use super::batch::{Chunk, QRow};
-use super::{Q_ROWS, TABLE_STATES, Tables};
+use super::{Q_ROWS, Tables};
 use crate::rng::xoshiro_next;
 use crate::task::ACTIONS;
 
@@ -119,19 +120,19 @@ impl KernelOps for Portable {
 }
 
 /// The tables of `Tables` widened to 32-bit entries for gathers, indexed by the pair
-/// `state * 8 + action` where the step starts.
+/// `state * 8 + action` where the step starts, and the per-state ones that the kernel keeps in
+/// registers (`Q_ROWS` entries).
 #[derive(Debug, Clone)]
 pub struct WideTables {
     /// Per pair: the next state, bit 8 if it stops the episode, its number of afforded
     /// actions from bit 16.
     trans: Box<[u32; PAIR_SLOTS]>,
-    /// Per pair: the reward of entering the next state.
-    reward: Box<[f32; PAIR_SLOTS]>,
-    /// Per state × 8 + k: the k-th afforded action of the state.
-    actions: Box<[u32; PAIR_SLOTS]>,
-    /// Per state: the trainer's best and worst afforded action (irl).
-    best: Box<[u32; TABLE_STATES]>,
-    worst: Box<[u32; TABLE_STATES]>,
+    /// Per state: the reward of entering it, as bits.
+    reward: [u32; Q_ROWS],
+    /// Per state: its afforded actions in code order, the k-th in bits 4k..4k + 4.
+    actions: [u32; Q_ROWS],
+    /// Per state: the trainer's best afforded action, and its worst from bit 8 (irl).
+    advised: [u32; Q_ROWS],
     /// Per episode: the feedback coin's threshold (irl), and a last 0.
     feedback: Vec<u64>,
 }
@@ -142,18 +143,18 @@ const PAIR_SLOTS: usize = 512;
 impl WideTables {
     pub fn new(t: &Tables) -> WideTables {
         let mut trans = Box::new([0u32; PAIR_SLOTS]);
-        let mut reward = Box::new([0f32; PAIR_SLOTS]);
-        let mut actions = Box::new([0u32; PAIR_SLOTS]);
         for pair in 0..Q_ROWS * ACTIONS {
             let next = t.next[pair] as usize;
             trans[pair] = next as u32 | (t.stop[next] as u32) << 8 | t.count[next] << 16;
-            reward[pair] = t.reward[next];
-            actions[pair] = t.actions[pair / ACTIONS][pair % ACTIONS] as u32;
         }
-        let (best, worst, feedback) = match &t.advice {
+        let reward = std::array::from_fn(|s| t.reward[s].to_bits());
+        let actions = std::array::from_fn(|s| {
+            (t.actions[s].iter().enumerate())
+                .fold(0, |packed, (k, &a)| packed | (a as u32) << (4 * k))
+        });
+        let (advised, feedback) = match &t.advice {
             Some(a) => (
-                Box::new(std::array::from_fn(|s| a.best[s] as u32)),
-                Box::new(std::array::from_fn(|s| a.worst[s] as u32)),
+                std::array::from_fn(|s| a.best[s] as u32 | (a.worst[s] as u32) << 8),
                 // One more for the episode index of a slot whose run is over (never asked).
                 a.feedback
                     .iter()
@@ -161,18 +162,13 @@ impl WideTables {
                     .chain([0])
                     .collect(),
             ),
-            None => (
-                Box::new([0; TABLE_STATES]),
-                Box::new([0; TABLE_STATES]),
-                Vec::new(),
-            ),
+            None => ([0; Q_ROWS], Vec::new()),
         };
         WideTables {
             trans,
             reward,
             actions,
-            best,
-            worst,
+            advised,
             feedback,
         }
     }
@@ -302,6 +298,97 @@ mod x86 {
         }
     }
 
+    /// A per-state table of 32-bit entries in three registers, looked up with permutes: 3
+    /// uops where a gather costs 16 loads.
+    #[derive(Clone, Copy)]
+    struct StateTable([__m512i; 3]);
+
+    const _: () = assert!(Q_ROWS == 48, "a StateTable holds 48 entries");
+
+    impl StateTable {
+        #[inline(always)]
+        unsafe fn load(entries: &[u32; Q_ROWS]) -> StateTable {
+            let p = entries.as_ptr();
+            // SAFETY: 3 × 16 entries.
+            unsafe { StateTable([0, 16, 32].map(|i| _mm512_loadu_si512(p.add(i).cast()))) }
+        }
+
+        /// The entries of `states` (each below `Q_ROWS`).
+        #[inline(always)]
+        unsafe fn get(self, states: __m512i) -> __m512i {
+            unsafe {
+                // States 0–31 from the first two registers (5 index bits), 32–47 from the
+                // third (4 bits).
+                let low = _mm512_permutex2var_epi32(self.0[0], states, self.0[1]);
+                let high = _mm512_cmpge_epu32_mask(states, _mm512_set1_epi32(32));
+                _mm512_mask_permutexvar_epi32(low, high, states, self.0[2])
+            }
+        }
+    }
+
+    /// The 32-bit lanes of `v`, through memory: the compiler would otherwise take out each
+    /// one with `vpextrd`, 2 uops of which one on the shuffle port (that the transposes and
+    /// compares keep busy), where reading it back from memory costs a single load. (For the
+    /// row addresses: aff 255 → 300 M env-steps/s.)
+    #[inline(always)]
+    unsafe fn lanes(v: __m512i) -> [u32; LANES] {
+        let mut out = [0u32; LANES];
+        unsafe { _mm512_storeu_si512(out.as_mut_ptr().cast(), v) };
+        std::hint::black_box(out)
+    }
+
+    /// Q(s', a) for the 8 actions a, one vector each with a lane per environment: `row[k]` is
+    /// where lane k's row starts (in floats from `q`).
+    ///
+    /// Each row is one aligned 256-bit load and the 16 × 8 block is transposed in registers:
+    /// 16 loads and 32 shuffles instead of 8 gathers of 16 elements each, whose 128 loads
+    /// filled the load ports.
+    ///
+    /// # Safety
+    /// Every `q + row[k]` must be the start of a `QRow`.
+    #[inline(always)]
+    unsafe fn load_rows(q: *const f32, row: __m512i) -> [__m512; ACTIONS] {
+        unsafe {
+            let at = lanes(row);
+            let load = |k: usize| _mm256_load_ps(q.add(at[k] as usize));
+            // z[i] holds rows i and i + 4, z[4 + i] rows 8 + i and 12 + i (i < 4): then each
+            // 128-bit quarter of a result below gathers four consecutive lanes.
+            let two = |lo: usize, hi: usize| {
+                _mm512_insertf32x8::<1>(_mm512_castps256_ps512(load(lo)), load(hi))
+            };
+            let z = [
+                two(0, 4),
+                two(1, 5),
+                two(2, 6),
+                two(3, 7),
+                two(8, 12),
+                two(9, 13),
+                two(10, 14),
+                two(11, 15),
+            ];
+            // Per 128-bit quarter, the 4 × 4 transposes of two groups of four rows: s[4g + c]
+            // holds actions c (quarters 0 and 2) and c + 4 (quarters 1 and 3) of group g's rows.
+            let mut s = [_mm512_setzero_ps(); ACTIONS];
+            for g in 0..2 {
+                let [z0, z1, z2, z3] = [z[4 * g], z[4 * g + 1], z[4 * g + 2], z[4 * g + 3]];
+                let (t0, t1) = (_mm512_unpacklo_ps(z0, z1), _mm512_unpackhi_ps(z0, z1));
+                let (t2, t3) = (_mm512_unpacklo_ps(z2, z3), _mm512_unpackhi_ps(z2, z3));
+                s[4 * g] = _mm512_shuffle_ps::<0b01_00_01_00>(t0, t2);
+                s[4 * g + 1] = _mm512_shuffle_ps::<0b11_10_11_10>(t0, t2);
+                s[4 * g + 2] = _mm512_shuffle_ps::<0b01_00_01_00>(t1, t3);
+                s[4 * g + 3] = _mm512_shuffle_ps::<0b11_10_11_10>(t1, t3);
+            }
+            // Quarters 0 and 2 of both groups are lanes 0–3, 4–7, 8–11, 12–15 of action c;
+            // quarters 1 and 3 those of action c + 4.
+            let mut v = [_mm512_setzero_ps(); ACTIONS];
+            for c in 0..4 {
+                v[c] = _mm512_shuffle_f32x4::<0b10_00_10_00>(s[c], s[4 + c]);
+                v[c + 4] = _mm512_shuffle_f32x4::<0b11_01_11_01>(s[c], s[4 + c]);
+            }
+            v
+        }
+    }
+
     impl Avx512 {
         /// Steps every lane of the chunk once (idle ones too, to no effect) and returns the
         /// lanes whose episode ended; `chunk.x` holds each lane's draw of this step.
@@ -323,7 +410,6 @@ mod x86 {
 
                 let pair = _mm512_cvtepu16_epi32(_mm256_loadu_si256(chunk.pair.as_ptr().cast()));
                 let trans = _mm512_i32gather_epi32::<4>(pair, w.trans.as_ptr().cast());
-                let reward = _mm512_i32gather_ps::<4>(pair, w.reward.as_ptr().cast());
                 let next = _mm512_and_si512(trans, _mm512_set1_epi32(0xff));
                 let stop = _mm512_test_epi32_mask(trans, _mm512_set1_epi32(1 << 8));
                 let count = _mm512_srli_epi32::<16>(trans);
@@ -335,15 +421,7 @@ mod x86 {
                 );
                 let q = chunk.q.as_mut_ptr().cast::<f32>();
                 let row = _mm512_add_epi32(lane_base, _mm512_slli_epi32::<3>(next));
-                // Plain loops, not `array::from_fn`: a closure call here would cost more than the
-                // gathers.
-                let mut v = [_mm512_setzero_ps(); ACTIONS];
-                for (a, value) in v.iter_mut().enumerate() {
-                    *value = _mm512_i32gather_ps::<4>(
-                        _mm512_add_epi32(row, _mm512_set1_epi32(a as i32)),
-                        q.cast_const().cast(),
-                    );
-                }
+                let v = load_rows(q.cast_const(), row);
 
                 // Greedy: a tree of pairwise maxima; the right side wins only when strictly
                 // greater, so ties go to the lowest code.
@@ -377,9 +455,10 @@ mod x86 {
                     _mm512_srli_epi64::<32>(_mm512_mul_epu32(x_lo, count_lo)),
                     _mm512_srli_epi64::<32>(_mm512_mul_epu32(x_hi, count_hi)),
                 );
-                let random = _mm512_i32gather_epi32::<4>(
-                    _mm512_add_epi32(_mm512_slli_epi32::<3>(next), pick),
-                    w.actions.as_ptr().cast(),
+                let afforded = StateTable::load(&w.actions).get(next);
+                let random = _mm512_and_si512(
+                    _mm512_srlv_epi32(afforded, _mm512_slli_epi32::<2>(pick)),
+                    _mm512_set1_epi32(0xf),
                 );
                 let mut action = _mm512_mask_blend_epi32(explore, greedy, random);
 
@@ -410,9 +489,12 @@ mod x86 {
                         consistency_thr,
                         consistency_thr,
                     );
-                    let best = _mm512_i32gather_epi32::<4>(next, w.best.as_ptr().cast());
-                    let worst = _mm512_i32gather_epi32::<4>(next, w.worst.as_ptr().cast());
-                    let advised = _mm512_mask_blend_epi32(consistent, worst, best);
+                    let both = StateTable::load(&w.advised).get(next);
+                    let advised = _mm512_mask_blend_epi32(
+                        consistent,
+                        _mm512_srli_epi32::<8>(both),
+                        _mm512_and_si512(both, _mm512_set1_epi32(0xff)),
+                    );
                     action = _mm512_mask_blend_epi32(asked, action, advised);
                     let count = _mm512_loadu_si512(chunk.advised.as_ptr().cast());
                     let count = _mm512_mask_add_epi32(count, asked, count, _mm512_set1_epi32(1));
@@ -436,20 +518,15 @@ mod x86 {
                 // SARSA: q += α (r + γ q' − q), the operations of the reference in order.
                 let cell = _mm512_add_epi32(lane_base, pair);
                 let q_sa = _mm512_i32gather_ps::<4>(cell, q.cast_const().cast());
+                let reward = _mm512_castsi512_ps(StateTable::load(&w.reward).get(next));
                 let target = _mm512_add_ps(reward, _mm512_mul_ps(_mm512_set1_ps(t.gamma), q_next));
                 let updated = _mm512_add_ps(
                     q_sa,
                     _mm512_mul_ps(_mm512_set1_ps(t.alpha), _mm512_sub_ps(target, q_sa)),
                 );
-                // Scalar stores: a vector scatter followed by the next pass's gathers from the
-                // same tables stalls on memory disambiguation.
-                let mut cells = [0u32; LANES];
-                let mut values = [0f32; LANES];
-                _mm512_storeu_si512(cells.as_mut_ptr().cast(), cell);
-                _mm512_storeu_ps(values.as_mut_ptr(), updated);
-                for (c, v) in cells.iter().zip(values) {
-                    *q.add(*c as usize) = v;
-                }
+                // A scatter: the next pass reads the rows with plain loads, and 16 scalar stores
+                // took each lane out with 2 shuffle-port uops (aff 297 → 314 M env-steps/s).
+                _mm512_i32scatter_ps::<4>(q.cast(), cell, updated);
 
                 let pair = _mm512_add_epi32(_mm512_slli_epi32::<3>(next), action);
                 _mm256_storeu_si256(chunk.pair.as_mut_ptr().cast(), _mm512_cvtepi32_epi16(pair));
