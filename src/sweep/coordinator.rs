@@ -728,6 +728,10 @@ impl<'a> Coordinator<'a> {
                 return Ok(Ending::Interrupted);
             }
             let _ = wake_me.try_wait(|_| {});
+            // A worker that subscribed to a trainer table wakes us: deliver it at once.
+            for p in &self.publishers {
+                p.update_connections();
+            }
             self.serve_requests()?;
             if self.setup.queue.is_empty() && self.in_flight.is_empty() {
                 return Ok(Ending::Complete);
@@ -740,9 +744,6 @@ impl<'a> Coordinator<'a> {
                     .sync_every(SYNC_EVERY)
                     .context("syncing the journal")?;
                 self.check_workers()?;
-                for p in &self.publishers {
-                    p.update_connections();
-                }
                 self.progress.show(
                     self.setup.results.runs_done,
                     self.setup.results.steps_done,

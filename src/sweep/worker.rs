@@ -249,6 +249,9 @@ fn subscribe_trainer(node: &Node<Ipc>, checksum: u32) -> anyhow::Result<Trainer>
         .subscriber_builder()
         .create()
         .map_err(|e| anyhow!("cannot subscribe to the trainer table: {e:?}"))?;
+    // The table reaches a new subscriber when its publisher next looks for one: wake the
+    // coordinator so that it does (a standalone `irlab advisor` looks every 100 ms).
+    let _ = ipc::notifier(&ipc::wake_service(node, "coordinator")?, EVENT_REQUEST)?.notify();
     let deadline = Instant::now() + FIND_COORDINATOR;
     loop {
         if let Some(sample) = subscriber
