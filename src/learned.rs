@@ -87,12 +87,27 @@ impl DataSet {
         }
         .build(Affordances::oracle(), None)
         .expect("the default rl experiment is valid");
-        let mut seen = [false; PAIRS];
-        for run in 0..collection.runs {
-            reference::run_observed(&exp, run, &mut Nothing, &mut |s, a, _| {
-                seen[s as usize * ACTIONS + a as usize] = true;
-            });
-        }
+        // Runs are independent: every core takes its share and the pairs seen are merged.
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get()) as u64;
+        let seen_by = |first: u64| {
+            let mut seen = [false; PAIRS];
+            for run in (first..collection.runs).step_by(threads as usize) {
+                reference::run_observed(&exp, run, &mut Nothing, &mut |s, a, _| {
+                    seen[s as usize * ACTIONS + a as usize] = true;
+                });
+            }
+            seen
+        };
+        let parts: Vec<[bool; PAIRS]> = std::thread::scope(|scope| {
+            let handles: Vec<_> = (0..threads)
+                .map(|first| scope.spawn(move || seen_by(first)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().expect("collecting does not panic"))
+                .collect()
+        });
+        let seen: Vec<bool> = (0..PAIRS).map(|i| parts.iter().any(|p| p[i])).collect();
         let samples = (0..PAIRS)
             .filter(|&i| seen[i])
             .map(|i| Sample::from_task((i / ACTIONS) as u8, (i % ACTIONS) as u8))
@@ -223,6 +238,7 @@ pub fn cache_dir() -> PathBuf {
 }
 
 /// The default model and where it is cached.
+#[derive(Debug, Clone)]
 pub struct DefaultModel {
     pub model: Model,
     pub path: PathBuf,
@@ -255,6 +271,25 @@ fn default_cache_path() -> PathBuf {
 /// The model `--affordances learned` means: trained from the default collection with the default
 /// configuration, or read from the cache if it was trained before.
 pub fn default_model() -> Result<DefaultModel, LearnedError> {
+    // Once per process: checking the cache collects the data set again (tens of milliseconds),
+    // and `irlab reproduce` resolves the default affordances for every one of its sweeps.
+    static KNOWN: std::sync::Mutex<Option<DefaultModel>> = std::sync::Mutex::new(None);
+    let mut known = KNOWN
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner());
+    if let Some(model) = known.as_ref() {
+        return Ok(DefaultModel {
+            trained: false,
+            report: None,
+            ..model.clone()
+        });
+    }
+    let model = load_or_train_default()?;
+    *known = Some(model.clone());
+    Ok(model)
+}
+
+fn load_or_train_default() -> Result<DefaultModel, LearnedError> {
     let path = default_cache_path();
     let data = DataSet::collect(&Collection::default());
     if let Ok(model) = Model::load(&path)
