@@ -41,8 +41,7 @@ def spread(m):
 
 out = []
 out.append(f"Measured {datetime.date.today()} at commit `{commit()}` on {cores()} cores of "
-           f"{cpu_model()} (`scripts/bench.sh {repeat}`: medians of {repeat} repetitions; "
-           f"sweep and advice: of up to 3).")
+           f"{cpu_model()} (`scripts/bench.sh {repeat}`: medians of {repeat} repetitions, interleaved).")
 out.append("")
 
 engines = [m for m in rows if m["workload"] in ("rl", "aff", "irl")]

@@ -74,16 +74,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         show(bench::engines(&engines, args.repeat)?, args.json)?;
     }
     if wants("sweep") {
-        show(
-            bench::sweep(args.sweep_points, args.repeat.min(3))?,
-            args.json,
-        )?;
+        show(bench::sweep(args.sweep_points, args.repeat)?, args.json)?;
     }
     if wants("advice") {
-        show(bench::advice(args.repeat.min(3))?, args.json)?;
+        show(bench::advice(args.repeat)?, args.json)?;
     }
     if wants("scaling") {
-        show(bench::scaling(args.repeat.min(3))?, args.json)?;
+        show(bench::scaling(args.repeat)?, args.json)?;
     }
     let memory = bench::memory_per_environment();
     if args.json {
