@@ -15,8 +15,9 @@ pub struct BenchArgs {
     /// Timed repetitions of each implementation; the median is reported.
     #[arg(long, default_value_t = 5)]
     pub repeat: usize,
-    /// Points of the sweep workload (each 100 runs × 1000 episodes of aff).
-    #[arg(long, default_value_t = 125)]
+    /// Points of the sweep workload (each 100 runs × 1000 episodes of aff; 250 points are about
+    /// 2 s of engine work on one core).
+    #[arg(long, default_value_t = 250)]
     pub sweep_points: usize,
 }
 
