@@ -335,3 +335,56 @@ fn an_unknown_kernel_is_refused() {
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// `irlab bench --json` lines, parsed.
+fn bench_json(args: &[&str]) -> Vec<serde_json::Value> {
+    let mut all = vec!["bench", "--json", "--repeat", "1"];
+    all.extend(args);
+    let o = irlab(&all);
+    assert!(o.status.success(), "{}", stderr(&o));
+    String::from_utf8(o.stdout)
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap_or_else(|e| panic!("{l}: {e}")))
+        .collect()
+}
+
+#[test]
+fn bench_measures_every_kernel_on_the_same_work() {
+    let lines = bench_json(&["--workload", "irl"]);
+    let engines: Vec<_> = lines.iter().filter(|m| m["workload"] == "irl").collect();
+    assert!(
+        engines.iter().any(|m| m["impl"] == "reference"),
+        "{lines:?}"
+    );
+    assert!(engines.iter().any(|m| m["impl"] == "portable"), "{lines:?}");
+    for m in &engines {
+        // Every implementation gives the reference's bits, so the same number of env-steps.
+        assert_eq!(m["steps"], engines[0]["steps"], "{m}");
+        assert!(m["steps"].as_u64().unwrap() > 0);
+        let (s, rate) = (
+            m["seconds"].as_f64().unwrap(),
+            m["msteps_per_s"].as_f64().unwrap(),
+        );
+        let expected = m["steps"].as_f64().unwrap() / s / 1e6;
+        assert!((rate - expected).abs() <= 1e-9 * expected, "{m}");
+        assert_eq!(m["repetitions"], 1);
+        assert_eq!(m["threads"], 1);
+    }
+    let memory = lines.iter().find(|m| m["workload"] == "memory").unwrap();
+    assert_eq!(memory["q_table_bytes"], 48 * 8 * 4);
+}
+
+#[test]
+fn bench_runs_the_sweep_path_with_one_and_two_workers() {
+    let lines = bench_json(&["--workload", "sweep", "--sweep-points", "2"]);
+    let sweep: Vec<_> = lines.iter().filter(|m| m["workload"] == "sweep").collect();
+    assert_eq!(sweep.len(), 3, "{lines:?}");
+    let workers: Vec<_> = sweep.iter().filter_map(|m| m["workers"].as_u64()).collect();
+    assert_eq!(workers, [1, 2]);
+    for m in &sweep {
+        assert_eq!(m["steps"], sweep[0]["steps"], "{m}");
+    }
+    assert!(sweep[1]["cpu_percent"].as_f64().unwrap() > 0.0);
+    assert_bad_input(&["bench", "--repeat", "0"], &["--repeat"]);
+}
