@@ -138,41 +138,57 @@ pub fn write_csv<T>(
     file.commit()
 }
 
-/// `write_csv` for many rows, with the same bytes: the rows are cut into one part per core,
-/// the parts formatted at the same time and written in order. (A sweep's episodes.csv has a
-/// row per point and episode; formatting them one after the other is most of the time between
-/// the last result and the end of a sweep.)
+/// `write_csv` for many rows, with the same bytes: the rows are cut into parts that every core
+/// formats, taking the next part as it finishes one, while this thread writes the finished
+/// parts in order. (A sweep's episodes.csv has a row per point and episode; formatting and
+/// writing them one after the other was most of the time between its last result and its end.)
 pub fn write_csv_parallel<T: Sync>(
     path: &Path,
     header: &[&str],
     rows: &[T],
     fill: impl Fn(&mut Cells, &T) + Sync,
 ) -> Result<(), OutputError> {
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let format = |part: &[T]| {
-        let mut text = String::with_capacity(part.len() * 128);
-        for row in part {
-            fill(&mut Cells::new(&mut text), row);
-            text.push('\n');
-        }
-        text
-    };
-    let parts: Vec<String> = std::thread::scope(|scope| {
-        let handles: Vec<_> = rows
-            .chunks(rows.len().div_ceil(cores).max(1))
-            .map(|part| scope.spawn(move || format(part)))
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("formatting CSV rows does not panic"))
-            .collect()
-    });
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    const PART_ROWS: usize = 4096;
     let mut file = AtomicFile::create(path)?;
     let io = |e| OutputError::io(path, e);
     file.write_all(header_line(header).as_bytes()).map_err(io)?;
-    for part in &parts {
-        file.write_all(part.as_bytes()).map_err(io)?;
-    }
+    let parts: Vec<&[T]> = rows.chunks(PART_ROWS).collect();
+    let next = AtomicUsize::new(0);
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let (done, finished) = std::sync::mpsc::channel::<(usize, String)>();
+    std::thread::scope(|scope| {
+        for _ in 0..cores.min(parts.len()) {
+            let done = done.clone();
+            let (parts, next, fill) = (&parts, &next, &fill);
+            scope.spawn(move || {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(part) = parts.get(i) else { break };
+                    let mut text = String::with_capacity(part.len() * 128);
+                    for row in *part {
+                        fill(&mut Cells::new(&mut text), row);
+                        text.push('\n');
+                    }
+                    if done.send((i, text)).is_err() {
+                        break; // the writer failed and left
+                    }
+                }
+            });
+        }
+        drop(done);
+        // Parts arrive in any order; each is written once all before it are.
+        let mut waiting = std::collections::BTreeMap::new();
+        let mut written = 0;
+        for (i, text) in finished {
+            waiting.insert(i, text);
+            while let Some(text) = waiting.remove(&written) {
+                file.write_all(text.as_bytes()).map_err(io)?;
+                written += 1;
+            }
+        }
+        Ok::<(), OutputError>(())
+    })?;
     file.commit()
 }
 
@@ -299,7 +315,8 @@ mod tests {
     #[test]
     fn rows_formatted_in_parallel_are_the_same_bytes() {
         let dir = tempfile::tempdir().unwrap();
-        let rows: Vec<(u64, f64)> = (0..1001).map(|i| (i, i as f64 / 7.0)).collect();
+        // Several parts, the last one short.
+        let rows: Vec<(u64, f64)> = (0..10_001).map(|i| (i, i as f64 / 7.0)).collect();
         let fill = |cells: &mut Cells, &(i, x): &(u64, f64)| {
             cells.int(i).float(x);
         };

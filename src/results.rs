@@ -136,19 +136,22 @@ impl Moments {
 }
 
 /// The 97.5 % quantile of Student's t with `dof` degrees of freedom. Inverting the CDF takes
-/// microseconds and every row of a file needs the same few values, so they are remembered.
+/// microseconds and the rows of a file nearly always share their run count, so the last value
+/// is remembered.
 fn t_quantile_975(dof: u64) -> f64 {
-    use std::cell::RefCell;
-    use std::collections::HashMap;
+    use std::cell::Cell;
     thread_local! {
-        static KNOWN: RefCell<HashMap<u64, f64>> = RefCell::new(HashMap::new());
+        static LAST: Cell<Option<(u64, f64)>> = const { Cell::new(None) };
     }
-    KNOWN.with(|known| {
-        *known.borrow_mut().entry(dof).or_insert_with(|| {
-            StudentsT::new(0.0, 1.0, dof as f64)
+    LAST.with(|last| match last.get() {
+        Some((known, value)) if known == dof => value,
+        _ => {
+            let value = StudentsT::new(0.0, 1.0, dof as f64)
                 .expect("positive degrees of freedom")
-                .inverse_cdf(0.975)
-        })
+                .inverse_cdf(0.975);
+            last.set(Some((dof, value)));
+            value
+        }
     })
 }
 
