@@ -21,8 +21,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
-    irlab::cli::init_logging();
-    match irlab::cli::run(cli) {
+    match irlab::cli::init_logging().and_then(|()| irlab::cli::run(cli)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) if is_broken_pipe(&err) => ExitCode::SUCCESS,
         Err(err) => {

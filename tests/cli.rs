@@ -388,3 +388,15 @@ fn bench_runs_the_sweep_path_with_one_and_two_workers() {
     assert!(sweep[1]["cpu_percent"].as_f64().unwrap() > 0.0);
     assert_bad_input(&["bench", "--repeat", "0"], &["--repeat"]);
 }
+
+#[test]
+fn a_log_filter_that_does_not_parse_is_refused() {
+    let o = irlab_command()
+        .env("RUST_LOG", "irlab=loud")
+        .args(["env", "--format", "csv"])
+        .output()
+        .unwrap();
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("RUST_LOG=irlab=loud"), "{err}");
+}

@@ -150,14 +150,22 @@ pub struct LearningArgs {
 }
 
 /// Log lines to stderr, filtered by `RUST_LOG` (default: irlab's progress and warnings, and
-/// errors of the libraries beneath).
-pub fn init_logging() {
+/// errors of the libraries beneath). A `RUST_LOG` that does not parse is refused (an input
+/// error), not ignored.
+pub fn init_logging() -> anyhow::Result<()> {
     use std::io::IsTerminal;
-    let filter = tracing_subscriber::EnvFilter::try_from_default_env()
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("error,irlab=info"));
+    let filter = match std::env::var("RUST_LOG") {
+        Ok(text) => tracing_subscriber::EnvFilter::try_new(&text).map_err(|e| {
+            input_error(format!(
+                "RUST_LOG={text}: {e} (a filter like info, irlab=debug or error,irlab=info)"
+            ))
+        })?,
+        Err(_) => tracing_subscriber::EnvFilter::new("error,irlab=info"),
+    };
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_ansi(std::io::stderr().is_terminal())
         .try_init();
+    Ok(())
 }

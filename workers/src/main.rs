@@ -18,8 +18,7 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    irlab::cli::init_logging();
-    match irlab::cli::sweep::worker(args.worker) {
+    match irlab::cli::init_logging().and_then(|()| irlab::cli::sweep::worker(args.worker)) {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("irlab-worker: {err:#}");
