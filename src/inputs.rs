@@ -51,7 +51,7 @@ impl AffordanceChoice {
 #[derive(Debug, Clone)]
 pub struct ResolvedAffordances {
     pub affordances: Affordances,
-    /// Short name recorded in trainer files ("oracle", or "model:<checksum>").
+    /// Short name recorded in trainer files (`oracle`, or `model:<checksum>`).
     pub name: String,
     pub provenance: Provenance,
 }
