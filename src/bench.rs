@@ -262,6 +262,7 @@ pub fn sweep(points: usize, repetitions: usize) -> anyhow::Result<Vec<Measuremen
                     batch: batch_default(),
                     worker_exe: None,
                     wait_for_advisor: false,
+                    stall_timeout: crate::sweep::coordinator::STALL_TIMEOUT,
                 })?;
             let wall = start.elapsed().as_secs_f64();
             let (self_after, children_after) = crate::sweep::cpu_seconds();

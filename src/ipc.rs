@@ -42,6 +42,20 @@ pub fn process_exists(pid: u64) -> bool {
     r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
 }
 
+/// CPU time a process has used so far, in clock ticks (user + system, from `/proc/PID/stat`);
+/// `None` if there is no such process or no `/proc`.
+pub fn process_cpu_ticks(pid: u64) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // After the command name in parentheses (which may hold spaces): state is field 3, utime
+    // and stime are fields 14 and 15.
+    let fields: Vec<&str> = stat
+        .get(stat.rfind(')')? + 1..)?
+        .split_whitespace()
+        .collect();
+    let ticks = |i: usize| fields.get(i - 3)?.parse::<u64>().ok();
+    Some(ticks(14)? + ticks(15)?)
+}
+
 /// The node name of the coordinator of an experiment.
 pub const COORDINATOR_NODE: &str = "irlab-coordinator";
 
@@ -303,4 +317,25 @@ pub fn listener(service: &WakeService) -> anyhow::Result<Listener<Ipc>> {
         .listener_builder()
         .create()
         .map_err(|e| anyhow!("cannot create a listener: {e:?}"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn cpu_ticks_of_this_process_grow_while_it_works() {
+        let pid = std::process::id() as u64;
+        let before = process_cpu_ticks(pid).expect("this process has a /proc entry");
+        // Ticks are 10 ms; work until one passes, however busy the machine is.
+        let start = std::time::Instant::now();
+        let mut x = 0u64;
+        while process_cpu_ticks(pid).unwrap() == before {
+            assert!(start.elapsed().as_secs() < 10, "no CPU time counted in 10 s");
+            for _ in 0..100_000 {
+                x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
+            }
+        }
+        assert_eq!(process_cpu_ticks(u32::MAX as u64), None);
+    }
 }

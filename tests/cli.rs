@@ -400,3 +400,23 @@ fn a_log_filter_that_does_not_parse_is_refused() {
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("RUST_LOG=irlab=loud"), "{err}");
 }
+
+#[test]
+fn a_stall_timeout_that_is_not_positive_is_refused() {
+    let dir = out_dir();
+    let out = dir.path().join("s");
+    for bad in ["0", "nan"] {
+        assert_bad_input(
+            &[
+                "sweep",
+                "scripts/sweeps/feedback.toml",
+                "--out",
+                out.to_str().unwrap(),
+                "--stall-timeout-s",
+                bad,
+            ],
+            &["--stall-timeout-s", "positive"],
+        );
+    }
+    assert!(!out.exists());
+}

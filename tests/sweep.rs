@@ -185,6 +185,43 @@ fn a_worker_killed_mid_sweep_is_replaced_and_nothing_is_lost() {
 }
 
 #[test]
+fn a_hung_worker_is_stopped_and_replaced_and_nothing_is_lost() {
+    let dir = tempfile::tempdir().unwrap();
+    let file = write(dir.path(), "long.toml", LONG);
+    let reference = dir.path().join("reference");
+    let o = sweep(&file, &reference, &["--workers", "2"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+
+    let out = dir.path().join("hung");
+    let child = spawn_irlab(&[
+        "sweep",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--workers",
+        "2",
+        "--job-runs",
+        "1",
+        "--stall-timeout-s",
+        "1",
+    ]);
+    wait_until(60, "the first journaled job", || {
+        fs::metadata(out.join("journal.bin")).is_ok_and(|m| m.len() > 20)
+    });
+    let canonical = out.canonicalize().unwrap();
+    let workers = processes_with_args(&["worker", "--attach", canonical.to_str().unwrap()]);
+    assert!(!workers.is_empty(), "no worker found");
+    // Alive but making no progress: no exit status, no dead node, only silence.
+    signal(workers[0], libc::SIGSTOP);
+    let o = finish(child, 120);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("seems hung"), "{}", stderr(&o));
+    assert_eq!(episodes(&out), episodes(&reference));
+    assert!(summary_int(&out, "workers_replaced") >= 1);
+    assert_clean(&out);
+}
+
+#[test]
 fn a_coordinator_killed_mid_sweep_resumes_from_its_journal_with_the_same_bytes() {
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "long.toml", LONG);

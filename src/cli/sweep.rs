@@ -35,10 +35,20 @@ pub struct SweepArgs {
     /// With external advisors: wait for one to attach instead of refusing to start.
     #[arg(long)]
     pub wait_for_advisor: bool,
+    /// Seconds a worker with a job may use no CPU before it counts as hung: it is stopped and
+    /// replaced, its jobs redone (not with external advisors).
+    #[arg(long, default_value_t = coordinator::STALL_TIMEOUT.as_secs_f64())]
+    pub stall_timeout_s: f64,
 }
 
 pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     let workers = args.workers.unwrap_or_else(super::run::default_threads);
+    if !(args.stall_timeout_s.is_finite() && args.stall_timeout_s > 0.0) {
+        return Err(super::input_error(format!(
+            "--stall-timeout-s {}: must be a positive number of seconds",
+            args.stall_timeout_s
+        )));
+    }
     let summary = coordinator::run(&SweepOptions {
         file: args.file.clone(),
         out: args.out.clone(),
@@ -49,6 +59,7 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         batch: args.batch,
         worker_exe: None,
         wait_for_advisor: args.wait_for_advisor,
+        stall_timeout: std::time::Duration::from_secs_f64(args.stall_timeout_s),
     })?;
     eprintln!(
         "sweep {}: {} points, {} runs, {} env-steps in {:.2} s ({:.1} M env-steps/s, {} workers{}); results in {}",

@@ -213,6 +213,7 @@ fn run_sweep(
         batch: DEFAULT_BATCH,
         worker_exe: None,
         wait_for_advisor: false,
+        stall_timeout: coordinator::STALL_TIMEOUT,
     })
     .with_context(|| format!("sweep {}", exp.name))?;
     let seconds = start.elapsed().as_secs_f64();

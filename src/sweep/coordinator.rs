@@ -64,7 +64,14 @@ pub struct SweepOptions {
     pub worker_exe: Option<PathBuf>,
     /// With external advisors: wait for one to attach instead of refusing to start.
     pub wait_for_advisor: bool,
+    /// A worker with a job out whose CPU time does not move for this long is presumed hung:
+    /// it is stopped (if this coordinator started it) and its jobs go back to the queue. Not for
+    /// sweeps with external advisors, whose workers wait for them.
+    pub stall_timeout: Duration,
 }
+
+/// The default of `SweepOptions::stall_timeout`.
+pub const STALL_TIMEOUT: Duration = Duration::from_secs(60);
 
 /// What a finished sweep did.
 #[derive(Debug, Clone, Serialize)]
@@ -575,6 +582,11 @@ struct Coordinator<'a> {
     trainer_of_point: Vec<u32>,
     masks_of_point: Vec<crate::affordances::Affordances>,
     in_flight: HashMap<JobKey, u64>,
+    /// Per worker with jobs out: its CPU ticks when last seen, and since when they have not
+    /// moved.
+    cpu_seen: HashMap<u64, (u64, Instant)>,
+    /// Whether a hung worker can be told from one that waits for an external advisor.
+    detect_stalls: bool,
     held: Vec<(u64, Request)>,
     children: Vec<Spawned>,
     workers_started: usize,
@@ -588,6 +600,7 @@ struct Coordinator<'a> {
 
 impl<'a> Coordinator<'a> {
     fn start(setup: ServerSetup<'a>) -> anyhow::Result<Coordinator<'a>> {
+        let detect_stalls = !setup.plan.points.iter().any(uses_external_advisors);
         let scope = Scope::for_dir(&setup.opts.out)?;
         let cleaned = scope.clean_dead_nodes();
         if !cleaned.is_empty() {
@@ -643,6 +656,8 @@ impl<'a> Coordinator<'a> {
             trainer_of_point,
             masks_of_point,
             in_flight: HashMap::new(),
+            cpu_seen: HashMap::new(),
+            detect_stalls,
             held: Vec::new(),
             children: Vec::new(),
             workers_started: 0,
@@ -897,6 +912,58 @@ impl<'a> Coordinator<'a> {
         }
     }
 
+    /// Workers with jobs out whose CPU time has not moved for `SweepOptions::stall_timeout`
+    /// are hung (stopped, deadlocked): one of ours is killed (it is then reaped, its jobs queued
+    /// again and a replacement started, as for any worker that dies); the jobs of one attached
+    /// by hand go back to the queue, and whichever copy finishes first is recorded.
+    fn stop_stalled(&mut self, children: &HashSet<u64>) {
+        if !self.detect_stalls {
+            return;
+        }
+        let busy: HashSet<u64> = self.in_flight.values().copied().collect();
+        self.cpu_seen.retain(|w, _| busy.contains(w));
+        let now = Instant::now();
+        let mut hung: Vec<u64> = Vec::new();
+        for &worker in &busy {
+            let Some(ticks) = ipc::process_cpu_ticks(worker) else {
+                continue;
+            };
+            let seen = self.cpu_seen.entry(worker).or_insert((ticks, now));
+            if seen.0 != ticks {
+                *seen = (ticks, now);
+            } else if now - seen.1 > self.setup.opts.stall_timeout {
+                hung.push(worker);
+            }
+        }
+        hung.sort_unstable();
+        for worker in hung {
+            tracing::warn!(
+                worker,
+                seconds = self.setup.opts.stall_timeout.as_secs_f64(),
+                "a worker with a job used no CPU for too long; it seems hung"
+            );
+            self.cpu_seen.remove(&worker);
+            if children.contains(&worker) {
+                // SAFETY: plain signal delivery to a child we started. SIGKILL, because a
+                // stopped or hung process does not act on SIGTERM.
+                unsafe {
+                    libc::kill(worker as libc::pid_t, libc::SIGKILL);
+                }
+                continue;
+            }
+            let mut jobs: Vec<JobKey> = (self.in_flight.iter())
+                .filter(|&(_, &w)| w == worker)
+                .map(|(k, _)| k.clone())
+                .collect();
+            jobs.sort();
+            for key in jobs.into_iter().rev() {
+                self.in_flight.remove(&key);
+                tracing::warn!(%key, worker, "job queued again");
+                self.setup.queue.push_front(key);
+            }
+        }
+    }
+
     /// Reaps exited workers and finds dead attached ones; their jobs go back to the queue, and
     /// replacements are started while work remains.
     fn check_workers(&mut self) -> anyhow::Result<()> {
@@ -926,6 +993,7 @@ impl<'a> Coordinator<'a> {
         attached.sort_unstable();
         attached.dedup();
         lost.extend(attached);
+        self.stop_stalled(&children);
         self.scope.clean_dead_nodes();
         for pid in &lost {
             let mut jobs: Vec<JobKey> = self
