@@ -315,25 +315,34 @@ fn env_lists_every_pair_as_csv() {
     assert!(text.contains("both sides dirty; cup on the left side; hand at home holding nothing"));
 }
 
-#[test]
-fn an_unknown_kernel_is_refused() {
-    let o = irlab_command()
-        .env("IRLAB_KERNEL", "avx513")
+/// `irlab env --format csv` with one environment variable set.
+fn env_with(key: &str, value: &str) -> std::process::Output {
+    irlab_command()
+        .env(key, value)
         .args(["env", "--format", "csv"])
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+/// An environment variable whose value is refused: exit code 2 naming it and `allowed`.
+fn assert_bad_env(key: &str, value: &str, allowed: &str) {
+    let o = env_with(key, value);
     let err = stderr(&o);
     assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(
-        err.contains("IRLAB_KERNEL=avx513") && err.contains("portable"),
-        "{err}"
-    );
-    let o = irlab_command()
-        .env("IRLAB_KERNEL", "portable")
-        .args(["env", "--format", "csv"])
-        .output()
-        .unwrap();
+    assert!(err.contains(&format!("{key}={value}")), "{err}");
+    assert!(err.contains(allowed), "{err}");
+}
+
+#[test]
+fn an_unknown_kernel_is_refused() {
+    assert_bad_env("IRLAB_KERNEL", "avx513", "portable");
+    let o = env_with("IRLAB_KERNEL", "portable");
     assert!(o.status.success(), "{}", stderr(&o));
+}
+
+#[test]
+fn a_log_filter_that_does_not_parse_is_refused() {
+    assert_bad_env("RUST_LOG", "irlab=loud", "irlab=debug");
 }
 
 /// `irlab bench --json` lines, parsed.
@@ -387,18 +396,6 @@ fn bench_runs_the_sweep_path_with_one_and_two_workers() {
     }
     assert!(sweep[1]["cpu_percent"].as_f64().unwrap() > 0.0);
     assert_bad_input(&["bench", "--repeat", "0"], &["--repeat"]);
-}
-
-#[test]
-fn a_log_filter_that_does_not_parse_is_refused() {
-    let o = irlab_command()
-        .env("RUST_LOG", "irlab=loud")
-        .args(["env", "--format", "csv"])
-        .output()
-        .unwrap();
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains("RUST_LOG=irlab=loud"), "{err}");
 }
 
 #[test]

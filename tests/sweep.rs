@@ -145,17 +145,19 @@ fn results_are_the_same_bytes_for_any_worker_count_and_job_size_and_equal_irlab_
     assert!(points.lines().nth(3).unwrap().starts_with("2,aff,40,"));
 }
 
-#[test]
-fn a_worker_killed_mid_sweep_is_replaced_and_nothing_is_lost() {
+/// Runs the long sweep undisturbed, then again sending `sig` to one of its workers once the
+/// first job is journaled: the coordinator must say `noticed`, replace the worker and give the
+/// same bytes.
+fn a_worker_gets_a_signal_mid_sweep(sig: i32, extra: &[&str], noticed: &str) {
     let dir = tempfile::tempdir().unwrap();
     let file = write(dir.path(), "long.toml", LONG);
     let reference = dir.path().join("reference");
     let o = sweep(&file, &reference, &["--workers", "2"]);
     assert!(o.status.success(), "{}", stderr(&o));
 
-    let out = dir.path().join("killed");
-    // One run per job: many jobs, so the kill lands in the middle however fast the engine is.
-    let child = spawn_irlab(&[
+    let out = dir.path().join("disturbed");
+    // One run per job: many jobs, so the signal lands in the middle however fast the engine is.
+    let mut args = vec![
         "sweep",
         file.to_str().unwrap(),
         "--out",
@@ -164,61 +166,33 @@ fn a_worker_killed_mid_sweep_is_replaced_and_nothing_is_lost() {
         "2",
         "--job-runs",
         "1",
-    ]);
+    ];
+    args.extend(extra);
+    let child = spawn_irlab(&args);
     wait_until(60, "the first journaled job", || {
         fs::metadata(out.join("journal.bin")).is_ok_and(|m| m.len() > 20)
     });
     let canonical = out.canonicalize().unwrap();
     let workers = processes_with_args(&["worker", "--attach", canonical.to_str().unwrap()]);
     assert!(!workers.is_empty(), "no worker found");
-    signal(workers[0], libc::SIGKILL);
+    signal(workers[0], sig);
     let o = finish(child, 120);
     assert!(o.status.success(), "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("stopped unexpectedly"),
-        "{}",
-        stderr(&o)
-    );
+    assert!(stderr(&o).contains(noticed), "{}", stderr(&o));
     assert_eq!(episodes(&out), episodes(&reference));
     assert!(summary_int(&out, "workers_replaced") >= 1);
     assert_clean(&out);
 }
 
 #[test]
-fn a_hung_worker_is_stopped_and_replaced_and_nothing_is_lost() {
-    let dir = tempfile::tempdir().unwrap();
-    let file = write(dir.path(), "long.toml", LONG);
-    let reference = dir.path().join("reference");
-    let o = sweep(&file, &reference, &["--workers", "2"]);
-    assert!(o.status.success(), "{}", stderr(&o));
+fn a_worker_killed_mid_sweep_is_replaced_and_nothing_is_lost() {
+    a_worker_gets_a_signal_mid_sweep(libc::SIGKILL, &[], "stopped unexpectedly");
+}
 
-    let out = dir.path().join("hung");
-    let child = spawn_irlab(&[
-        "sweep",
-        file.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--workers",
-        "2",
-        "--job-runs",
-        "1",
-        "--stall-timeout-s",
-        "1",
-    ]);
-    wait_until(60, "the first journaled job", || {
-        fs::metadata(out.join("journal.bin")).is_ok_and(|m| m.len() > 20)
-    });
-    let canonical = out.canonicalize().unwrap();
-    let workers = processes_with_args(&["worker", "--attach", canonical.to_str().unwrap()]);
-    assert!(!workers.is_empty(), "no worker found");
+#[test]
+fn a_hung_worker_is_stopped_and_replaced_and_nothing_is_lost() {
     // Alive but making no progress: no exit status, no dead node, only silence.
-    signal(workers[0], libc::SIGSTOP);
-    let o = finish(child, 120);
-    assert!(o.status.success(), "{}", stderr(&o));
-    assert!(stderr(&o).contains("seems hung"), "{}", stderr(&o));
-    assert_eq!(episodes(&out), episodes(&reference));
-    assert!(summary_int(&out, "workers_replaced") >= 1);
-    assert_clean(&out);
+    a_worker_gets_a_signal_mid_sweep(libc::SIGSTOP, &["--stall-timeout-s", "1"], "seems hung");
 }
 
 #[test]
