@@ -331,7 +331,10 @@ mod tests {
         let start = std::time::Instant::now();
         let mut x = 0u64;
         while process_cpu_ticks(pid).unwrap() == before {
-            assert!(start.elapsed().as_secs() < 10, "no CPU time counted in 10 s");
+            assert!(
+                start.elapsed().as_secs() < 10,
+                "no CPU time counted in 10 s"
+            );
             for _ in 0..100_000 {
                 x = std::hint::black_box(x.wrapping_mul(6364136223846793005).wrapping_add(1));
             }
