@@ -18,7 +18,11 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    match irlab::cli::init_logging().and_then(|()| irlab::cli::sweep::worker(args.worker)) {
+    let checked = irlab::engine::kernel::Kernel::requested().map_err(irlab::cli::input_error);
+    match checked
+        .and_then(|_| irlab::cli::init_logging())
+        .and_then(|()| irlab::cli::sweep::worker(args.worker))
+    {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
             eprintln!("irlab-worker: {err:#}");
