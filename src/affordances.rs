@@ -51,4 +51,39 @@ impl Affordances {
     pub fn afforded_pairs(&self) -> u32 {
         self.masks.iter().map(|m| m.count_ones()).sum()
     }
+
+    /// Where these affordances and the task's rules disagree: the pairs afforded here that
+    /// fail in the task, and the pairs forbidden here that work.
+    pub fn disagreement_with_task(&self) -> (u32, u32) {
+        let truth = Affordances::oracle();
+        (0..ACTING_STATES as u8)
+            .map(|s| (self.mask(s), truth.mask(s)))
+            .fold((0, 0), |(failing, working), (m, t)| {
+                (
+                    failing + (m & !t).count_ones(),
+                    working + (t & !m).count_ones(),
+                )
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn disagreement_with_task_counts_both_kinds_of_mistake() {
+        assert_eq!(Affordances::oracle().disagreement_with_task(), (0, 0));
+        let mut masks = ORACLE_MASKS;
+        let failing = (0..ACTIONS as u8)
+            .find(|&a| masks[0] >> a & 1 == 0)
+            .unwrap();
+        masks[0] |= 1 << failing;
+        let working = masks[1].trailing_zeros();
+        masks[1] &= !(1 << working);
+        assert_eq!(
+            Affordances::from_masks(masks).disagreement_with_task(),
+            (1, 1)
+        );
+    }
 }

@@ -102,13 +102,7 @@ pub fn resolve_affordances(choice: &AffordanceChoice) -> Result<ResolvedAffordan
         }
     };
     let affordances = model.affordances();
-    let truth = Affordances::oracle();
-    let (mut allowed_failing, mut forbidden_working) = (0, 0);
-    for s in 0..crate::task::ACTING_STATES as u8 {
-        let (m, t) = (affordances.mask(s), truth.mask(s));
-        allowed_failing += (m & !t).count_ones();
-        forbidden_working += (t & !m).count_ones();
-    }
+    let (allowed_failing, forbidden_working) = affordances.disagreement_with_task();
     if allowed_failing + forbidden_working > 0 {
         tracing::warn!(
             model = %source,

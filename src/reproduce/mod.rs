@@ -128,13 +128,7 @@ fn record(provenance: &Provenance, seconds: f64) -> InputRecord {
 
 /// Where the learned masks and the task's rules disagree.
 fn mask_check(affordances: &Affordances) -> MaskCheck {
-    let truth = Affordances::oracle();
-    let (mut afforded_but_failing, mut forbidden_but_working) = (0, 0);
-    for s in 0..crate::task::ACTING_STATES as u8 {
-        let (m, t) = (affordances.mask(s), truth.mask(s));
-        afforded_but_failing += (m & !t).count_ones();
-        forbidden_but_working += (t & !m).count_ones();
-    }
+    let (afforded_but_failing, forbidden_but_working) = affordances.disagreement_with_task();
     MaskCheck {
         afforded_but_failing,
         forbidden_but_working,
