@@ -100,24 +100,29 @@ fn band_of(
         .collect()
 }
 
-fn actions_series(label: &str, color: RGBColor, rows: &[EpisodeRow]) -> Series {
+/// A mean per episode as a line, with its 95 % confidence band.
+fn mean_series(
+    label: &str,
+    color: RGBColor,
+    rows: &[EpisodeRow],
+    mean: fn(&EpisodeRow) -> f64,
+    ci95: fn(&EpisodeRow) -> Option<f64>,
+) -> Series {
     Series {
         label: label.into(),
         color,
         mark: Mark::Line { width: 2 },
-        points: mean_of(rows, |r| r.mean_steps),
-        band: band_of(rows, |r| r.mean_steps, |r| r.ci95_steps),
+        points: mean_of(rows, mean),
+        band: band_of(rows, mean, ci95),
     }
 }
 
+fn actions_series(label: &str, color: RGBColor, rows: &[EpisodeRow]) -> Series {
+    mean_series(label, color, rows, |r| r.mean_steps, |r| r.ci95_steps)
+}
+
 fn reward_series(label: &str, color: RGBColor, rows: &[EpisodeRow]) -> Series {
-    Series {
-        label: label.into(),
-        color,
-        mark: Mark::Line { width: 2 },
-        points: mean_of(rows, |r| r.mean_reward),
-        band: band_of(rows, |r| r.mean_reward, |r| r.ci95_reward),
-    }
+    mean_series(label, color, rows, |r| r.mean_reward, |r| r.ci95_reward)
 }
 
 fn level_line(label: &str, level: f64, episodes: u32) -> Series {
