@@ -15,17 +15,18 @@ fn trainer(dir: &Path) -> PathBuf {
     path
 }
 
+/// Advisors serving the experiment in `out` now.
+fn advisors_attached(out: &Path) -> usize {
+    let scope = Scope::for_dir(out).unwrap();
+    let node = scope.node("test-probe").unwrap();
+    irlab::advice::advisors_attached(&irlab::advice::advice_service(&node).unwrap())
+}
+
 /// Starts an advisor-like process attached to `out` and waits until it serves.
 fn attach(args: &[&str], out: &Path) -> Child {
     let child = spawn_irlab(args);
     wait_until(60, "the advisor to attach", || {
-        out.is_dir() && {
-            let scope = Scope::for_dir(out).unwrap();
-            let node = scope.node("test-probe").unwrap();
-            let n =
-                irlab::advice::advisors_attached(&irlab::advice::advice_service(&node).unwrap());
-            n > 0
-        }
+        out.is_dir() && advisors_attached(out) > 0
     });
     child
 }
@@ -158,11 +159,7 @@ fn with_two_advisors_every_question_is_answered_once() {
         "--seed",
         "9",
     ]);
-    wait_until(60, "two advisors", || {
-        let scope = Scope::for_dir(&out).unwrap();
-        let node = scope.node("test-probe").unwrap();
-        irlab::advice::advisors_attached(&irlab::advice::advice_service(&node).unwrap()) == 2
-    });
+    wait_until(60, "two advisors", || advisors_attached(&out) == 2);
     let o = irlab(&[
         "run",
         "--method",
