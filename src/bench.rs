@@ -105,7 +105,11 @@ pub fn summarize(
 }
 
 fn default_trainer() -> anyhow::Result<Trainer> {
-    Ok(Trainer::default_for(Affordances::oracle(), "oracle")?)
+    Ok(Trainer::default_for(
+        Affordances::oracle(),
+        "oracle",
+        crate::params::Reading::Text,
+    )?)
 }
 
 fn experiment(method: Method, episodes: u32, feedback: Option<f64>) -> anyhow::Result<Experiment> {

@@ -4,6 +4,7 @@
 use crate::affordances::Affordances;
 use crate::learned::{self, LearnedError};
 use crate::mlp::Model;
+use crate::params::Reading;
 use crate::trainer::{Trainer, TrainerError};
 use irlab_schemas::manifest::Provenance;
 use std::path::PathBuf;
@@ -129,22 +130,35 @@ pub struct ResolvedTrainer {
     pub provenance: Provenance,
 }
 
-/// Loads or trains the trainer `choice` names.
+/// Loads or trains the trainer `choice` names; the default one is trained under `reading`.
 pub fn resolve_trainer(
     choice: &TrainerChoice,
     affordances: &ResolvedAffordances,
+    reading: Reading,
 ) -> Result<ResolvedTrainer, TrainerError> {
     let (trainer, source) = match choice {
         TrainerChoice::Default => (
-            Trainer::default_for(affordances.affordances, &affordances.name)?,
+            Trainer::default_for(affordances.affordances, &affordances.name, reading)?,
             "default".to_string(),
         ),
         TrainerChoice::File(path) => (Trainer::load(path)?, path.display().to_string()),
     };
     let t = trainer.training();
     let detail = format!(
-        "{} agent, run {} of seed {}, {} episodes, α {} γ {} ε {}, affordances {}",
-        t.method, t.run, t.seed, t.episodes, t.alpha, t.gamma, t.epsilon, t.affordances
+        "{} agent, run {} of seed {}, {} episodes, α {} γ {} ε {}, {} reading (Q0 < {}{}, {}), affordances {}",
+        t.method,
+        t.run,
+        t.seed,
+        t.episodes,
+        t.alpha,
+        t.gamma,
+        t.epsilon,
+        t.reading,
+        t.q_init_max,
+        t.failure_q
+            .map_or(String::new(), |v| format!(", failure sets Q to {v}")),
+        t.update,
+        t.affordances
     );
     Ok(ResolvedTrainer {
         provenance: Provenance {

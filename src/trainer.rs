@@ -5,9 +5,11 @@
 use crate::affordances::Affordances;
 use crate::engine::{EpisodeRecord, Method, Sink, greedy, parallel};
 use crate::fileformat::{self, FileError, Kind};
-use crate::params::{ExperimentSpec, ParamError};
+use crate::params::{ExperimentSpec, ParamError, Reading};
 use crate::task::{self, ACTING_STATES, ACTIONS, FINAL, REGULAR_STATES};
-use irlab_schemas::files::{TRAINER_MAGIC, TRAINER_VERSION, TrainerFile, TrainerTraining};
+use irlab_schemas::files::{
+    TRAINER_MAGIC, TRAINER_VERSION, TrainerFile, TrainerFileV1, TrainerTraining,
+};
 use std::path::Path;
 
 const KIND: Kind = Kind {
@@ -15,6 +17,7 @@ const KIND: Kind = Kind {
     version: TRAINER_VERSION,
     name: "trainer",
 };
+const KIND_V1: Kind = Kind { version: 1, ..KIND };
 
 /// The seed of the embedded default trainer (used when an `irl` experiment names none).
 pub const DEFAULT_SEED: u64 = 20_170_101;
@@ -81,6 +84,7 @@ impl Trainer {
         let exp = spec.build(affordances, None)?;
         let mut table = FinalTable(Vec::new());
         parallel::run_serial(&exp, 0..1, &mut table);
+        let rules = spec.rules();
         let training = TrainerTraining {
             method: Method::Aff.name().into(),
             episodes: spec.episodes,
@@ -91,6 +95,10 @@ impl Trainer {
             epsilon: spec.epsilon,
             max_steps: spec.max_steps,
             affordances: affordances_name.into(),
+            reading: spec.reading.name().into(),
+            q_init_max: rules.q_init_max,
+            failure_q: rules.failure_q,
+            update: rules.update.name().into(),
         };
         let trainer = Trainer::from_parts(table.0, training);
         if let Err(problem) = trainer.check_solves(&affordances) {
@@ -103,14 +111,16 @@ impl Trainer {
         Ok(trainer)
     }
 
-    /// The embedded default trainer for these affordances.
+    /// The embedded default trainer for these affordances, trained under `reading`.
     pub fn default_for(
         affordances: Affordances,
         affordances_name: &str,
+        reading: Reading,
     ) -> Result<Trainer, TrainerError> {
         let spec = ExperimentSpec {
             episodes: DEFAULT_EPISODES,
             seed: DEFAULT_SEED,
+            reading,
             ..ExperimentSpec::default()
         };
         Trainer::train(affordances, affordances_name, &spec)
@@ -191,7 +201,13 @@ impl Trainer {
     }
 
     pub fn load(path: &Path) -> Result<Trainer, TrainerError> {
-        let (file, checksum): (TrainerFile, u32) = fileformat::read(KIND, path)?;
+        let (file, checksum): (TrainerFile, u32) = match fileformat::read(KIND, path) {
+            Err(FileError::Version { found: 1, .. }) => {
+                let (old, checksum): (TrainerFileV1, u32) = fileformat::read(KIND_V1, path)?;
+                (upgrade(old), checksum)
+            }
+            other => other?,
+        };
         if file.states != REGULAR_STATES as u32
             || file.actions != ACTIONS as u32
             || file.q.len() != REGULAR_STATES * ACTIONS
@@ -207,6 +223,32 @@ impl Trainer {
             training: file.training,
             checksum,
         })
+    }
+}
+
+/// A version 1 trainer file: trained before other readings existed, so under the text's rules.
+fn upgrade(old: TrainerFileV1) -> TrainerFile {
+    let t = old.training;
+    let rules = Reading::Text.rules();
+    TrainerFile {
+        states: old.states,
+        actions: old.actions,
+        training: TrainerTraining {
+            method: t.method,
+            episodes: t.episodes,
+            seed: t.seed,
+            run: t.run,
+            alpha: t.alpha,
+            gamma: t.gamma,
+            epsilon: t.epsilon,
+            max_steps: t.max_steps,
+            affordances: t.affordances,
+            reading: Reading::Text.name().into(),
+            q_init_max: rules.q_init_max,
+            failure_q: None,
+            update: rules.update.name().into(),
+        },
+        q: old.q,
     }
 }
 
@@ -282,7 +324,7 @@ mod tests {
 
     #[test]
     fn default_trainer_solves_the_task_in_fifteen_actions() {
-        let trainer = Trainer::default_for(Affordances::oracle(), "oracle").unwrap();
+        let trainer = Trainer::default_for(Affordances::oracle(), "oracle", Reading::Text).unwrap();
         trainer.check_solves(&Affordances::oracle()).unwrap();
     }
 
@@ -319,7 +361,7 @@ mod tests {
     fn save_and_load_round_trip() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("t.bin");
-        let trainer = Trainer::default_for(Affordances::oracle(), "oracle").unwrap();
+        let trainer = Trainer::default_for(Affordances::oracle(), "oracle", Reading::Text).unwrap();
         trainer.save(&path).unwrap();
         let back = Trainer::load(&path).unwrap();
         assert_eq!(back, trainer);

@@ -62,7 +62,14 @@ pub fn mean_and_se(values: impl Iterator<Item = f64>) -> (f64, f64) {
 /// The default trainer, trained once per test process.
 pub fn trainer() -> &'static Trainer {
     static TRAINER: OnceLock<Trainer> = OnceLock::new();
-    TRAINER.get_or_init(|| Trainer::default_for(Affordances::oracle(), "oracle").unwrap())
+    TRAINER.get_or_init(|| {
+        Trainer::default_for(
+            Affordances::oracle(),
+            "oracle",
+            irlab::params::Reading::Text,
+        )
+        .unwrap()
+    })
 }
 
 /// Builds an experiment with oracle affordances (and the default trainer for irl).

@@ -5,8 +5,8 @@ use irlab::affordances::Affordances;
 use irlab::engine::batch;
 use irlab::engine::kernel::Kernel;
 use irlab::engine::parallel::{RangeQueue, run_threads};
-use irlab::engine::{Experiment, Method, reference};
-use irlab::params::ExperimentSpec;
+use irlab::engine::{Experiment, Method, Update, reference};
+use irlab::params::{ExperimentSpec, Reading};
 use irlab::results::Tallies;
 use irlab::task::ORACLE_MASKS;
 
@@ -86,6 +86,64 @@ fn experiments() -> Vec<(&'static str, Experiment)> {
                 Affordances::from_masks(crippled),
             ),
         ),
+        (
+            "rl, authors reading (fails are frequent: Q := -0.1)",
+            experiment(ExperimentSpec {
+                method: Method::Rl,
+                episodes: 300,
+                reading: Reading::Authors,
+                ..Default::default()
+            }),
+        ),
+        (
+            "irl, authors reading, dead ends",
+            experiment_with(
+                ExperimentSpec {
+                    method: Method::Irl,
+                    episodes: 60,
+                    max_steps: 300,
+                    reading: Reading::Authors,
+                    consistency: Some(0.4),
+                    ..Default::default()
+                },
+                Affordances::from_masks(crippled),
+            ),
+        ),
+        (
+            "rl, Q-learning, Q0 in [0, 0.5), failure sets 0.25",
+            experiment(ExperimentSpec {
+                method: Method::Rl,
+                episodes: 200,
+                update: Some(Update::QLearning),
+                q_init_max: Some(0.5),
+                failure_q: Some(0.25),
+                ..Default::default()
+            }),
+        ),
+        (
+            "aff, Q-learning, authors reading, truncated at 30 steps",
+            experiment(ExperimentSpec {
+                method: Method::Aff,
+                episodes: 80,
+                max_steps: 30,
+                epsilon: 0.4,
+                reading: Reading::Authors,
+                update: Some(Update::QLearning),
+                ..Default::default()
+            }),
+        ),
+        (
+            "irl, Q-learning, fading advice",
+            experiment(ExperimentSpec {
+                method: Method::Irl,
+                episodes: 60,
+                update: Some(Update::QLearning),
+                feedback: Some(0.7),
+                decay: Some(0.9),
+                consistency: Some(0.8),
+                ..Default::default()
+            }),
+        ),
     ]
 }
 
@@ -140,6 +198,62 @@ fn the_special_cases_are_exercised() {
         "no episode ended in a dead end"
     );
     assert!(all.episodes.values().any(|r| r.advised > 0));
+    // The failure rule is exercised: rl under the authors reading fails often.
+    let all = reference_all(&exps[5].1, 0..8);
+    assert!(
+        all.episodes
+            .values()
+            .any(|r| r.outcome == irlab::engine::Outcome::Failure)
+    );
+}
+
+#[test]
+fn the_rules_change_the_runs_and_text_reading_is_todays_engine() {
+    let rl = |spec: ExperimentSpec| reference_all(&experiment(spec), 0..8);
+    let base = ExperimentSpec {
+        method: Method::Rl,
+        episodes: 50,
+        ..Default::default()
+    };
+    let text = rl(base.clone());
+    let explicit = rl(ExperimentSpec {
+        q_init_max: Some(1.0),
+        update: Some(Update::Sarsa),
+        ..base.clone()
+    });
+    assert!(
+        text == explicit,
+        "q_init_max = 1 and SARSA are the text reading"
+    );
+    for other in [
+        ExperimentSpec {
+            reading: Reading::Authors,
+            ..base.clone()
+        },
+        ExperimentSpec {
+            update: Some(Update::QLearning),
+            ..base.clone()
+        },
+        ExperimentSpec {
+            failure_q: Some(-0.1),
+            ..base.clone()
+        },
+    ] {
+        assert!(rl(other.clone()) != text, "{other:?} changes nothing");
+    }
+    // Q starts in [0, q_init_max): after one episode, the pairs never tried keep their value.
+    let mut q0 = Everything::default();
+    reference::run(
+        &experiment(ExperimentSpec {
+            episodes: 1,
+            q_init_max: Some(0.01),
+            ..base
+        }),
+        0,
+        &mut q0,
+    );
+    let table = &q0.tables[&0];
+    assert!(table.iter().filter(|&&v| (0.0..0.01).contains(&v)).count() > 300);
 }
 
 #[test]

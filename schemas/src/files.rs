@@ -6,8 +6,9 @@ use serde::{Deserialize, Serialize};
 
 /// Magic bytes of a trainer file.
 pub const TRAINER_MAGIC: [u8; 8] = *b"IRLTRNR\0";
-/// Current format version of trainer files.
-pub const TRAINER_VERSION: u32 = 1;
+/// Current format version of trainer files (2 added the learning rules of `TrainerTraining`;
+/// version 1 files are read as trained under the paper's text reading).
+pub const TRAINER_VERSION: u32 = 2;
 
 /// A frozen trainer: the Q-table of a trained agent and how it was trained.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -35,6 +36,36 @@ pub struct TrainerTraining {
     pub epsilon: f64,
     pub max_steps: u32,
     /// Which affordances the trainer learned with ("oracle", or a model's checksum).
+    pub affordances: String,
+    /// The reading of the paper it was trained under (`text` or `authors`, SPEC.md §2b), and
+    /// the rules that applied: Q0 uniform in [0, q_init_max), Q(s, a) := failure_q on entering
+    /// the failed state (none: the ordinary update), the target (`sarsa` or `q-learning`).
+    pub reading: String,
+    pub q_init_max: f64,
+    pub failure_q: Option<f64>,
+    pub update: String,
+}
+
+/// A trainer file of format version 1 (before the learning rules were recorded).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainerFileV1 {
+    pub states: u32,
+    pub actions: u32,
+    pub training: TrainerTrainingV1,
+    pub q: Vec<f32>,
+}
+
+/// `TrainerTraining` of format version 1.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainerTrainingV1 {
+    pub method: String,
+    pub episodes: u32,
+    pub seed: u64,
+    pub run: u64,
+    pub alpha: f64,
+    pub gamma: f64,
+    pub epsilon: f64,
+    pub max_steps: u32,
     pub affordances: String,
 }
 

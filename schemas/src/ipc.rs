@@ -22,34 +22,31 @@ pub struct JobSpec {
     pub plan_hash: u64,
     /// Point id (0-based, as in points.csv).
     pub point: u32,
-    /// Method: 0 = rl, 1 = aff, 2 = irl.
-    pub method: u32,
+    /// CRC-32 of the trainer table to use (irl with the built-in advisor), naming the service
+    /// `irlab/trainer/<hex>`.
+    pub trainer_checksum: u32,
     /// First run of the job (0-based).
     pub run_start: u64,
     /// One past the last run.
     pub run_end: u64,
-    /// Seed of the experiment.
-    pub seed: u64,
-    pub episodes: u32,
-    pub max_steps: u32,
-    pub alpha: f64,
-    pub gamma: f64,
-    pub epsilon: f64,
-    /// irl: L, C and η (ignored for other methods).
-    pub feedback: f64,
-    pub consistency: f64,
-    pub decay: f64,
-    /// CRC-32 of the trainer table to use (irl), naming the service `irlab/trainer/<hex>`.
-    pub trainer_checksum: u32,
     /// Environments the worker steps in lockstep.
     pub batch: u32,
     /// irl: 0 = the built-in trainer advises, 1 = advisors attached to the sweep.
     pub advisor: u32,
     /// irl with external advisors: how long a question waits, in milliseconds.
     pub advice_timeout_ms: u32,
+    /// Length of `params` in bytes.
+    pub params_len: u32,
+    /// The point's experiment parameters, resolved: UTF-8 TOML, one `name = value` line per
+    /// parameter that applies (names as in sweep files). The worker checks them as any other
+    /// input.
+    pub params: [u8; JOB_PARAMS_BYTES],
     /// A_s of the 45 acting states, bit a set iff action a is afforded (then 3 bytes padding).
     pub masks: [u8; 48],
 }
+
+/// Room for a job's parameters.
+pub const JOB_PARAMS_BYTES: usize = 1024;
 
 /// The coordinator's answer to a `WorkerReport`.
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]

@@ -17,24 +17,14 @@ pub struct RunManifest {
     pub versions: Versions,
 }
 
-/// Every parameter of an experiment, resolved (no defaults left to guess).
+/// Every parameter of an experiment, resolved (no defaults left to guess): the runs, then each
+/// parameter that applies by the name sweep files use (`method`, `episodes`, `seed`, `alpha`,
+/// …, `reading` and the rules it resolved to, …).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExperimentParams {
-    pub method: String,
     pub runs: u64,
-    pub episodes: u32,
-    pub seed: u64,
-    pub alpha: f64,
-    pub gamma: f64,
-    pub epsilon: f64,
-    pub max_steps: u32,
-    /// `irl` only.
-    #[serde(skip_serializing_if = "Option::is_none", default)]
-    pub feedback: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none", default)]
-    pub consistency: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none", default)]
-    pub decay: Option<f64>,
+    #[serde(flatten)]
+    pub params: toml::Table,
 }
 
 /// Where an input (trainer table, affordance model) came from.

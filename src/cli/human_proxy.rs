@@ -226,8 +226,12 @@ fn simulate(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
     let trainer = match &args.trainer {
         Some(path) => Trainer::load(path).map_err(input_error)?,
         None => {
-            inputs::resolve_trainer(&TrainerChoice::Default, &ResolvedAffordances::oracle())?
-                .trainer
+            inputs::resolve_trainer(
+                &TrainerChoice::Default,
+                &ResolvedAffordances::oracle(),
+                crate::params::Reading::Text,
+            )?
+            .trainer
         }
     };
     let mut knowledge = TrainerAdvisor::new(trainer.q(), args.consistency, args.seed);

@@ -132,21 +132,122 @@ pub fn parse_method(s: &str) -> Result<Method, String> {
     Method::from_name(s).ok_or_else(|| format!("unknown method '{s}'; allowed: rl, aff, irl"))
 }
 
-/// The learning parameters shared by every command that trains agents.
-#[derive(Debug, Clone, clap::Args)]
-pub struct LearningArgs {
-    /// Learning rate α, in (0, 1].
-    #[arg(long, default_value_t = crate::params::defaults::ALPHA, allow_negative_numbers = true)]
-    pub alpha: f64,
-    /// Discount factor γ, in [0, 1].
-    #[arg(long, default_value_t = crate::params::defaults::GAMMA, allow_negative_numbers = true)]
-    pub gamma: f64,
-    /// Exploration rate ε, in [0, 1].
-    #[arg(long, default_value_t = crate::params::defaults::EPSILON, allow_negative_numbers = true)]
-    pub epsilon: f64,
-    /// Actions after which an episode is truncated.
-    #[arg(long, default_value_t = crate::params::defaults::MAX_STEPS)]
-    pub max_steps: u32,
+/// Which parameters of `params::PARAMS` a command takes as flags.
+pub trait ParamSet: Clone + Send + Sync + 'static {
+    fn admits(name: &str) -> bool;
+}
+
+/// Flags for the parameters of `params::PARAMS` that `S` admits, built from that list (names,
+/// help, defaults in the help), so that a new parameter is a flag everywhere at once. Values are
+/// kept as given and checked when applied to an `ExperimentSpec` (`apply`), like any other
+/// input.
+#[derive(Debug, Clone)]
+pub struct SpecArgs<S> {
+    /// (parameter, text) in command-line order.
+    pub given: Vec<(&'static str, String)>,
+    admitted: std::marker::PhantomData<S>,
+}
+
+impl<S: ParamSet> SpecArgs<S> {
+    fn params() -> impl Iterator<Item = &'static crate::params::Param> {
+        crate::params::PARAMS.iter().filter(|p| S::admits(p.name))
+    }
+
+    /// Sets every given parameter on `spec`; a bad value is an input error naming the flag.
+    pub fn apply(&self, spec: &mut crate::params::ExperimentSpec) -> anyhow::Result<()> {
+        for (name, text) in &self.given {
+            spec.set_text(name, text).map_err(|e| match e {
+                crate::params::SetError::Value(e) => input_error(e.as_flag()),
+                other => input_error(other),
+            })?;
+        }
+        Ok(())
+    }
+
+    /// The given value of `name`, if any.
+    pub fn get(&self, name: &str) -> Option<&str> {
+        self.given
+            .iter()
+            .rev()
+            .find(|(n, _)| *n == name)
+            .map(|(_, t)| t.as_str())
+    }
+}
+
+impl<S: ParamSet> clap::FromArgMatches for SpecArgs<S> {
+    fn from_arg_matches(matches: &clap::ArgMatches) -> Result<Self, clap::Error> {
+        let mut given: Vec<(usize, &'static str, String)> = Vec::new();
+        for p in Self::params() {
+            if let (Some(value), Some(index)) =
+                (matches.get_one::<String>(p.name), matches.index_of(p.name))
+            {
+                given.push((index, p.name, value.clone()));
+            }
+        }
+        given.sort_by_key(|(index, _, _)| *index);
+        Ok(SpecArgs {
+            given: given.into_iter().map(|(_, n, v)| (n, v)).collect(),
+            admitted: std::marker::PhantomData,
+        })
+    }
+
+    fn update_from_arg_matches(&mut self, matches: &clap::ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(matches)?;
+        Ok(())
+    }
+}
+
+impl<S: ParamSet> clap::Args for SpecArgs<S> {
+    fn augment_args(mut cmd: clap::Command) -> clap::Command {
+        for p in Self::params() {
+            let mut arg = clap::Arg::new(p.name)
+                .long(p.name.replace('_', "-"))
+                .help(p.help)
+                .num_args(1)
+                .allow_negative_numbers(true);
+            arg = match p.kind {
+                crate::params::Kind::Choice(names) => arg.value_name(names.join("|")),
+                crate::params::Kind::Integer { .. } => arg.value_name("N"),
+                crate::params::Kind::Number => arg.value_name("X"),
+            };
+            cmd = cmd.arg(arg);
+        }
+        cmd
+    }
+
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        Self::augment_args(cmd)
+    }
+}
+
+/// Every parameter but the ones a command names itself (method, episodes, seed).
+#[derive(Debug, Clone)]
+pub struct ExperimentFlags;
+
+impl ParamSet for ExperimentFlags {
+    fn admits(name: &str) -> bool {
+        !matches!(name, "method" | "episodes" | "seed")
+    }
+}
+
+/// The learning parameters: what an agent that trains alone uses.
+#[derive(Debug, Clone)]
+pub struct LearningFlags;
+
+impl ParamSet for LearningFlags {
+    fn admits(name: &str) -> bool {
+        matches!(
+            name,
+            "alpha"
+                | "gamma"
+                | "epsilon"
+                | "max_steps"
+                | "reading"
+                | "q_init_max"
+                | "failure_q"
+                | "update"
+        )
+    }
 }
 
 /// Log lines to stderr, filtered by `RUST_LOG` (default: irlab's progress and warnings, and

@@ -1,7 +1,7 @@
 //! `irlab run`: one experiment on this machine's cores.
 
 use super::write_toml;
-use super::{LearningArgs, input_error, parse_method};
+use super::{ExperimentFlags, SpecArgs, input_error, parse_method};
 use crate::advice;
 use crate::engine::external::{AdviceTraffic, ExternalAdvice};
 use crate::engine::parallel::{DEFAULT_BATCH, run_threads};
@@ -32,16 +32,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = defaults::SEED)]
     pub seed: u64,
     #[command(flatten)]
-    pub learning: LearningArgs,
-    /// irl: probability of feedback L, in [0, 1] [default: 0.5].
-    #[arg(long, allow_negative_numbers = true)]
-    pub feedback: Option<f64>,
-    /// irl: consistency C of the trainer, in [0, 1] [default: 1].
-    #[arg(long, allow_negative_numbers = true)]
-    pub consistency: Option<f64>,
-    /// irl: decay η of L per episode, in (0, 1] [default: 1, constant L].
-    #[arg(long, allow_negative_numbers = true)]
-    pub decay: Option<f64>,
+    pub params: SpecArgs<ExperimentFlags>,
     /// irl: trainer file from `irlab train-trainer` [default: the embedded default trainer].
     #[arg(long)]
     pub trainer: Option<PathBuf>,
@@ -81,19 +72,15 @@ pub struct RunArgs {
 }
 
 impl RunArgs {
-    fn spec(&self) -> ExperimentSpec {
-        ExperimentSpec {
+    fn spec(&self) -> anyhow::Result<ExperimentSpec> {
+        let mut spec = ExperimentSpec {
             method: self.method,
             episodes: self.episodes,
             seed: self.seed,
-            alpha: self.learning.alpha,
-            gamma: self.learning.gamma,
-            epsilon: self.learning.epsilon,
-            max_steps: self.learning.max_steps,
-            feedback: self.feedback,
-            consistency: self.consistency,
-            decay: self.decay,
-        }
+            ..ExperimentSpec::default()
+        };
+        self.params.apply(&mut spec)?;
+        Ok(spec)
     }
 }
 
@@ -103,7 +90,7 @@ pub fn default_threads() -> usize {
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let spec = args.spec();
+    let spec = args.spec()?;
     spec.validate().map_err(|e| input_error(e.as_flag()))?;
     check_runs(args.runs).map_err(|e| input_error(e.as_flag()))?;
     if args.trainer.is_some() && spec.method != Method::Irl {
@@ -122,7 +109,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         if let Some(flag) = [
             args.trainer.as_ref().map(|_| "--trainer"),
-            args.consistency.map(|_| "--consistency"),
+            args.params.get("consistency").map(|_| "--consistency"),
         ]
         .into_iter()
         .flatten()
@@ -152,7 +139,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 .trainer
                 .clone()
                 .map_or(TrainerChoice::Default, TrainerChoice::File);
-            Some(inputs::resolve_trainer(&choice, &affordances).map_err(input_error)?)
+            Some(
+                inputs::resolve_trainer(&choice, &affordances, spec.reading)
+                    .map_err(input_error)?,
+            )
         }
         _ => None,
     };
@@ -215,28 +205,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             |cells, r| results::run_cells(cells, &r),
         )?;
     }
-    let (feedback, consistency, decay) = match spec.method {
-        Method::Irl => {
-            let (l, c, eta) = spec.feedback_params();
-            // An external advisor's consistency is its own, not this run's.
-            (Some(l), (!external).then_some(c), Some(eta))
-        }
-        _ => (None, None, None),
-    };
     let manifest = RunManifest {
-        rerun: rerun_command(&args, threads),
+        rerun: rerun_command(&args, &spec, external, threads),
         experiment: ExperimentParams {
-            method: spec.method.name().into(),
             runs: args.runs,
-            episodes: spec.episodes,
-            seed: spec.seed,
-            alpha: spec.alpha,
-            gamma: spec.gamma,
-            epsilon: spec.epsilon,
-            max_steps: spec.max_steps,
-            feedback,
-            consistency,
-            decay,
+            params: recorded_params(&spec, external),
         },
         affordances: affordances.provenance.clone(),
         trainer: trainer.map(|t| t.provenance),
@@ -334,26 +307,24 @@ pub fn write_episodes(path: &Path, tallies: &Tallies) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn rerun_command(args: &RunArgs, threads: usize) -> String {
-    let mut cmd = format!(
-        "irlab run --method {} --runs {} --episodes {} --seed {} --alpha {} --gamma {} --epsilon {} --max-steps {}",
-        args.method,
-        args.runs,
-        args.episodes,
-        args.seed,
-        args.learning.alpha,
-        args.learning.gamma,
-        args.learning.epsilon,
-        args.learning.max_steps
-    );
-    for (flag, value) in [
-        ("feedback", args.feedback),
-        ("consistency", args.consistency),
-        ("decay", args.decay),
-    ] {
-        if let Some(v) = value {
-            cmd.push_str(&format!(" --{flag} {v}"));
-        }
+/// The parameters that decided the results, resolved. An external advisor's consistency is its
+/// own, not the run's.
+fn recorded_params(spec: &ExperimentSpec, external: bool) -> toml::Table {
+    spec.entries()
+        .into_iter()
+        .filter(|(name, _)| !(external && *name == "consistency"))
+        .map(|(name, value)| (name.to_string(), value))
+        .collect()
+}
+
+fn rerun_command(args: &RunArgs, spec: &ExperimentSpec, external: bool, threads: usize) -> String {
+    let mut cmd = format!("irlab run --runs {}", args.runs);
+    for (name, value) in recorded_params(spec, external) {
+        let text = match value {
+            toml::Value::String(s) => s,
+            other => other.to_string(),
+        };
+        cmd.push_str(&format!(" {} {text}", crate::params::flag(&name)));
     }
     if let Some(t) = &args.trainer {
         cmd.push_str(&format!(" --trainer {}", t.display()));
@@ -361,7 +332,7 @@ fn rerun_command(args: &RunArgs, threads: usize) -> String {
     if let Some(a) = &args.affordances {
         cmd.push_str(&format!(" --affordances {a}"));
     }
-    if args.advisor == "external" {
+    if external {
         cmd.push_str(&format!(
             " --advisor external --advice-timeout-ms {}",
             args.advice_timeout_ms

@@ -1,6 +1,6 @@
 //! `irlab train-trainer`: train an `aff` agent, check it, freeze its Q-table into a file.
 
-use super::{LearningArgs, input_error};
+use super::{LearningFlags, SpecArgs, input_error};
 use crate::params::ExperimentSpec;
 use crate::trainer::{self, Trainer, TrainerError};
 use std::path::PathBuf;
@@ -17,7 +17,7 @@ pub struct TrainTrainerArgs {
     #[arg(long, default_value_t = trainer::DEFAULT_SEED)]
     pub seed: u64,
     #[command(flatten)]
-    pub learning: LearningArgs,
+    pub params: SpecArgs<LearningFlags>,
     /// The trainer's affordances: learned, oracle or a model file [default: learned].
     #[arg(long)]
     pub affordances: Option<String>,
@@ -27,15 +27,12 @@ pub struct TrainTrainerArgs {
 }
 
 pub fn run(args: TrainTrainerArgs) -> anyhow::Result<()> {
-    let spec = ExperimentSpec {
+    let mut spec = ExperimentSpec {
         episodes: args.episodes,
         seed: args.seed,
-        alpha: args.learning.alpha,
-        gamma: args.learning.gamma,
-        epsilon: args.learning.epsilon,
-        max_steps: args.learning.max_steps,
         ..ExperimentSpec::default()
     };
+    args.params.apply(&mut spec)?;
     spec.validate().map_err(|e| input_error(e.as_flag()))?;
     if args.out.exists() && !args.force {
         return Err(input_error(format!(
@@ -52,9 +49,10 @@ pub fn run(args: TrainTrainerArgs) -> anyhow::Result<()> {
         })?;
     trainer.save(&args.out)?;
     eprintln!(
-        "trainer: run 0 of seed {}, {} episodes of aff with {} affordances; its greedy policy completes the task in {} actions; checksum {:08x}; written to {}",
+        "trainer: run 0 of seed {}, {} episodes of aff ({} reading) with {} affordances; its greedy policy completes the task in {} actions; checksum {:08x}; written to {}",
         args.seed,
         args.episodes,
+        spec.reading,
         affordances.provenance.source,
         trainer::SHORTEST_SOLUTION,
         trainer.checksum(),

@@ -17,7 +17,8 @@
 
 use super::kernel::{Kernel, KernelOps, LANES, WideTables};
 use super::{
-    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_ROWS, Sink, TABLE_STATES, Tables, sarsa,
+    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_ROWS, Sink, TABLE_STATES, Tables, Update,
+    initial_q, sarsa,
 };
 use crate::rng::{self, high, low, pick_index, xoshiro_next};
 use crate::task::{ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
@@ -207,7 +208,7 @@ impl Batch<'_> {
         let q = &mut chunk.q[k];
         for row in q.iter_mut().take(ACTING_STATES) {
             for value in row.0.iter_mut() {
-                *value = rng::unit_f32(xoshiro_next(&mut words));
+                *value = initial_q(xoshiro_next(&mut words), self.t.q_init_max);
             }
         }
         // Actions not afforded are never chosen nor updated: −∞ keeps them out of every argmax
@@ -389,7 +390,7 @@ impl Batch<'_> {
         // The −∞ of actions not afforded were never touched: put back their drawn values.
         let mut words = rng::run_stream_words(self.t.seed, chunk.run[k]);
         for value in self.finished.iter_mut().take(ACTING_STATES * ACTIONS) {
-            let drawn = rng::unit_f32(xoshiro_next(&mut words));
+            let drawn = initial_q(xoshiro_next(&mut words), self.t.q_init_max);
             if *value == f32::NEG_INFINITY {
                 *value = drawn;
             }
@@ -466,12 +467,20 @@ fn step_lanes<K: KernelOps, const IRL: bool>(
             next_action = select(asked, advised, next_action) & 7;
             chunk.advised[k] += asked as u32;
         }
-        // As in the reference, the next action and its value come from before the update.
-        let q_next = next_row.0[next_action as usize];
+        // As in the reference, the next action and its value come from before the update. The
+        // greedy action's value is the maximum over the allowed actions (the others hold −∞).
+        let q_next = match t.update {
+            Update::Sarsa => next_row.0[next_action as usize],
+            Update::QLearning => next_row.0[greedy as usize & 7],
+        };
         // SAFETY: a table is Q_ROWS rows of 8 f32 without padding (`QRow` is `repr(C)`), and
         // `pair` = state × 8 + action with the state below Q_ROWS, as above.
         let cell = unsafe { &mut *q.as_mut_ptr().cast::<f32>().add(pair) };
-        *cell = sarsa(*cell, r + t.gamma * q_next, t.alpha);
+        let updated = sarsa(*cell, r + t.gamma * q_next, t.alpha);
+        *cell = match t.failure_q {
+            Some(value) if next == FAILED => value,
+            _ => updated,
+        };
         chunk.pair[k] = next as u16 * ACTIONS as u16 + next_action as u16;
         chunk.steps[k] += 1;
         if stop | (chunk.steps[k] == t.max_steps) {

@@ -8,7 +8,10 @@
 //! `--advisor builtin`. The transport is behind `AdviceChannel`; `crate::advice` speaks it over
 //! shared memory.
 
-use super::{AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_LEN, Sink, Tables, sarsa};
+use super::{
+    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_LEN, Sink, Tables, Update, greedy,
+    initial_q, sarsa,
+};
 use crate::engine::batch::RunQueue;
 use crate::rng::{self, high, xoshiro_next};
 use crate::task::{ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
@@ -197,7 +200,7 @@ impl Engine<'_> {
         let mut rng = rng::run_stream_words(self.t.seed, run);
         let mut q = Box::new([0f32; Q_LEN]);
         for value in q.iter_mut().take(ACTING_STATES * ACTIONS) {
-            *value = rng::unit_f32(xoshiro_next(&mut rng));
+            *value = initial_q(xoshiro_next(&mut rng), self.t.q_init_max);
         }
         for &s in &self.dead_ends {
             q[s as usize * ACTIONS..(s as usize + 1) * ACTIONS].fill(0.0);
@@ -386,9 +389,17 @@ impl Engine<'_> {
         let t = self.t;
         let slot = &mut self.slots[b];
         let (s, a) = (slot.state as usize, slot.action as usize);
-        let q_next = slot.q[next as usize * ACTIONS + next_action as usize];
+        let row = &slot.q[next as usize * ACTIONS..][..ACTIONS];
+        let q_next = match t.update {
+            Update::Sarsa => row[next_action as usize],
+            Update::QLearning => row[greedy(row, t.mask[next as usize]) as usize],
+        };
         let cell = &mut slot.q[s * ACTIONS + a];
-        *cell = sarsa(*cell, reward + t.gamma * q_next, t.alpha);
+        let updated = sarsa(*cell, reward + t.gamma * q_next, t.alpha);
+        *cell = match t.failure_q {
+            Some(value) if next == FAILED => value,
+            _ => updated,
+        };
         slot.state = next;
         slot.action = next_action;
         slot.steps += 1;

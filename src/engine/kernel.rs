@@ -542,7 +542,11 @@ mod x86 {
                     width /= 2;
                     bit += 1;
                 }
-                let q_next = chosen[0];
+                // Q-learning bootstraps from the row's maximum: the greedy tree's value.
+                let q_next = match t.update {
+                    super::super::Update::Sarsa => chosen[0],
+                    super::super::Update::QLearning => best[0],
+                };
 
                 // SARSA: q += α (r + γ q' − q), the operations of the reference in order.
                 let cell = _mm512_add_epi32(lane_base, pair);
@@ -553,6 +557,18 @@ mod x86 {
                     q_sa,
                     _mm512_mul_ps(_mm512_set1_ps(t.alpha), _mm512_sub_ps(target, q_sa)),
                 );
+                // Entering the failed state may set Q(s, a) to a fixed value instead.
+                let updated = match t.failure_q {
+                    Some(value) => _mm512_mask_blend_ps(
+                        _mm512_cmpeq_epi32_mask(
+                            next,
+                            _mm512_set1_epi32(crate::task::FAILED as i32),
+                        ),
+                        updated,
+                        _mm512_set1_ps(value),
+                    ),
+                    None => updated,
+                };
                 // A scatter: the next pass reads the rows with plain loads, and 16 scalar stores
                 // took each lane out with 2 shuffle-port uops (aff 297 → 314 M env-steps/s).
                 _mm512_i32scatter_ps::<4>(q.cast(), cell, updated);

@@ -4,13 +4,18 @@
 //! # Draw schedule (shared by every engine)
 //! A run's stream (`rng::run_stream`) is consumed in this order and nowhere else:
 //! 1. 360 draws initialise Q(s, a) for the 45 acting states in order s = 0..45, a = 0..8, each
-//!    `unit_f32(draw)`; rows of dead-end states (no afforded action) are then set to 0, and the
-//!    final and failed rows are 0.
+//!    `initial_q(draw)` = `unit_f32(draw) * q_init_max` (one f32 multiply); rows of dead-end
+//!    states (no afforded action) are then set to 0, and the final and failed rows are 0.
 //! 2. Every action choice — the first action of an episode and each a_{t+1} — consumes one draw
 //!    `x`: ε coin from `high(x)`, random afforded action from `low(x)`, greedy otherwise. With
 //!    `irl` it consumes a second draw `y`: feedback coin L from `high(y)`, consistency coin C from
 //!    `low(y)`. The first action of an episode draws `y` too and ignores it (never advised).
-//! 3. On entering a terminal or dead-end state no a_{t+1} is chosen: the update's target is r.
+//! 3. On entering a terminal or dead-end state no a_{t+1} is chosen: the update's target is r
+//!    (or, entering the failed state with `failure_q` set, Q(s, a) becomes that value). After
+//!    a truncation (`max_steps` actions) the next episode's first action draws afresh.
+//!
+//! Away from a stop state the target is r + γ Q(s', a') (SARSA) or r + γ max_b Q(s', b) over
+//! the allowed actions (Q-learning), with the values from before the step's update.
 //!
 //! Batch engines follow this schedule by choosing "the next action" on every step and, when the
 //! step ended the episode, reusing that same `x` for the first action of the next episode.
@@ -22,7 +27,7 @@ pub mod parallel;
 pub mod reference;
 
 use crate::affordances::Affordances;
-use crate::rng::{Chance, high, low, pick_index};
+use crate::rng::{self, Chance, high, low, pick_index};
 use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL};
 use crate::trainer::AdvicePolicy;
 use std::fmt;
@@ -139,12 +144,42 @@ pub trait Sink {
     fn run_finished(&mut self, _run: u64, _q: &[f32]) {}
 }
 
-/// Learning rates of SARSA (eq. 5) and the exploration rate.
+/// Learning rates of SARSA (eq. 5), the exploration rate and the rules a reading sets.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Learning {
     pub alpha: f32,
     pub gamma: f32,
     pub epsilon: f64,
+    /// Q of the acting states starts at `unit_f32(draw) * q_init_max`.
+    pub q_init_max: f32,
+    /// Entering the failed state sets Q(s, a) to this instead of the update.
+    pub failure_q: Option<f32>,
+    pub update: Update,
+}
+
+/// The target of the update away from a stop state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, PartialOrd, Ord)]
+pub enum Update {
+    /// SARSA (eq. 5): r + γ Q(s', a').
+    #[default]
+    Sarsa,
+    /// Q-learning: r + γ max over the allowed actions b of Q(s', b).
+    QLearning,
+}
+
+impl Update {
+    pub const ALL: [Update; 2] = [Update::Sarsa, Update::QLearning];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Update::Sarsa => "sarsa",
+            Update::QLearning => "q-learning",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Update> {
+        Update::ALL.into_iter().find(|u| u.name() == name)
+    }
 }
 
 /// The trainer's involvement in `irl`.
@@ -231,6 +266,9 @@ pub struct Tables {
     pub explore: Chance,
     pub alpha: f32,
     pub gamma: f32,
+    pub q_init_max: f32,
+    pub failure_q: Option<f32>,
+    pub update: Update,
     pub max_steps: u32,
     pub episodes: u32,
     pub seed: u64,
@@ -304,6 +342,9 @@ impl Tables {
             explore: Chance::new(exp.learning.epsilon),
             alpha: exp.learning.alpha,
             gamma: exp.learning.gamma,
+            q_init_max: exp.learning.q_init_max,
+            failure_q: exp.learning.failure_q,
+            update: exp.learning.update,
             max_steps: exp.max_steps,
             episodes: exp.episodes,
             seed: exp.seed,
@@ -341,6 +382,12 @@ pub fn greedy(row: &[f32], mask: u8) -> u8 {
         }
     }
     best
+}
+
+/// The initial Q(s, a) from its draw (the schedule's rule 1): uniform in [0, q_init_max).
+#[inline(always)]
+pub fn initial_q(x: u64, q_init_max: f32) -> f32 {
+    rng::unit_f32(x) * q_init_max
 }
 
 /// One SARSA update (eq. 5): `q += α (target − q)`.

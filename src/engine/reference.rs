@@ -1,7 +1,7 @@
 //! The scalar reference: one run at a time, written as the paper's algorithms read. Every fast
 //! engine is tested against it bit for bit.
 
-use super::{AdviceCounts, EpisodeRecord, Experiment, Method, Outcome, Sink};
+use super::{AdviceCounts, EpisodeRecord, Experiment, Method, Outcome, Sink, Update, initial_q};
 use crate::rng::{self, Chance, draw, high, low, pick_index};
 use crate::task::{self, ACTING_STATES, ACTIONS, REGULAR_STATES};
 use rand_xoshiro::Xoshiro256PlusPlus;
@@ -49,7 +49,7 @@ pub fn run_observed(
     let mut q = vec![[0f32; ACTIONS]; REGULAR_STATES];
     for row in q.iter_mut().take(ACTING_STATES) {
         for value in row.iter_mut() {
-            *value = rng::unit_f32(draw(&mut rng));
+            *value = initial_q(draw(&mut rng), exp.learning.q_init_max);
         }
     }
     let dead_ends = exp.dead_ends();
@@ -77,7 +77,10 @@ pub fn run_observed(
             steps += 1;
             let (s, a) = (state as usize, action as usize);
             if task::is_terminal(next) || dead_ends.contains(&next) {
-                q[s][a] += alpha * (r - q[s][a]);
+                match (next, exp.learning.failure_q) {
+                    (task::FAILED, Some(value)) => q[s][a] = value,
+                    _ => q[s][a] += alpha * (r - q[s][a]),
+                }
                 break match next {
                     task::FINAL => Outcome::Success,
                     task::FAILED => Outcome::Failure,
@@ -95,7 +98,14 @@ pub fn run_observed(
                     advised += 1;
                 }
             }
-            let target = r + gamma * q[next as usize][next_action as usize];
+            let q_next = match exp.learning.update {
+                Update::Sarsa => q[next as usize][next_action as usize],
+                Update::QLearning => (0..ACTIONS)
+                    .filter(|&b| exp.choice_mask(next) >> b & 1 == 1)
+                    .map(|b| q[next as usize][b])
+                    .fold(f32::NEG_INFINITY, f32::max),
+            };
+            let target = r + gamma * q_next;
             q[s][a] += alpha * (target - q[s][a]);
             if steps == exp.max_steps {
                 break Outcome::Truncated;

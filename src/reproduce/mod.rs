@@ -257,8 +257,12 @@ pub fn run(opts: &ReproduceOptions) -> anyhow::Result<ReproduceSummary> {
         affordance_seconds
     );
     let clock = Instant::now();
-    let trainer = inputs::resolve_trainer(&TrainerChoice::Default, &affordances)
-        .context("training the default trainer")?;
+    let trainer = inputs::resolve_trainer(
+        &TrainerChoice::Default,
+        &affordances,
+        crate::params::Reading::Text,
+    )
+    .context("training the default trainer")?;
     let trainer_seconds = clock.elapsed().as_secs_f64();
     eprintln!(
         "reproduce: trainer {} ({}) in {:.3} s",

@@ -12,6 +12,7 @@ use crate::engine::external::AdviceTraffic;
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
 use crate::ipc::{self, EVENT_RESPONSE, Ipc, MAX_WORKERS, Scope};
 use crate::output::{self, write_csv};
+use crate::params::Reading;
 use crate::results::{self, EpisodeTally, Tallies};
 use anyhow::{Context, anyhow, bail};
 use iceoryx2::active_request::ActiveRequest;
@@ -407,16 +408,17 @@ fn point_affordances<'a>(
     point.affordances.as_ref().map_or(oracle, |c| &resolved[c])
 }
 
-/// A trainer as the plan names it: the default one is trained with the point's affordances.
-type TrainerKey = (TrainerChoice, Option<AffordanceChoice>);
+/// A trainer as the plan names it: the default one is trained with the point's affordances
+/// under the point's reading.
+type TrainerKey = (TrainerChoice, Option<AffordanceChoice>, Option<Reading>);
 
 fn trainer_key(point: &plan::Point) -> Option<TrainerKey> {
     let choice = point.trainer.clone()?;
-    let affordances = match choice {
-        TrainerChoice::Default => point.affordances.clone(),
-        TrainerChoice::File(_) => None,
+    let (affordances, reading) = match choice {
+        TrainerChoice::Default => (point.affordances.clone(), Some(point.spec.reading)),
+        TrainerChoice::File(_) => (None, None),
     };
-    Some((choice, affordances))
+    Some((choice, affordances, reading))
 }
 
 fn resolve_trainers(
@@ -431,8 +433,9 @@ fn resolve_trainers(
         };
         if let std::collections::btree_map::Entry::Vacant(slot) = trainers.entry(key) {
             let own = point_affordances(point, affordances, &oracle);
-            let trainer = inputs::resolve_trainer(point.trainer.as_ref().unwrap(), own)
-                .map_err(|e| input_error(format!("point {}: {e}", point.id)))?;
+            let trainer =
+                inputs::resolve_trainer(point.trainer.as_ref().unwrap(), own, point.spec.reading)
+                    .map_err(|e| input_error(format!("point {}: {e}", point.id)))?;
             slot.insert(trainer);
         }
     }

@@ -13,11 +13,11 @@ pub mod worker;
 
 use crate::affordances::Affordances;
 use crate::engine::external::{self, AdviceChannel, AdviceTraffic, ExternalAdvice, Stopped};
-use crate::engine::{Method, parallel::RangeQueue};
+use crate::engine::parallel::RangeQueue;
 use crate::params::ExperimentSpec;
 use crate::results::{EpisodeTally, Tallies};
 use crate::task::ACTING_STATES;
-use irlab_schemas::ipc::{EpisodeSums, JobSpec};
+use irlab_schemas::ipc::{EpisodeSums, JOB_PARAMS_BYTES, JobSpec};
 use std::ops::Range;
 
 /// A job: runs `runs` of point `point`.
@@ -53,20 +53,6 @@ impl std::fmt::Display for JobKey {
     }
 }
 
-pub fn method_code(method: Method) -> u32 {
-    match method {
-        Method::Rl => 0,
-        Method::Aff => 1,
-        Method::Irl => 2,
-    }
-}
-
-fn method_from_code(code: u32) -> Option<Method> {
-    [Method::Rl, Method::Aff, Method::Irl]
-        .get(code as usize)
-        .copied()
-}
-
 /// The message for a job.
 pub fn job_spec(
     plan_hash: u64,
@@ -76,55 +62,54 @@ pub fn job_spec(
     trainer_checksum: u32,
     batch: usize,
 ) -> JobSpec {
-    let spec = &point.spec;
     let (advisor, advice_timeout_ms) = match point.advisor {
         Some(plan::Advisor::External { timeout_ms }) => (1, timeout_ms as u32),
         _ => (0, 0),
     };
-    let (feedback, consistency, decay) = spec.feedback_params();
+    let text = params_text(&point.spec);
+    let mut params = [0u8; JOB_PARAMS_BYTES];
+    assert!(
+        text.len() <= JOB_PARAMS_BYTES,
+        "a point's parameters take {} bytes, more than a job message holds",
+        text.len()
+    );
+    params[..text.len()].copy_from_slice(text.as_bytes());
     let mut masks = [0u8; 48];
     masks[..ACTING_STATES].copy_from_slice(affordances.masks());
     JobSpec {
         plan_hash,
         point: key.point,
-        method: method_code(spec.method),
+        trainer_checksum,
         run_start: key.runs.start,
         run_end: key.runs.end,
-        seed: spec.seed,
-        episodes: spec.episodes,
-        max_steps: spec.max_steps,
-        alpha: spec.alpha,
-        gamma: spec.gamma,
-        epsilon: spec.epsilon,
-        feedback,
-        consistency,
-        decay,
-        trainer_checksum,
         batch: batch as u32,
         advisor,
         advice_timeout_ms,
+        params_len: text.len() as u32,
+        params,
         masks,
     }
 }
 
+/// An experiment's parameters as a job message carries them: `name = value` lines of TOML.
+fn params_text(spec: &ExperimentSpec) -> String {
+    spec.entries()
+        .into_iter()
+        .map(|(name, value)| format!("{name} = {value}\n"))
+        .collect()
+}
+
 /// The experiment a job message describes, checked as any other input would be.
 pub fn spec_of_job(job: &JobSpec) -> Result<(ExperimentSpec, Affordances), String> {
-    let method = method_from_code(job.method)
-        .ok_or_else(|| format!("unknown method code {}", job.method))?;
-    let irl = method == Method::Irl;
-    let external = irl && job.advisor == 1;
-    let spec = ExperimentSpec {
-        method,
-        episodes: job.episodes,
-        seed: job.seed,
-        alpha: job.alpha,
-        gamma: job.gamma,
-        epsilon: job.epsilon,
-        max_steps: job.max_steps,
-        feedback: irl.then_some(job.feedback),
-        consistency: (irl && !external).then_some(job.consistency),
-        decay: irl.then_some(job.decay),
-    };
+    let len = (job.params_len as usize).min(JOB_PARAMS_BYTES);
+    let text = std::str::from_utf8(&job.params[..len])
+        .map_err(|e| format!("the job's parameters are not UTF-8: {e}"))?;
+    let table: toml::Table =
+        toml::from_str(text).map_err(|e| format!("the job's parameters do not parse: {e}"))?;
+    let mut spec = ExperimentSpec::default();
+    for (name, value) in &table {
+        spec.set(name, value).map_err(|e| e.to_string())?;
+    }
     spec.validate().map_err(|e| e.to_string())?;
     if job.run_end <= job.run_start {
         return Err(format!(

@@ -58,6 +58,8 @@ pub struct Point {
     pub affordances: Option<AffordanceChoice>,
     /// `irl` only: who advises.
     pub advisor: Option<Advisor>,
+    /// Keys of [params] and [grid] that apply to this point (the others were left out).
+    pub applied_shared: Vec<&'static str>,
 }
 
 /// Who answers an `irl` point's questions.
@@ -86,22 +88,19 @@ pub struct SweepPlan {
     pub points: Vec<Point>,
 }
 
-/// Parameter keys a sweep file may set per point.
-pub const PARAM_KEYS: [&str; 13] = [
-    "method",
-    "episodes",
-    "alpha",
-    "gamma",
-    "epsilon",
-    "max_steps",
-    "feedback",
-    "consistency",
-    "decay",
-    "trainer",
-    "affordances",
-    "advisor",
-    "advice_timeout_ms",
-];
+/// Keys of a point that are not experiment parameters: its inputs and who advises.
+pub const INPUT_KEYS: [&str; 4] = ["trainer", "affordances", "advisor", "advice_timeout_ms"];
+
+/// Every key a sweep file may set per point: the experiment parameters given per point
+/// (`params::PARAMS`), then the inputs.
+pub fn point_keys() -> Vec<&'static str> {
+    crate::params::PARAMS
+        .iter()
+        .filter(|p| p.per_point)
+        .map(|p| p.name)
+        .chain(INPUT_KEYS)
+        .collect()
+}
 
 type Table = BTreeMap<Spanned<String>, Spanned<Value>>;
 type Grid = BTreeMap<Spanned<String>, Spanned<Vec<Spanned<Value>>>>;
@@ -201,9 +200,8 @@ pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanE
     };
     let mut base_draft = base.clone();
     for (key, value) in &raw.params {
-        base_draft.set(&loc, key, value, base_dir)?;
+        base_draft.set(&loc, key, value, base_dir, true)?;
     }
-    base_draft.inherited = base_draft.spans.keys().copied().collect();
 
     let mut grid: Vec<_> = raw.grid.iter().collect();
     grid.sort_by_key(|(k, _)| k.span().start);
@@ -232,7 +230,7 @@ pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanE
         'product: loop {
             let mut draft = base_draft.clone();
             for (g, (key, values)) in grid.iter().enumerate() {
-                draft.set(&loc, key, &values.get_ref()[index[g]], base_dir)?;
+                draft.set(&loc, key, &values.get_ref()[index[g]], base_dir, true)?;
             }
             drafts.push(draft);
             // Advance the last key fastest.
@@ -250,17 +248,47 @@ pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanE
         let mut draft = base_draft.clone();
         draft.table_span = Some(point.span());
         for (key, value) in point.get_ref() {
-            draft.set(&loc, key, value, base_dir)?;
+            draft.set(&loc, key, value, base_dir, false)?;
         }
         drafts.push(draft);
     }
     if drafts.is_empty() {
-        drafts.push(base_draft);
+        drafts.push(base_draft.clone());
     }
 
     let mut points = Vec::with_capacity(drafts.len());
+    // Keys of [params] and [grid] that applied to some point, and why the others did not.
+    let mut used: BTreeMap<&'static str, bool> = BTreeMap::new();
+    let mut unused_because: BTreeMap<&'static str, String> = BTreeMap::new();
     for (id, draft) in drafts.into_iter().enumerate() {
-        points.push(draft.finish(&loc, id as u32, text.len())?);
+        let (point, dropped) = draft.finish(&loc, id as u32, text.len())?;
+        for (key, why) in dropped {
+            used.entry(key).or_insert(false);
+            unused_because.entry(key).or_insert(why);
+        }
+        for key in point.applied_shared.iter() {
+            used.insert(key, true);
+        }
+        points.push(point);
+    }
+    // A shared parameter that no point uses is a mistake, not a parameter for some points.
+    for (key, applied) in &used {
+        if !applied {
+            let span = raw
+                .params
+                .keys()
+                .chain(raw.grid.keys())
+                .find(|k| k.get_ref() == key)
+                .map(|k| k.span())
+                .unwrap_or(0..0);
+            return Err(loc.error(
+                span,
+                format!(
+                    "{key} applies to no point of this sweep: {}",
+                    unused_because[key]
+                ),
+            ));
+        }
     }
     Ok(SweepPlan {
         name: raw.name.into_inner(),
@@ -300,19 +328,40 @@ struct Draft {
     advice_timeout_ms: Option<u64>,
     spans: BTreeMap<&'static str, Range<usize>>,
     table_span: Option<Range<usize>>,
-    /// Keys set in [params], as opposed to the point's own table or the grid.
-    inherited: Vec<&'static str>,
+    /// Keys set in [params] or [grid], shared by many points: a point they do not apply to
+    /// leaves them out. Keys of the point's own table must apply.
+    shared: Vec<&'static str>,
 }
 
-/// Parameters that only `irl` uses; a point of another method does not inherit them.
-const IRL_ONLY: [&str; 6] = [
-    "feedback",
-    "consistency",
-    "decay",
-    "trainer",
-    "advisor",
-    "advice_timeout_ms",
-];
+/// A shared key a point left out, and why it does not apply there.
+type Dropped = (&'static str, String);
+
+/// Why a key does not apply to a point; `None` if it does.
+fn does_not_apply(key: &str, spec: &ExperimentSpec, external: bool) -> Option<String> {
+    let irl = spec.method == Method::Irl;
+    match key {
+        "trainer" if !irl => Some(format!(
+            "trainer applies only to method irl (this point is {})",
+            spec.method
+        )),
+        "trainer" | "consistency" if external => Some(format!(
+            "{key} belongs to the built-in advisor; an external advisor has its own"
+        )),
+        "affordances" if spec.method == Method::Rl => {
+            Some("affordances apply only to methods aff and irl (this point is rl)".to_string())
+        }
+        "advisor" | "advice_timeout_ms" if !irl => {
+            Some(format!("{key} applies only to method irl"))
+        }
+        "advice_timeout_ms" if !external => {
+            Some("advice_timeout_ms applies only to advisor = \"external\"".to_string())
+        }
+        _ if crate::params::param(key).is_some() => {
+            spec.applies(key).err().map(|why| format!("{key} {why}"))
+        }
+        _ => None,
+    }
+}
 
 impl Draft {
     fn set(
@@ -321,69 +370,20 @@ impl Draft {
         key: &Spanned<String>,
         value: &Spanned<Value>,
         base_dir: &Path,
+        shared: bool,
     ) -> Result<(), PlanError> {
-        let Some(&name) = PARAM_KEYS.iter().find(|k| **k == key.get_ref()) else {
-            let hint = PARAM_KEYS
-                .iter()
-                .min_by_key(|k| strsim::levenshtein(k, key.get_ref()))
-                .filter(|k| strsim::levenshtein(k, key.get_ref()) <= 3)
-                .map(|k| format!("; did you mean {k}?"))
-                .unwrap_or_default();
-            return Err(loc.error(
-                key.span(),
-                format!(
-                    "unknown parameter {}{hint} (allowed: {})",
-                    key.get_ref(),
-                    PARAM_KEYS.join(", ")
-                ),
-            ));
+        let keys = point_keys();
+        let Some(&name) = keys.iter().find(|k| **k == key.get_ref()) else {
+            let err = crate::params::unknown_param(key.get_ref(), &keys);
+            return Err(loc.error(key.span(), err.to_string()));
         };
         let span = value.span();
         let v = value.get_ref();
-        let number = || -> Result<f64, PlanError> {
-            match v {
-                Value::Float(f) => Ok(*f),
-                Value::Integer(i) => Ok(*i as f64),
-                other => {
-                    Err(loc.error(span.clone(), format!("{name} = {other}: expected a number")))
-                }
-            }
-        };
-        let integer = |max: u64| -> Result<u64, PlanError> {
-            match v {
-                Value::Integer(i) if *i >= 1 && (*i as u64) <= max => Ok(*i as u64),
-                Value::Integer(i) => Err(loc.error(
-                    span.clone(),
-                    format!("{name} = {i}: must be between 1 and {max}"),
-                )),
-                other => Err(loc.error(
-                    span.clone(),
-                    format!("{name} = {other}: expected an integer"),
-                )),
-            }
-        };
         let text = || -> Result<&str, PlanError> {
             v.as_str()
                 .ok_or_else(|| loc.error(span.clone(), format!("{name} = {v}: expected a string")))
         };
         match name {
-            "method" => {
-                let s = text()?;
-                self.spec.method = Method::from_name(s).ok_or_else(|| {
-                    loc.error(
-                        span.clone(),
-                        format!("method = \"{s}\": allowed: rl, aff, irl"),
-                    )
-                })?;
-            }
-            "episodes" => self.spec.episodes = integer(u32::MAX as u64)? as u32,
-            "max_steps" => self.spec.max_steps = integer(u32::MAX as u64)? as u32,
-            "alpha" => self.spec.alpha = number()?,
-            "gamma" => self.spec.gamma = number()?,
-            "epsilon" => self.spec.epsilon = number()?,
-            "feedback" => self.spec.feedback = Some(number()?),
-            "consistency" => self.spec.consistency = Some(number()?),
-            "decay" => self.spec.decay = Some(number()?),
             "trainer" => {
                 let s = text()?;
                 let choice = if s == "default" {
@@ -409,80 +409,79 @@ impl Draft {
                     }
                 });
             }
-            "advice_timeout_ms" => self.advice_timeout_ms = Some(integer(u32::MAX as u64)?),
-            _ => unreachable!("every key of PARAM_KEYS is handled"),
+            "advice_timeout_ms" => {
+                self.advice_timeout_ms = Some(match v {
+                    Value::Integer(i) if *i >= 1 && *i <= u32::MAX as i64 => *i as u64,
+                    other => {
+                        return Err(loc.error(
+                            span.clone(),
+                            format!(
+                                "advice_timeout_ms = {other}: must be an integer between 1 and {}",
+                                u32::MAX
+                            ),
+                        ));
+                    }
+                })
+            }
+            _ => self
+                .spec
+                .set(name, v)
+                .map_err(|e| loc.error(span.clone(), e.to_string()))?,
         }
         self.spans.insert(name, span);
-        self.inherited.retain(|k| *k != name);
+        self.shared.retain(|k| *k != name);
+        if shared {
+            self.shared.push(name);
+        }
         Ok(())
     }
 
-    fn finish(mut self, loc: &Locator, id: u32, end: usize) -> Result<Point, PlanError> {
-        // A point that changes the method away from irl leaves [params]' irl values behind.
-        let method_changed =
-            self.spans.contains_key("method") && !self.inherited.contains(&"method");
-        if self.spec.method != Method::Irl && method_changed {
-            for key in IRL_ONLY.iter().filter(|k| self.inherited.contains(k)) {
-                match *key {
-                    "feedback" => self.spec.feedback = None,
-                    "consistency" => self.spec.consistency = None,
-                    "decay" => self.spec.decay = None,
-                    "trainer" => self.trainer = None,
-                    "advisor" => self.external = None,
-                    _ => self.advice_timeout_ms = None,
-                }
-            }
-        }
-        if self.spec.method == Method::Rl
-            && method_changed
-            && self.inherited.contains(&"affordances")
-        {
-            self.affordances = None;
-        }
-        let affordances = match (self.spec.method, self.affordances) {
-            (Method::Rl, Some((_, span))) => {
-                return Err(loc.error(
-                    span,
-                    format!("point {id}: affordances apply only to methods aff and irl (this point is rl)"),
-                ));
-            }
-            (Method::Rl, None) => None,
-            (_, Some((choice, _))) => Some(choice),
-            (_, None) => Some(AffordanceChoice::Learned),
-        };
+    /// The finished point, and the shared keys it left out with the reason.
+    fn finish(
+        mut self,
+        loc: &Locator,
+        id: u32,
+        end: usize,
+    ) -> Result<(Point, Vec<Dropped>), PlanError> {
+        let external = self.external == Some(true) && self.spec.method == Method::Irl;
         let fallback = self.table_span.clone().unwrap_or(end..end);
-        self.spec.validate().map_err(|e: ParamError| {
-            let span = self.spans.get(e.name).cloned().unwrap_or(fallback.clone());
-            loc.error(span, format!("point {id}: {e}"))
-        })?;
-        let at = |key: &str| self.spans.get(key).cloned().unwrap_or(fallback.clone());
-        let external = self.external == Some(true);
-        for key in ["advisor", "advice_timeout_ms"] {
-            if self.spec.method != Method::Irl && self.spans.contains_key(key) {
-                return Err(loc.error(
-                    at(key),
-                    format!("point {id}: {key} applies only to method irl"),
-                ));
-            }
-        }
-        if !external && self.advice_timeout_ms.is_some() {
-            return Err(loc.error(
-                at("advice_timeout_ms"),
-                format!("point {id}: advice_timeout_ms applies only to advisor = \"external\""),
-            ));
-        }
-        if external {
-            for key in ["trainer", "consistency"] {
-                if self.spans.contains_key(key) {
-                    return Err(loc.error(
-                        at(key),
-                        format!(
-                            "point {id}: {key} belongs to the built-in advisor; an external advisor has its own"
-                        ),
-                    ));
+        let at = |spans: &BTreeMap<&'static str, Range<usize>>, key: &str| {
+            spans.get(key).cloned().unwrap_or(fallback.clone())
+        };
+        let mut dropped = Vec::new();
+        let mut applied_shared = Vec::new();
+        for key in std::mem::take(&mut self.shared) {
+            match does_not_apply(key, &self.spec, external) {
+                Some(why) => {
+                    match key {
+                        "trainer" => self.trainer = None,
+                        "affordances" => self.affordances = None,
+                        "advisor" => self.external = None,
+                        "advice_timeout_ms" => self.advice_timeout_ms = None,
+                        _ => self.spec.clear(key),
+                    }
+                    self.spans.remove(key);
+                    dropped.push((key, why));
                 }
+                None => applied_shared.push(key),
             }
         }
+        // What is left was written for this point (or applies to it): it must apply.
+        for key in self.spans.keys() {
+            if let Some(why) = does_not_apply(key, &self.spec, external) {
+                return Err(loc.error(at(&self.spans, key), format!("point {id}: {why}")));
+            }
+        }
+        self.spec.validate().map_err(|e: ParamError| {
+            loc.error(at(&self.spans, e.name), format!("point {id}: {e}"))
+        })?;
+        let affordances = match self.spec.method {
+            Method::Rl => None,
+            _ => Some(
+                self.affordances
+                    .map_or(AffordanceChoice::Learned, |(choice, _)| choice),
+            ),
+        };
         let advisor = (self.spec.method == Method::Irl).then_some(if external {
             Advisor::External {
                 timeout_ms: self.advice_timeout_ms.unwrap_or(DEFAULT_ADVICE_TIMEOUT_MS),
@@ -490,27 +489,21 @@ impl Draft {
         } else {
             Advisor::Builtin
         });
-        let trainer = match (self.spec.method, self.trainer) {
-            (Method::Irl, _) if external => None,
-            (Method::Irl, Some((choice, _))) => Some(choice),
-            (Method::Irl, None) => Some(TrainerChoice::Default),
-            (method, Some((_, span))) => {
-                return Err(loc.error(
-                    span,
-                    format!(
-                        "point {id}: trainer applies only to method irl (this point is {method})"
-                    ),
-                ));
-            }
-            (_, None) => None,
-        };
-        Ok(Point {
-            id,
-            spec: self.spec,
-            trainer,
-            affordances,
-            advisor,
-        })
+        let trainer = (self.spec.method == Method::Irl && !external).then(|| {
+            self.trainer
+                .map_or(TrainerChoice::Default, |(choice, _)| choice)
+        });
+        Ok((
+            Point {
+                id,
+                spec: self.spec,
+                trainer,
+                affordances,
+                advisor,
+                applied_shared,
+            },
+            dropped,
+        ))
     }
 }
 
@@ -526,11 +519,14 @@ impl SweepPlan {
             out.push_str(&format!("\n[[points]]\nid = {}\n", point.id));
             for (key, value) in point.columns() {
                 if !value.is_empty() {
-                    let value = match key {
-                        "method" | "trainer" | "affordances" | "advisor" => {
-                            Value::from(value).to_string()
-                        }
-                        _ => value,
+                    let quoted = match crate::params::param(key) {
+                        Some(p) => matches!(p.kind, crate::params::Kind::Choice(_)),
+                        None => matches!(key, "trainer" | "affordances" | "advisor"),
+                    };
+                    let value = if quoted {
+                        Value::from(value).to_string()
+                    } else {
+                        value
                     };
                     out.push_str(&format!("{key} = {value}\n"));
                 }
@@ -550,23 +546,33 @@ impl SweepPlan {
 }
 
 impl Point {
-    /// The point's parameters as (column, value) for `points.csv`; empty where not applicable.
+    /// The point's parameters as (column, value) for `points.csv`: every experiment parameter
+    /// given per point, then the inputs; empty where not applicable.
     pub fn columns(&self) -> Vec<(&'static str, String)> {
-        let s = &self.spec;
-        let (l, c, eta) = s.feedback_params();
-        let irl = s.method == Method::Irl;
+        let entries = self.spec.entries();
+        let mut out: Vec<(&'static str, String)> = crate::params::PARAMS
+            .iter()
+            .filter(|p| p.per_point)
+            .map(|p| {
+                let value = entries.iter().find(|(name, _)| *name == p.name);
+                let text = match value {
+                    Some((_, Value::String(s))) => s.clone(),
+                    Some((_, v)) => v.to_string(),
+                    None => String::new(),
+                };
+                (p.name, text)
+            })
+            .collect();
         let external = matches!(self.advisor, Some(Advisor::External { .. }));
-        let opt = |v: f64| if irl { v.to_string() } else { String::new() };
-        vec![
-            ("method", s.method.name().to_string()),
-            ("episodes", s.episodes.to_string()),
-            ("alpha", s.alpha.to_string()),
-            ("gamma", s.gamma.to_string()),
-            ("epsilon", s.epsilon.to_string()),
-            ("max_steps", s.max_steps.to_string()),
-            ("feedback", opt(l)),
-            ("consistency", if external { String::new() } else { opt(c) }),
-            ("decay", opt(eta)),
+        if external {
+            // An external advisor's consistency is its own, not the point's.
+            for (name, text) in out.iter_mut() {
+                if *name == "consistency" {
+                    text.clear();
+                }
+            }
+        }
+        out.extend([
             (
                 "trainer",
                 match &self.trainer {
@@ -597,7 +603,8 @@ impl Point {
                     _ => String::new(),
                 },
             ),
-        ]
+        ]);
+        out
     }
 }
 

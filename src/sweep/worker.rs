@@ -195,10 +195,13 @@ fn run_one(
     let start = Instant::now();
     let external = job.advisor == 1;
     let channel = channel.filter(|_| external);
+    let builtin_advice = super::spec_of_job(job)
+        .map(|(spec, _)| spec.method == crate::engine::Method::Irl && !external);
     let outcome = if external {
         run_job(job, None, channel, &|| node.wait(Duration::ZERO).is_ok())
     } else {
-        trainer_for(node, trainers, job)
+        builtin_advice
+            .and_then(|needed| trainer_for(node, trainers, job, needed))
             .and_then(|q| run_job(job, q, None, &|| node.wait(Duration::ZERO).is_ok()))
     };
     match outcome {
@@ -229,8 +232,9 @@ fn trainer_for<'t>(
     node: &Node<Ipc>,
     trainers: &'t mut HashMap<u32, Trainer>,
     job: &JobSpec,
+    needed: bool,
 ) -> Result<Option<&'t [f32]>, String> {
-    if job.method != super::method_code(crate::engine::Method::Irl) {
+    if !needed {
         return Ok(None);
     }
     let checksum = job.trainer_checksum;
