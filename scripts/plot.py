@@ -1,13 +1,16 @@
 #!/usr/bin/env python3
 """Re-plot Fig. 13 (actions per episode by probability of feedback L) from the data that
-`irlab reproduce --out DIR` writes, as an example of using DIR/data without irlab.
+`irlab reproduce --out DIR` writes, as an example of using its data without irlab.
 
-    python3 scripts/plot.py DIR [fig13.png]
+    python3 scripts/plot.py DIR [fig13.png] [authors|text]
 
-Needs matplotlib; reads DIR/data/feedback/points.csv and episodes.csv with the csv module.
+Needs matplotlib; reads DIR/READING/data/feedback/points.csv and episodes.csv with the csv
+module. READING defaults to the reading the report found closer to the paper
+(DIR/report.json, "comparison" / "closer").
 """
 
 import csv
+import json
 import sys
 from collections import defaultdict
 from pathlib import Path
@@ -26,10 +29,16 @@ def label(point):
 
 
 def main():
-    if len(sys.argv) not in (2, 3):
+    if len(sys.argv) not in (2, 3, 4):
         sys.exit(__doc__)
-    data = Path(sys.argv[1]) / "data" / "feedback"
-    target = sys.argv[2] if len(sys.argv) == 3 else "fig13.png"
+    out = Path(sys.argv[1])
+    target = sys.argv[2] if len(sys.argv) >= 3 else "fig13.png"
+    if len(sys.argv) == 4:
+        reading = sys.argv[3]
+    else:
+        with open(out / "report.json") as f:
+            reading = json.load(f)["comparison"]["closer"]
+    data = out / reading / "data" / "feedback"
 
     with open(data / "points.csv", newline="") as f:
         points = {row["point"]: row for row in csv.DictReader(f)}
@@ -55,7 +64,7 @@ def main():
     ax.set_ylabel("actions per episode (log scale)")
     ax.set_title(
         "Fig. 13: actions per episode by probability of feedback L (C = 1)\n"
-        f"mean over {runs} runs; shaded: 95 % confidence interval"
+        f"{reading} reading; mean over {runs} runs; shaded: 95 % confidence interval"
     )
     ax.grid(alpha=0.3, which="both")
     ax.legend()

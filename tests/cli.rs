@@ -50,6 +50,66 @@ fn run_writes_episodes_runs_and_manifest() {
 }
 
 #[test]
+fn a_reading_is_recorded_with_the_rules_it_resolved_to() {
+    let dir = out_dir();
+    let out = dir.path().join("r");
+    let o = irlab(&[
+        "run",
+        "--method",
+        "irl",
+        "--runs",
+        "3",
+        "--episodes",
+        "5",
+        "--reading",
+        "authors",
+        "--update",
+        "q-learning",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let manifest: toml::Table = fs::read_to_string(out.join("run.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let e = &manifest["experiment"];
+    assert_eq!(e["reading"].as_str(), Some("authors"));
+    assert_eq!(e["q_init_max"].as_float(), Some(0.01));
+    assert_eq!(e["failure_q"].as_float(), Some(-0.1));
+    // The explicit value overrides the reading's.
+    assert_eq!(e["update"].as_str(), Some("q-learning"));
+    // The default trainer was trained under the experiment's reading.
+    let detail = manifest["trainer"]["detail"].as_str().unwrap();
+    assert!(detail.contains("authors reading"), "{detail}");
+    // The rerun command gives the same results.
+    let rerun = manifest["rerun"].as_str().unwrap();
+    assert!(
+        rerun.contains("--reading authors --q-init-max 0.01 --failure-q -0.1 --update q-learning"),
+        "{rerun}"
+    );
+    let again = dir.path().join("again");
+    let args: Vec<String> = rerun
+        .split_whitespace()
+        .skip(1)
+        .map(|a| {
+            if a == out.to_str().unwrap() {
+                again.to_str().unwrap().to_string()
+            } else {
+                a.to_string()
+            }
+        })
+        .collect();
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let o = irlab(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        fs::read(out.join("episodes.csv")).unwrap(),
+        fs::read(again.join("episodes.csv")).unwrap()
+    );
+}
+
+#[test]
 fn per_run_rows_aggregate_to_the_episode_rows() {
     let dir = out_dir();
     let out = dir.path().join("r");
@@ -179,6 +239,30 @@ fn bad_values_exit_with_code_2_and_one_line() {
         (
             &["--method", "rl", "--trainer", "x.bin"],
             &["--trainer", "irl"],
+        ),
+        (
+            &["--method", "aff", "--reading", "paper"],
+            &["--reading paper", "text, authors"],
+        ),
+        (
+            &["--method", "aff", "--q-init-max", "0"],
+            &["--q-init-max 0", "(0, 1e30]"],
+        ),
+        (
+            &["--method", "aff", "--q-init-max", "inf"],
+            &["--q-init-max inf"],
+        ),
+        (
+            &["--method", "rl", "--failure-q", "x"],
+            &["--failure-q x", "number"],
+        ),
+        (
+            &["--method", "rl", "--update", "td"],
+            &["--update td", "sarsa, q-learning"],
+        ),
+        (
+            &["--method", "aff", "--max-steps", "-3"],
+            &["--max-steps -3"],
         ),
     ];
     for (extra, expected) in cases {

@@ -381,8 +381,27 @@ mod external {
         })
     }
 
+    /// Under the authors reading with Q-learning's target: the other rules of every engine.
+    fn irl_authors() -> irlab::engine::Experiment {
+        experiment(ExperimentSpec {
+            method: Method::Irl,
+            episodes: 30,
+            reading: irlab::params::Reading::Authors,
+            update: Some(irlab::engine::Update::QLearning),
+            ..Default::default()
+        })
+    }
+
     fn run_external(channel: &mut Local, batch: usize, timeout: Duration) -> Everything {
-        let exp = irl(1.0);
+        run_external_of(irl(1.0), channel, batch, timeout)
+    }
+
+    fn run_external_of(
+        exp: irlab::engine::Experiment,
+        channel: &mut Local,
+        batch: usize,
+        timeout: Duration,
+    ) -> Everything {
         let mut external_exp = exp.clone();
         external_exp.advice.as_mut().unwrap().policy = None;
         let mut all = Everything::default();
@@ -404,6 +423,19 @@ mod external {
         for (delay, batch) in [(0, 1), (0, 7), (3, 16), (9, 64)] {
             let got = run_external(&mut Local::new(delay), batch, Duration::from_secs(3600));
             assert!(got == expected, "delay {delay}, batch {batch}");
+        }
+        let expected = reference_all(&irl_authors(), 0..24);
+        for (delay, batch) in [(0, 3), (2, 64)] {
+            let got = run_external_of(
+                irl_authors(),
+                &mut Local::new(delay),
+                batch,
+                Duration::from_secs(3600),
+            );
+            assert!(
+                got == expected,
+                "authors reading: delay {delay}, batch {batch}"
+            );
         }
     }
 

@@ -4,7 +4,7 @@
 use crate::common::{Everything, experiment, mean_and_se};
 use irlab::engine::parallel::run_threads;
 use irlab::engine::{Experiment, Method, Outcome};
-use irlab::params::ExperimentSpec;
+use irlab::params::{ExperimentSpec, Reading};
 
 fn run(exp: &Experiment) -> Everything {
     Everything::merge(run_threads(exp, 0..100, 2, 64, Everything::default))
@@ -62,4 +62,53 @@ fn a_consistent_trainer_speeds_learning_and_an_inconsistent_one_slows_it() {
     let apart = |a: (f64, f64), b: (f64, f64)| a.0 + 3.0 * (a.1.powi(2) + b.1.powi(2)).sqrt() < b.0;
     assert!(apart(good, aff), "L 0.5 C 1 {good:?} vs aff {aff:?}");
     assert!(apart(aff, bad), "aff {aff:?} vs L 0.5 C 0.1 {bad:?}");
+}
+
+/// The authors reading (SPEC.md §2b) reproduces the paper's curves: rl succeeds about a third
+/// of the time over episodes 901–1000 (far more than under the text reading) and aff's first
+/// episode takes about 100 actions (about 570 under the text reading).
+#[test]
+fn the_authors_reading_learns_like_the_papers_curves() {
+    let success_rate = |all: &Everything| {
+        let per_run = (0..100u64).map(|run| {
+            (900..1000)
+                .filter(|&ep| all.episodes[&(run, ep)].outcome == Outcome::Success)
+                .count() as f64
+                / 100.0
+        });
+        mean_and_se(per_run)
+    };
+    let rl = |reading| {
+        run(&experiment(ExperimentSpec {
+            reading,
+            ..spec(Method::Rl, 1000)
+        }))
+    };
+    let (authors, authors_se) = success_rate(&rl(Reading::Authors));
+    let (text, text_se) = success_rate(&rl(Reading::Text));
+    assert!(
+        text + 3.0 * (text_se.powi(2) + authors_se.powi(2)).sqrt() < authors,
+        "rl success over episodes 901-1000: authors {authors} ± {authors_se}, text {text} ± {text_se}"
+    );
+    assert!(
+        (0.20..=0.45).contains(&authors),
+        "authors reading: rl success {authors}"
+    );
+    let first_episode = |reading| {
+        run(&experiment(ExperimentSpec {
+            reading,
+            ..spec(Method::Aff, 1)
+        }))
+        .mean_steps(1, 1)
+    };
+    let (authors, se) = first_episode(Reading::Authors);
+    assert!(
+        (authors - 100.0).abs() < 3.0 * se + 15.0,
+        "authors reading: aff episode 1 takes {authors} ± {se} actions"
+    );
+    let (text, text_se) = first_episode(Reading::Text);
+    assert!(
+        authors + 3.0 * (se.powi(2) + text_se.powi(2)).sqrt() < text,
+        "aff episode 1: authors {authors} ± {se}, text {text} ± {text_se}"
+    );
 }

@@ -13,6 +13,8 @@ const FIGURES: [&str; 8] = [
     "fig10", "fig11", "fig12", "fig13", "fig14", "fig15", "fig16", "fig17",
 ];
 const EXPERIMENTS: [&str; 4] = ["baseline", "feedback", "consistency", "decay"];
+/// In the order the report shows them.
+const READINGS: [&str; 2] = ["authors", "text"];
 
 fn reproduce(out: &Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
@@ -92,6 +94,9 @@ fn recompute(key: &str, rows: &[EpisodeRow]) -> Option<f64> {
     let count = |r: &EpisodeRow| (r.success_rate * r.runs as f64).round();
     if let Some(suffix) = key.strip_prefix("mean_actions_") {
         return slice(suffix).map(|w| mean(w.iter().map(|r| r.mean_steps)));
+    }
+    if let Some(suffix) = key.strip_prefix("success_rate_") {
+        return slice(suffix).map(|w| mean(w.iter().map(|r| r.success_rate)));
     }
     if let Some(suffix) = key.strip_prefix("mean_reward_") {
         return slice(suffix).map(|w| mean(w.iter().map(|r| r.mean_reward)));
@@ -202,8 +207,14 @@ fn assert_close(a: &Value, b: &Value, at: &str) {
     }
 }
 
-/// The cells of the Markdown table row `description` in the section titled `title`.
-fn markdown_row(md: &str, title: &str, description: &str) -> (Vec<String>, Vec<String>) {
+/// The header and the cells of the Markdown table row of `description` and `curve` in the
+/// section titled `title`.
+fn markdown_row(
+    md: &str,
+    title: &str,
+    description: &str,
+    curve: &str,
+) -> (Vec<String>, Vec<String>) {
     let section = md
         .split("\n## ")
         .find(|s| s.starts_with(title))
@@ -217,15 +228,24 @@ fn markdown_row(md: &str, title: &str, description: &str) -> (Vec<String>, Vec<S
     };
     let header = section
         .lines()
-        .find(|l| l.starts_with("| measure |"))
+        .find(|l| l.starts_with("| measure | curve |"))
         .map(cells)
         .unwrap();
     let row = section
         .lines()
-        .find(|l| l.starts_with(&format!("| {description} |")))
+        .find(|l| l.starts_with(&format!("| {description} | {curve} |")))
         .map(cells)
-        .unwrap_or_else(|| panic!("{title}: no row {description}"));
+        .unwrap_or_else(|| panic!("{title}: no row {description} / {curve}"));
     (header, row)
+}
+
+/// The report's distance of a headline number from the paper's, written again.
+fn distance(value: Option<f64>, paper: f64) -> f64 {
+    match value {
+        None => 1.0,
+        Some(v) if v == paper => 0.0,
+        Some(v) => ((v - paper).abs() / (v.abs() + paper.abs())).min(1.0),
+    }
 }
 
 fn legends(figure: &str) -> Vec<String> {
@@ -322,16 +342,39 @@ fn a_short_reproduction_writes_everything_and_its_report_matches_the_data() {
         "{log}"
     );
 
-    for name in EXPERIMENTS {
-        assert!(out.join(format!("sweeps/{name}.toml")).is_file(), "{name}");
-        for file in ["episodes.csv", "points.csv", "manifest.toml", "sweep.toml"] {
+    for reading in READINGS {
+        for name in EXPERIMENTS {
+            let base = out.join(reading);
             assert!(
-                out.join("data").join(name).join(file).is_file(),
-                "{name}/{file}"
+                base.join(format!("sweeps/{name}.toml")).is_file(),
+                "{reading}/{name}"
             );
+            for file in ["episodes.csv", "points.csv", "manifest.toml", "sweep.toml"] {
+                assert!(
+                    base.join("data").join(name).join(file).is_file(),
+                    "{reading}/{name}/{file}"
+                );
+            }
         }
     }
+    let report: Value =
+        serde_json::from_str(&fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
+    let md = fs::read_to_string(out.join("report.md")).unwrap();
+    let readings = report["readings"].as_array().unwrap();
+    assert_eq!(
+        readings
+            .iter()
+            .map(|r| r["reading"].as_str().unwrap())
+            .collect::<Vec<_>>(),
+        READINGS
+    );
+    // The closer reading's figures in the output directory, the other's in its own.
+    let closer = report["comparison"]["closer"].as_str().unwrap();
     check_figures(&out);
+    for reading in READINGS.iter().filter(|r| **r != closer) {
+        check_figures(&out.join(reading));
+        assert!(!out.join(closer).join("fig10.svg").exists());
+    }
     let html = fs::read_to_string(out.join("report.html")).unwrap();
     assert_eq!(html.matches("<svg").count(), FIGURES.len());
     for figure in FIGURES {
@@ -341,119 +384,193 @@ fn a_short_reproduction_writes_everything_and_its_report_matches_the_data() {
         );
     }
 
-    let report: Value =
-        serde_json::from_str(&fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
-    let md = fs::read_to_string(out.join("report.md")).unwrap();
     assert_eq!(report["runs"], 12);
     assert_eq!(report["seed"], 1);
     assert_eq!(report["paper_length"], false);
     assert!(md.contains("**Shortened run:**"));
     assert!(md.contains(report["command"].as_str().unwrap()));
-    for input in ["affordances", "trainer"] {
-        let checksum = report["inputs"][input]["checksum"].as_str().unwrap();
-        assert!(md.contains(&format!("`{checksum}`")), "{input}");
+    let checksum = report["affordances"]["checksum"].as_str().unwrap();
+    assert!(md.contains(&format!("`{checksum}`")), "affordances");
+    for r in readings {
+        let checksum = r["trainer"]["checksum"].as_str().unwrap();
+        assert!(md.contains(&format!("`{checksum}`")), "{}", r["reading"]);
+        assert!(
+            r["trainer"]["detail"]
+                .as_str()
+                .unwrap()
+                .contains(&format!("{} reading", r["reading"].as_str().unwrap()))
+        );
     }
-
-    // The library's one computation of the findings, run again on the files, agrees...
-    let measured = irlab::reproduce::findings::measure(&out.join("data")).unwrap();
-    assert_close(
-        &serde_json::to_value(&measured).unwrap(),
-        &report["findings"],
-        "findings",
+    // The two readings' trainers differ: each is trained under its reading.
+    assert_ne!(
+        readings[0]["trainer"]["checksum"],
+        readings[1]["trainer"]["checksum"]
     );
 
-    // ...and so does this test's own reading of the definitions, number by number, in the
-    // JSON and in the Markdown.
-    let data: BTreeMap<&str, _> = EXPERIMENTS
-        .iter()
-        .map(|&name| (name, episodes(&out.join("data").join(name))))
-        .collect();
     let mut checked = 0;
-    for figure in report["findings"]["figures"].as_array().unwrap() {
-        let experiment = figure["experiment"].as_str().unwrap();
-        let shown = figure["episodes"].as_u64().unwrap() as u32;
-        let title = figure["title"].as_str().unwrap();
-        for measure in figure["measures"].as_array().unwrap() {
-            let key = measure["key"].as_str().unwrap();
-            let unit = measure["unit"].as_str().unwrap();
-            let description = measure["description"].as_str().unwrap();
-            let (header, row) = markdown_row(&md, title, description);
-            for cell in measure["cells"].as_array().unwrap() {
-                let point = cell["point"].as_u64().unwrap() as u32;
-                let rows = &data[experiment][&point][..shown as usize];
-                let expected = recompute(key, rows);
-                let value = cell["value"].as_f64();
-                assert!(
-                    same(value, expected),
-                    "{title} / {key} / {}: report {value:?}, CSV {expected:?}",
-                    cell["curve"]
-                );
-                let text = format(unit, expected, shown);
-                assert_eq!(cell["text"].as_str().unwrap(), text, "{key}");
-                let column = header
-                    .iter()
-                    .position(|h| h == cell["curve"].as_str().unwrap())
-                    .unwrap();
-                assert_eq!(row[column], text, "report.md: {title} / {description}");
-                checked += 1;
+    for (r, reading) in readings.iter().zip(READINGS) {
+        let data_dir = out.join(reading).join("data");
+        // The library's one computation of the findings, run again on the files, agrees...
+        let measured = irlab::reproduce::findings::measure(&data_dir).unwrap();
+        assert_close(
+            &serde_json::to_value(&measured).unwrap(),
+            &r["findings"],
+            &format!("{reading} findings"),
+        );
+        // ...and so does this test's own reading of the definitions, number by number, in the
+        // JSON and in the Markdown, where the readings stand side by side.
+        let data: BTreeMap<&str, _> = EXPERIMENTS
+            .iter()
+            .map(|&name| (name, episodes(&data_dir.join(name))))
+            .collect();
+        for figure in r["findings"]["figures"].as_array().unwrap() {
+            let experiment = figure["experiment"].as_str().unwrap();
+            let shown = figure["episodes"].as_u64().unwrap() as u32;
+            let title = figure["title"].as_str().unwrap();
+            for measure in figure["measures"].as_array().unwrap() {
+                let key = measure["key"].as_str().unwrap();
+                let unit = measure["unit"].as_str().unwrap();
+                let description = measure["description"].as_str().unwrap();
+                for cell in measure["cells"].as_array().unwrap() {
+                    let curve = cell["curve"].as_str().unwrap();
+                    let point = cell["point"].as_u64().unwrap() as u32;
+                    let rows = &data[experiment][&point][..shown as usize];
+                    let expected = recompute(key, rows);
+                    let value = cell["value"].as_f64();
+                    assert!(
+                        same(value, expected),
+                        "{reading}: {title} / {key} / {curve}: report {value:?}, CSV {expected:?}"
+                    );
+                    let text = format(unit, expected, shown);
+                    assert_eq!(cell["text"].as_str().unwrap(), text, "{key}");
+                    let (header, row) = markdown_row(&md, title, description, curve);
+                    let column = header.iter().position(|h| h == reading).unwrap();
+                    assert_eq!(row[column], text, "report.md: {title} / {description}");
+                    checked += 1;
+                }
             }
         }
-    }
-    assert!(checked > 100, "only {checked} numbers checked");
-    for ordering in report["findings"]["orderings"].as_array().unwrap() {
-        let experiment = ordering["experiment"].as_str().unwrap();
-        for side in [&ordering["lower"], &ordering["higher"]] {
-            let (Some(curve), Some(key)) = (side["curve"].as_str(), side["key"].as_str()) else {
-                continue;
-            };
-            let figure = report["findings"]["figures"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|f| {
-                    f["experiment"] == experiment
-                        && f["curves"].as_array().unwrap().iter().any(|c| c == curve)
-                })
-                .unwrap();
-            let point = figure["measures"][0]["cells"]
-                .as_array()
-                .unwrap()
-                .iter()
-                .find(|c| c["curve"] == curve)
-                .unwrap()["point"]
-                .as_u64()
-                .unwrap() as u32;
-            let expected = recompute(key, &data[experiment][&point]);
+        for ordering in r["findings"]["orderings"].as_array().unwrap() {
+            let experiment = ordering["experiment"].as_str().unwrap();
+            for side in [&ordering["lower"], &ordering["higher"]] {
+                let (Some(curve), Some(key)) = (side["curve"].as_str(), side["key"].as_str())
+                else {
+                    continue;
+                };
+                let figure = r["findings"]["figures"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|f| {
+                        f["experiment"] == experiment
+                            && f["curves"].as_array().unwrap().iter().any(|c| c == curve)
+                    })
+                    .unwrap();
+                let point = figure["measures"][0]["cells"]
+                    .as_array()
+                    .unwrap()
+                    .iter()
+                    .find(|c| c["curve"] == curve)
+                    .unwrap()["point"]
+                    .as_u64()
+                    .unwrap() as u32;
+                let expected = recompute(key, &data[experiment][&point]);
+                assert!(
+                    same(side["value"].as_f64(), expected),
+                    "{reading}: {}: {key} of {curve}",
+                    ordering["statement"]
+                );
+            }
+        }
+
+        // The sweep files are real sweep files: valid by the published schema, and they plan
+        // to the points that were run, under their reading.
+        let schema: Value = serde_json::from_str(
+            &fs::read_to_string(
+                Path::new(env!("CARGO_MANIFEST_DIR")).join("schemas/sweep.schema.json"),
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        let validator = jsonschema::validator_for(&schema).unwrap();
+        for name in EXPERIMENTS {
+            let path = out.join(reading).join(format!("sweeps/{name}.toml"));
+            let table: toml::Table = toml::from_str(&fs::read_to_string(&path).unwrap()).unwrap();
+            let errors: Vec<String> = validator
+                .iter_errors(&serde_json::to_value(&table).unwrap())
+                .map(|e| e.to_string())
+                .collect();
+            assert!(errors.is_empty(), "{name}: {errors:?}");
+            let plan = irlab::sweep::plan::load(&path).unwrap();
+            assert_eq!(plan.runs, 12);
+            assert_eq!(plan.points.len(), data[name].len(), "{name}");
             assert!(
-                same(side["value"].as_f64(), expected),
-                "{}: {key} of {curve}",
-                ordering["statement"]
+                plan.points.iter().all(|p| p.spec.reading.name() == reading),
+                "{name}"
             );
         }
     }
+    assert!(checked > 200, "only {checked} numbers checked");
 
-    // The sweep files are real sweep files: valid by the published schema, and they plan to
-    // the points that were run.
-    let schema: Value = serde_json::from_str(
-        &fs::read_to_string(
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("schemas/sweep.schema.json"),
-        )
-        .unwrap(),
-    )
-    .unwrap();
-    let validator = jsonschema::validator_for(&schema).unwrap();
-    for name in EXPERIMENTS {
-        let path = out.join(format!("sweeps/{name}.toml"));
-        let table: toml::Table = toml::from_str(&fs::read_to_string(&path).unwrap()).unwrap();
-        let errors: Vec<String> = validator
-            .iter_errors(&serde_json::to_value(&table).unwrap())
-            .map(|e| e.to_string())
-            .collect();
-        assert!(errors.is_empty(), "{name}: {errors:?}");
-        let plan = irlab::sweep::plan::load(&path).unwrap();
-        assert_eq!(plan.runs, 12);
-        assert_eq!(plan.points.len(), data[name].len(), "{name}");
+    // The comparison is computed from the numbers: this test's own count of the orderings that
+    // hold and its own distances of the headline numbers decide the closer reading.
+    let scores: Vec<(usize, f64)> = readings
+        .iter()
+        .map(|r| {
+            let holding = r["findings"]["orderings"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .filter(|o| o["verdict"] == "holds")
+                .count();
+            let headlines = report["comparison"]["headlines"].as_array().unwrap();
+            let distances: Vec<f64> = headlines
+                .iter()
+                .map(|h| {
+                    let figure = r["findings"]["figures"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .find(|f| f["id"] == h["figure"])
+                        .unwrap();
+                    let value = figure["measures"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .find(|m| m["key"] == h["key"])
+                        .unwrap()["cells"]
+                        .as_array()
+                        .unwrap()
+                        .iter()
+                        .find(|c| c["curve"] == h["curve"])
+                        .unwrap()["value"]
+                        .as_f64();
+                    distance(value, h["paper"].as_f64().unwrap())
+                })
+                .collect();
+            (
+                holding,
+                distances.iter().sum::<f64>() / distances.len() as f64,
+            )
+        })
+        .collect();
+    for (score, r) in scores
+        .iter()
+        .zip(report["comparison"]["scores"].as_array().unwrap())
+    {
+        assert_eq!(score.0 as u64, r["orderings_holding"].as_u64().unwrap());
+        assert!(same(Some(score.1), r["headline_distance"].as_f64()));
     }
+    let best = if (scores[0].0, -scores[0].1) >= (scores[1].0, -scores[1].1) {
+        READINGS[0]
+    } else {
+        READINGS[1]
+    };
+    assert_eq!(closer, best);
+    assert!(
+        md.contains(&format!("**The {closer} reading is closer to the paper:**")),
+        "{md}"
+    );
 }
 
 /// Half-width bounds and means over a window, from the CSV's own `ci95_steps`.
@@ -471,72 +588,127 @@ fn at_full_size_the_papers_orderings_hold() {
     let out = tmp.path().join("repro");
     let run = reproduce(&out, &[]);
     assert!(run.status.success(), "{}", stderr(&run));
-    let data = |name: &str| episodes(&out.join("data").join(name));
-
-    // Fig. 10: aff beats rl on success (last 50 episodes) and on actions per success (last
-    // 100), by more than the 95 % margins: standard errors from the runs.
-    let base = data("baseline");
-    let (rl, aff) = (&base[&0], &base[&1]);
-    assert_eq!((rl.len(), rl[0].runs), (1000, 100));
-    let success = |rows: &[EpisodeRow]| {
-        let w = &rows[950..];
-        let p = mean(w.iter().map(|r| r.success_rate));
-        let se = mean(
-            w.iter()
-                .map(|r| (r.success_rate * (1.0 - r.success_rate) / 99.0).sqrt()),
-        );
-        (p, 1.99 * se)
-    };
-    let ((p_rl, m_rl), (p_aff, m_aff)) = (success(rl), success(aff));
-    assert!(
-        p_aff - m_aff > p_rl + m_rl,
-        "success: aff {p_aff} ± {m_aff}, rl {p_rl} ± {m_rl}"
-    );
-    let (steps_rl, h_rl) = window_actions(rl, 901, 1000);
-    let (steps_aff, h_aff) = window_actions(aff, 901, 1000);
-    let per_success_rl_low = (steps_rl - h_rl) / (p_rl + m_rl);
-    let per_success_aff_high = (steps_aff + h_aff) / (p_aff - m_aff);
-    assert!(
-        per_success_aff_high < per_success_rl_low,
-        "actions per success: aff ≤ {per_success_aff_high}, rl ≥ {per_success_rl_low}"
-    );
-
-    // Fig. 13, 15: L = 0.9 and C = 0.9 (point 4) beat 0.1 (point 0) over episodes 1–10.
-    for name in ["feedback", "consistency"] {
-        let d = data(name);
-        let (good, good_h) = window_actions(&d[&4], 1, 10);
-        let (poor, poor_h) = window_actions(&d[&0], 1, 10);
-        assert!(
-            good + good_h < poor - poor_h,
-            "{name}: 0.9 {good} ± {good_h}, 0.1 {poor} ± {poor_h}"
-        );
-    }
-
-    // The report says the same.
     let report: Value =
         serde_json::from_str(&fs::read_to_string(out.join("report.json")).unwrap()).unwrap();
     assert_eq!(report["paper_length"], true);
-    let verdict = |statement: &str| {
-        report["findings"]["orderings"]
+
+    for (r, reading) in report["readings"].as_array().unwrap().iter().zip(READINGS) {
+        let data = |name: &str| episodes(&out.join(reading).join("data").join(name));
+
+        // Fig. 10: aff beats rl on success (last 50 episodes) and on actions per success
+        // (last 100), by more than the 95 % margins: standard errors from the runs.
+        let base = data("baseline");
+        let (rl, aff) = (&base[&0], &base[&1]);
+        assert_eq!((rl.len(), rl[0].runs), (1000, 100));
+        let success = |rows: &[EpisodeRow]| {
+            let w = &rows[950..];
+            let p = mean(w.iter().map(|r| r.success_rate));
+            let se = mean(
+                w.iter()
+                    .map(|r| (r.success_rate * (1.0 - r.success_rate) / 99.0).sqrt()),
+            );
+            (p, 1.99 * se)
+        };
+        let ((p_rl, m_rl), (p_aff, m_aff)) = (success(rl), success(aff));
+        assert!(
+            p_aff - m_aff > p_rl + m_rl,
+            "{reading}: success: aff {p_aff} ± {m_aff}, rl {p_rl} ± {m_rl}"
+        );
+        let (steps_rl, h_rl) = window_actions(rl, 901, 1000);
+        let (steps_aff, h_aff) = window_actions(aff, 901, 1000);
+        let per_success_rl_low = (steps_rl - h_rl) / (p_rl + m_rl);
+        let per_success_aff_high = (steps_aff + h_aff) / (p_aff - m_aff);
+        assert!(
+            per_success_aff_high < per_success_rl_low,
+            "{reading}: actions per success: aff ≤ {per_success_aff_high}, rl ≥ {per_success_rl_low}"
+        );
+
+        // Fig. 13, 15: L = 0.9 and C = 0.9 (point 4) beat 0.1 (point 0) over episodes 1–10.
+        for name in ["feedback", "consistency"] {
+            let d = data(name);
+            let (good, good_h) = window_actions(&d[&4], 1, 10);
+            let (poor, poor_h) = window_actions(&d[&0], 1, 10);
+            assert!(
+                good + good_h < poor - poor_h,
+                "{reading}: {name}: 0.9 {good} ± {good_h}, 0.1 {poor} ± {poor_h}"
+            );
+        }
+
+        // The report says the same.
+        let verdict = |statement: &str| {
+            r["findings"]["orderings"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .find(|o| o["statement"] == statement)
+                .unwrap_or_else(|| panic!("no ordering {statement}"))["verdict"]
+                .clone()
+        };
+        for statement in [
+            "aff has a higher moving-average success rate than rl at the last episode",
+            "aff spends fewer actions per success than rl over the last 100 episodes",
+            "L = 0.9 needs fewer actions than L = 0.1 over episodes 1–10",
+            "C = 0.9 needs fewer actions than C = 0.1 over episodes 1–10",
+            // Decaying feedback: with enough advice at the start, actions rise as it fades,
+            // then fall again.
+            "L0 = 0.9: more actions over episodes 21–30 than over episodes 1–5",
+            "L0 = 0.9: fewer actions over the last 10 episodes than over episodes 21–30",
+        ] {
+            assert_eq!(verdict(statement), "holds", "{reading}: {statement}");
+        }
+    }
+
+    // The authors reading reproduces the paper's published curves (SPEC.md §2b): rl succeeds
+    // about a third of the time at the end, never before episode 250, aff's first episode
+    // takes about 100 actions, and most orderings hold. Binomial standard error of rl's
+    // success over 100 runs × 100 episodes is below 1.5 points: the bounds are > 6 SE wide.
+    let authors = &report["readings"][0];
+    assert_eq!(authors["reading"], "authors");
+    let value = |key: &str, curve: &str| {
+        authors["findings"]["figures"][0]["measures"]
             .as_array()
             .unwrap()
             .iter()
-            .find(|o| o["statement"] == statement)
-            .unwrap_or_else(|| panic!("no ordering {statement}"))["verdict"]
-            .clone()
+            .find(|m| m["key"] == key)
+            .unwrap()["cells"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["curve"] == curve)
+            .unwrap()["value"]
+            .as_f64()
     };
-    for statement in [
-        "aff has a higher moving-average success rate than rl at the last episode",
-        "aff spends fewer actions per success than rl over the last 100 episodes",
-        "L = 0.9 needs fewer actions than L = 0.1 over episodes 1–10",
-        "C = 0.9 needs fewer actions than C = 0.1 over episodes 1–10",
-        // Decaying feedback: with enough advice at the start, actions rise as it fades,
-        // then fall again.
-        "L0 = 0.9: more actions over episodes 21–30 than over episodes 1–5",
-        "L0 = 0.9: fewer actions over the last 10 episodes than over episodes 21–30",
-    ] {
-        assert_eq!(verdict(statement), "holds", "{statement}");
-    }
+    let success = value("success_rate_last_100", "rl").unwrap();
+    assert!((0.20..=0.45).contains(&success), "rl success {success}");
+    let first = value("first_success", "rl").unwrap();
+    assert!(first > 250.0, "first rl success at episode {first}");
+    let actions = value("mean_actions_1_1", "aff").unwrap();
+    assert!(
+        (85.0..=120.0).contains(&actions),
+        "aff episode 1: {actions}"
+    );
+    let holding = authors["findings"]["orderings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|o| o["verdict"] == "holds")
+        .count();
+    assert!(holding >= 28, "{holding} of 32 orderings hold");
+    // The text reading stays far from it (4 % in SPEC.md §2b's independent measurement).
+    let text = &report["readings"][1];
+    let text_success = text["findings"]["figures"][0]["measures"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|m| m["key"] == "success_rate_last_100")
+        .unwrap()["cells"][0]["value"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        text_success < success - 0.1,
+        "text {text_success}, authors {success}"
+    );
+    assert_eq!(report["comparison"]["closer"], "authors");
 }
 
 #[test]
@@ -550,7 +722,7 @@ fn a_non_empty_out_is_refused_without_force() {
     let message = stderr(&refused);
     assert_eq!(message.trim().lines().count(), 1, "{message}");
     assert!(message.contains("--force"), "{message}");
-    assert!(!out.join("sweeps").exists());
+    assert!(!out.join("authors").exists());
 
     let forced = reproduce(
         &out,

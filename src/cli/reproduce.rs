@@ -7,8 +7,9 @@ use std::path::PathBuf;
 
 #[derive(Debug, Clone, clap::Args)]
 pub struct ReproduceArgs {
-    /// Output directory: sweeps/, data/, fig10.svg … fig17.svg, report.md, report.html and
-    /// report.json (must be empty or new, unless --force).
+    /// Output directory: authors/ and text/ (each reading's sweeps/ and data/), fig10.svg …
+    /// fig17.svg of the reading closer to the paper (the other's in its directory),
+    /// report.md, report.html and report.json (must be empty or new, unless --force).
     #[arg(long)]
     pub out: PathBuf,
     /// Independent runs of every curve.
@@ -54,10 +55,21 @@ pub fn run(args: ReproduceArgs) -> anyhow::Result<()> {
         command,
     })?;
     let t = &summary.timings;
+    let scores: Vec<String> = summary
+        .comparison
+        .scores
+        .iter()
+        .map(|s| {
+            format!(
+                "{} reading: {} of {} orderings hold, headline distance {:.3}",
+                s.reading, s.orderings_holding, s.orderings, s.headline_distance
+            )
+        })
+        .collect();
     eprintln!(
-        "reproduce: {} of {} orderings of the paper hold; {:.2} s in all (affordances {:.2} s, trainer {:.3} s, sweeps {:.2} s, figures {:.3} s); report in {}",
-        summary.orderings_holding,
-        summary.orderings,
+        "reproduce: {}; the {} reading is closer to the paper; {:.2} s in all (affordances {:.2} s, trainers {:.3} s, sweeps {:.2} s, figures {:.3} s); report in {}",
+        scores.join("; "),
+        summary.comparison.closer,
         t.total,
         t.affordances,
         t.trainer,

@@ -2,6 +2,7 @@
 //! named in figures and reports, and the sweep file that runs it.
 
 use crate::engine::Method;
+use crate::params::Reading;
 
 /// Episodes of the paper's experiments.
 pub const BASELINE_EPISODES: u32 = 1000;
@@ -150,24 +151,24 @@ pub fn paper_experiments(length: Length) -> Vec<PaperExperiment> {
 }
 
 impl PaperExperiment {
-    /// The sweep file that runs this experiment with `runs` runs per point. Its points expand
-    /// in the order of `curves` (grid first, then the explicit aff point).
-    pub fn sweep_toml(&self, runs: u64) -> String {
+    /// The sweep file that runs this experiment with `runs` runs per point under `reading`.
+    /// Its points expand in the order of `curves` (grid first, then the explicit aff point).
+    pub fn sweep_toml(&self, runs: u64, reading: Reading) -> String {
         let mut text = format!(
-            "# {}\n# Written by `irlab reproduce`; rerun with `irlab sweep THIS_FILE --out DIR`.\nname = \"{}\"\nruns = {runs}\nepisodes = {}\nseed = {SEED}\n",
+            "# {}\n# Written by `irlab reproduce`; rerun with `irlab sweep THIS_FILE --out DIR`.\nname = \"{}\"\nruns = {runs}\nepisodes = {}\nseed = {SEED}\n\n[params]\nreading = \"{reading}\"\n",
             self.description, self.name, self.episodes
         );
         let levels = LEVELS.map(|v| v.to_string()).join(", ");
         match self.name {
             "baseline" => text.push_str("\n[[points]]\nmethod = \"rl\"\n\n[[points]]\nmethod = \"aff\"\n"),
             "feedback" => text.push_str(&format!(
-                "\n[params]\nmethod = \"irl\"\nconsistency = 1.0\n\n[grid]\nfeedback = [{levels}]\n"
+                "method = \"irl\"\nconsistency = 1.0\n\n[grid]\nfeedback = [{levels}]\n"
             )),
             "consistency" => text.push_str(&format!(
-                "\n[params]\nmethod = \"irl\"\nfeedback = {CONSISTENCY_FEEDBACK}\n\n[grid]\nconsistency = [{levels}]\n"
+                "method = \"irl\"\nfeedback = {CONSISTENCY_FEEDBACK}\n\n[grid]\nconsistency = [{levels}]\n"
             )),
             "decay" => text.push_str(&format!(
-                "\n[params]\nmethod = \"irl\"\nconsistency = 1.0\ndecay = {DECAY}\n\n[grid]\nfeedback = [{levels}]\n"
+                "method = \"irl\"\nconsistency = 1.0\ndecay = {DECAY}\n\n[grid]\nfeedback = [{levels}]\n"
             )),
             other => unreachable!("no sweep file for experiment {other}"),
         }
@@ -195,7 +196,12 @@ mod tests {
     #[test]
     fn every_sweep_file_expands_to_its_curves_in_order() {
         for exp in paper_experiments(Length::default()) {
-            let plan = plan::parse(&exp.sweep_toml(7), "x.toml", Path::new("/")).unwrap();
+            let plan = plan::parse(
+                &exp.sweep_toml(7, Reading::Authors),
+                "x.toml",
+                Path::new("/"),
+            )
+            .unwrap();
             assert_eq!(plan.name, exp.name);
             assert_eq!((plan.runs, plan.seed), (7, SEED));
             assert_eq!(plan.points.len(), exp.curves.len(), "{}", exp.name);
@@ -203,6 +209,7 @@ mod tests {
                 assert_eq!(point.id, curve.point);
                 assert_eq!(point.spec.method, curve.method, "{}", curve.label);
                 assert_eq!(point.spec.episodes, exp.episodes);
+                assert_eq!(point.spec.reading, Reading::Authors);
                 if curve.method == Method::Irl {
                     let (l, c, eta) = point.spec.feedback_params();
                     assert_eq!(

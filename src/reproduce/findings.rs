@@ -108,6 +108,8 @@ pub enum Quantity {
     FirstSmoothedSuccessAbove(f64),
     /// The 50-episode moving-average success rate at the last episode.
     SmoothedSuccessAtEnd,
+    /// Mean success rate over a window of episodes.
+    SuccessRate(Window),
     /// Mean actions of the successful episodes in a window (over all their runs).
     SuccessActions(Window),
     /// Actions spent per success in a window: all actions, failed episodes included, over the
@@ -187,6 +189,7 @@ impl Quantity {
                 format!("first_ma50_success_above_{}", level)
             }
             Quantity::SmoothedSuccessAtEnd => "ma50_success_at_end".into(),
+            Quantity::SuccessRate(w) => format!("success_rate_{}", w.key()),
             Quantity::SuccessActions(w) => format!("success_actions_{}", w.key()),
             Quantity::ActionsPerSuccess(w) => format!("actions_per_success_{}", w.key()),
             Quantity::FirstSuccessActionsBelow(level) => {
@@ -213,7 +216,7 @@ impl Quantity {
             | Quantity::FirstRewardAbove(_)
             | Quantity::EpisodeOfLowestSmoothedReward
             | Quantity::EpisodeOfPeakSmoothedActions => Unit::Episode,
-            Quantity::SmoothedSuccessAtEnd => Unit::Rate,
+            Quantity::SmoothedSuccessAtEnd | Quantity::SuccessRate(_) => Unit::Rate,
             Quantity::SuccessActions(_)
             | Quantity::ActionsPerSuccess(_)
             | Quantity::MeanActions(_)
@@ -236,6 +239,7 @@ impl Quantity {
             Quantity::SmoothedSuccessAtEnd => {
                 format!("success rate ({SMOOTHING}-episode moving average) at episode {episodes}")
             }
+            Quantity::SuccessRate(w) => format!("mean success rate, {}", w.describe(episodes)),
             Quantity::SuccessActions(w) => format!(
                 "mean actions of the successful episodes, {}",
                 w.describe(episodes)
@@ -289,6 +293,9 @@ impl Quantity {
                     .map(|&p| p > level),
             ),
             Quantity::SmoothedSuccessAtEnd => moving_average(&success, SMOOTHING).last().copied(),
+            Quantity::SuccessRate(w) => {
+                w.rows(rows).map(|r| mean(r.iter().map(|r| r.success_rate)))
+            }
             Quantity::SuccessActions(w) => {
                 let rows = w.rows(rows)?;
                 let n: f64 = rows.iter().map(successes).sum();
@@ -362,6 +369,9 @@ impl Quantity {
             Quantity::SmoothedSuccessAtEnd => {
                 let window = Window::Last(SMOOTHING as u32).rows(rows)?;
                 around(mean(window.iter().map(|r| success_ci95(r, t))))
+            }
+            Quantity::SuccessRate(w) => {
+                around(mean(w.rows(rows)?.iter().map(|r| success_ci95(r, t))))
             }
             Quantity::ActionsPerSuccess(w) => {
                 // A ratio of two means: the extreme ratios of their intervals bound it.
@@ -527,6 +537,7 @@ fn figure_plans() -> Vec<FigurePlan> {
                 FirstSuccess,
                 FirstSmoothedSuccessAbove(0.1),
                 SmoothedSuccessAtEnd,
+                SuccessRate(Window::Last(100)),
                 MeanActions(Window::First(1)),
                 FirstSuccessActionsBelow(20.0),
                 SuccessActions(Window::Last(100)),
@@ -545,6 +556,7 @@ fn figure_plans() -> Vec<FigurePlan> {
                 LowestSmoothedReward,
                 EpisodeOfLowestSmoothedReward,
                 SmoothedRewardAtEnd,
+                MeanReward(Window::Last(100)),
             ],
         },
         FigurePlan {

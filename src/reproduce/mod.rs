@@ -1,14 +1,18 @@
-//! `irlab reproduce`: the paper's experiments end to end. It makes the inputs (learned
-//! affordances, the default trainer), runs each experiment as a sweep on the sweep server,
-//! reads the sweeps' files back, and writes the figures and a report that sets this run's
-//! numbers beside the paper's.
+//! `irlab reproduce`: the paper's experiments end to end, under both readings of the paper
+//! (SPEC.md §2b). It makes the inputs (learned affordances, each reading's default trainer),
+//! runs each experiment as a sweep on the sweep server, reads the sweeps' files back, and
+//! writes the figures and a report that sets both readings' numbers beside the paper's and
+//! says, from the numbers, which reading is closer.
 //!
 //! ```text
-//! DIR/sweeps/NAME.toml    the sweep files (rerun with `irlab sweep`)
-//! DIR/data/NAME/          their outputs: episodes.csv, points.csv, sweep.toml, manifest.toml
-//! DIR/fig10.svg … fig17.svg
+//! DIR/READING/sweeps/NAME.toml   the sweep files (rerun with `irlab sweep`), READING = authors, text
+//! DIR/READING/data/NAME/         their outputs: episodes.csv, points.csv, sweep.toml, manifest.toml
+//! DIR/fig10.svg … fig17.svg      the figures of the reading closer to the paper
+//! DIR/OTHER/fig10.svg …          the other reading's figures
 //! DIR/report.md, report.html (figures inline), report.json (every number)
 //! ```
+
+pub mod compare;
 
 pub mod data;
 pub mod experiments;
@@ -22,15 +26,17 @@ use crate::engine::parallel::DEFAULT_BATCH;
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
 use crate::ipc::MAX_WORKERS;
 use crate::output;
-use crate::params::check_runs;
+use crate::params::{Reading, check_runs};
 use crate::sweep::coordinator::{self, MANIFEST, SweepOptions};
 use anyhow::{Context, ensure};
 use experiments::{Length, PaperExperiment, SEED, paper_experiments};
 use irlab_schemas::manifest::Provenance;
-use report::{ExperimentRecord, InputRecord, Inputs, MaskCheck, Report, Timings};
+use report::{ExperimentRecord, InputRecord, MaskCheck, ReadingReport, Report, Timings};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+/// The readings run, in the order the report shows them.
+pub const READINGS: [Reading; 2] = [Reading::Authors, Reading::Text];
 pub const SWEEPS_DIR: &str = "sweeps";
 pub const DATA_DIR: &str = "data";
 pub const REPORT_MD: &str = "report.md";
@@ -60,15 +66,16 @@ pub struct ReproduceOptions {
 pub struct ReproduceSummary {
     pub report: PathBuf,
     pub timings: Timings,
-    pub orderings_holding: usize,
-    pub orderings: usize,
+    /// Both readings' scores, and which is closer to the paper.
+    pub comparison: compare::Comparison,
 }
 
 /// Every entry `reproduce` writes into its output directory (what `--force` replaces).
 fn own_entries() -> Vec<String> {
-    let mut names: Vec<String> = [SWEEPS_DIR, DATA_DIR, REPORT_MD, REPORT_HTML, REPORT_JSON]
+    let mut names: Vec<String> = [REPORT_MD, REPORT_HTML, REPORT_JSON]
         .map(String::from)
         .to_vec();
+    names.extend(READINGS.iter().map(|r| r.name().to_string()));
     names.extend(FIGURES.iter().map(|f| format!("{f}.svg")));
     names
 }
@@ -110,9 +117,12 @@ fn prepare_out(dir: &Path, force: bool) -> anyhow::Result<()> {
         }
         .with_context(|| format!("removing {}", path.display()))?;
     }
-    for sub in [SWEEPS_DIR, DATA_DIR] {
-        let path = dir.join(sub);
-        std::fs::create_dir_all(&path).with_context(|| format!("creating {}", path.display()))?;
+    for reading in READINGS {
+        for sub in [SWEEPS_DIR, DATA_DIR] {
+            let path = dir.join(reading.name()).join(sub);
+            std::fs::create_dir_all(&path)
+                .with_context(|| format!("creating {}", path.display()))?;
+        }
     }
     Ok(())
 }
@@ -184,13 +194,16 @@ fn check_sweep_inputs(
 fn run_sweep(
     opts: &ReproduceOptions,
     exp: &PaperExperiment,
+    reading: Reading,
 ) -> anyhow::Result<(ExperimentRecord, f64)> {
-    let file = opts.out.join(SWEEPS_DIR).join(format!("{}.toml", exp.name));
-    let data = opts.out.join(DATA_DIR).join(exp.name);
-    output::write_atomic(&file, exp.sweep_toml(opts.runs).as_bytes())
+    let base = opts.out.join(reading.name());
+    let file = base.join(SWEEPS_DIR).join(format!("{}.toml", exp.name));
+    let data = base.join(DATA_DIR).join(exp.name);
+    output::write_atomic(&file, exp.sweep_toml(opts.runs, reading).as_bytes())
         .with_context(|| format!("writing {}", file.display()))?;
     eprintln!(
-        "reproduce: sweep {} ({} curves, {} runs × {} episodes)",
+        "reproduce: {} reading, sweep {} ({} curves, {} runs × {} episodes)",
+        reading,
         exp.name,
         exp.curves.len(),
         opts.runs,
@@ -256,71 +269,115 @@ pub fn run(opts: &ReproduceOptions) -> anyhow::Result<ReproduceSummary> {
         affordances.provenance.detail.as_deref().unwrap_or(""),
         affordance_seconds
     );
-    let clock = Instant::now();
-    let trainer = inputs::resolve_trainer(
-        &TrainerChoice::Default,
-        &affordances,
-        crate::params::Reading::Text,
-    )
-    .context("training the default trainer")?;
-    let trainer_seconds = clock.elapsed().as_secs_f64();
-    eprintln!(
-        "reproduce: trainer {} ({}) in {:.3} s",
-        trainer.provenance.checksum.as_deref().unwrap_or("-"),
-        trainer.provenance.detail.as_deref().unwrap_or(""),
-        trainer_seconds
+    // Each reading: its trainer, its sweeps, its findings.
+    struct Done {
+        reading: Reading,
+        trainer: ResolvedTrainer,
+        trainer_seconds: f64,
+        records: Vec<ExperimentRecord>,
+        data: Vec<data::ExperimentData>,
+        findings: findings::Findings,
+    }
+    let experiments = paper_experiments(opts.length);
+    let mut done = Vec::new();
+    let mut sweep_seconds = 0.0;
+    let mut figure_seconds = 0.0;
+    for reading in READINGS {
+        let clock = Instant::now();
+        let trainer = inputs::resolve_trainer(&TrainerChoice::Default, &affordances, reading)
+            .with_context(|| format!("training the default trainer ({reading} reading)"))?;
+        let trainer_seconds = clock.elapsed().as_secs_f64();
+        eprintln!(
+            "reproduce: {reading} reading, trainer {} ({}) in {:.3} s",
+            trainer.provenance.checksum.as_deref().unwrap_or("-"),
+            trainer.provenance.detail.as_deref().unwrap_or(""),
+            trainer_seconds
+        );
+        let mut records = Vec::new();
+        for exp in &experiments {
+            let (record, seconds) = run_sweep(opts, exp, reading)?;
+            let uses_trainer = exp
+                .curves
+                .iter()
+                .any(|c| c.method == crate::engine::Method::Irl);
+            check_sweep_inputs(
+                &opts.out.join(reading.name()).join(DATA_DIR).join(exp.name),
+                &affordances,
+                &trainer,
+                uses_trainer,
+            )?;
+            sweep_seconds += seconds;
+            records.push(record);
+        }
+        let clock = Instant::now();
+        let data = findings::load_all(&opts.out.join(reading.name()).join(DATA_DIR))?;
+        let findings = findings::findings(&data);
+        figure_seconds += clock.elapsed().as_secs_f64();
+        done.push(Done {
+            reading,
+            trainer,
+            trainer_seconds,
+            records,
+            data,
+            findings,
+        });
+    }
+    let comparison = compare::compare(
+        &done
+            .iter()
+            .map(|d| (d.reading, &d.findings))
+            .collect::<Vec<_>>(),
     );
 
-    let experiments = paper_experiments(opts.length);
-    let mut records = Vec::new();
-    let mut sweep_seconds = 0.0;
-    for exp in &experiments {
-        let (record, seconds) = run_sweep(opts, exp)?;
-        let uses_trainer = exp
-            .curves
-            .iter()
-            .any(|c| c.method == crate::engine::Method::Irl);
-        check_sweep_inputs(
-            &opts.out.join(DATA_DIR).join(exp.name),
-            &affordances,
-            &trainer,
-            uses_trainer,
-        )?;
-        sweep_seconds += seconds;
-        records.push(record);
-    }
-
+    // The closer reading's figures in DIR, the other's in DIR/READING.
     let clock = Instant::now();
-    let data = findings::load_all(&opts.out.join(DATA_DIR))?;
-    let findings = findings::findings(&data);
     let mut svgs = Vec::new();
-    for figure in figures::paper_figures(&data) {
-        let svg = figure.to_svg()?;
-        let path = opts.out.join(format!("{}.svg", figure.id));
-        output::write_atomic(&path, svg.as_bytes())
-            .with_context(|| format!("writing {}", path.display()))?;
-        svgs.push((figure.id, svg));
+    for d in &done {
+        let closer = d.reading.name() == comparison.closer;
+        let dir = if closer {
+            opts.out.clone()
+        } else {
+            opts.out.join(d.reading.name())
+        };
+        for figure in figures::paper_figures(&d.data) {
+            let svg = figure.to_svg()?;
+            let path = dir.join(format!("{}.svg", figure.id));
+            output::write_atomic(&path, svg.as_bytes())
+                .with_context(|| format!("writing {}", path.display()))?;
+            if closer {
+                svgs.push((figure.id, svg));
+            }
+        }
     }
-    let figure_seconds = clock.elapsed().as_secs_f64();
+    figure_seconds += clock.elapsed().as_secs_f64();
     eprintln!(
         "reproduce: {} figures in {:.3} s",
-        svgs.len(),
+        FIGURES.len() * done.len(),
         figure_seconds
     );
 
     let timings = Timings {
         affordances: affordance_seconds,
-        trainer: trainer_seconds,
+        trainer: done.iter().map(|d| d.trainer_seconds).sum(),
         sweeps: sweep_seconds,
         figures: figure_seconds,
         total: start.elapsed().as_secs_f64(),
     };
-    let orderings = findings.orderings.len();
-    let orderings_holding = findings
-        .orderings
-        .iter()
-        .filter(|o| o.verdict == findings::Verdict::Holds)
-        .count();
+    let readings: Vec<ReadingReport> = done
+        .into_iter()
+        .map(|d| ReadingReport {
+            reading: d.reading.name().into(),
+            dir: format!("{}/", d.reading.name()),
+            figures_dir: if d.reading.name() == comparison.closer {
+                String::new()
+            } else {
+                format!("{}/", d.reading.name())
+            },
+            trainer: record(&d.trainer.provenance, d.trainer_seconds),
+            experiments: d.records,
+            findings: d.findings,
+        })
+        .collect();
     let report = Report {
         irlab_version: env!("CARGO_PKG_VERSION").into(),
         command: opts.command.clone(),
@@ -328,14 +385,11 @@ pub fn run(opts: &ReproduceOptions) -> anyhow::Result<ReproduceSummary> {
         seed: SEED,
         workers: opts.workers,
         paper_length: opts.length.is_paper(),
-        inputs: Inputs {
-            affordances: record(&affordances.provenance, affordance_seconds),
-            trainer: record(&trainer.provenance, trainer_seconds),
-            masks: mask_check(&affordances.affordances),
-        },
-        experiments: records,
+        affordances: record(&affordances.provenance, affordance_seconds),
+        masks: mask_check(&affordances.affordances),
+        readings,
+        comparison,
         timings: timings.clone(),
-        findings,
     };
     let json = serde_json::to_string_pretty(&report).context("encoding report.json")?;
     let writes = [
@@ -359,7 +413,6 @@ pub fn run(opts: &ReproduceOptions) -> anyhow::Result<ReproduceSummary> {
     Ok(ReproduceSummary {
         report: opts.out.join(REPORT_MD),
         timings,
-        orderings_holding,
-        orderings,
+        comparison: report.comparison.clone(),
     })
 }

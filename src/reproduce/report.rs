@@ -2,6 +2,7 @@
 //! machines and tests), `report.md` and `report.html` (a standalone page with the figures
 //! inline). The Markdown and HTML are rendered from the same blocks, so they say the same.
 
+use super::compare::Comparison;
 use super::findings::{Findings, OrderingCheck, Side, Unit, Verdict};
 use serde::{Deserialize, Serialize};
 
@@ -22,13 +23,6 @@ pub struct MaskCheck {
     /// Pairs that work in the task but the model forbids.
     pub forbidden_but_working: u32,
     pub pairs: u32,
-}
-
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Inputs {
-    pub affordances: InputRecord,
-    pub trainer: InputRecord,
-    pub masks: MaskCheck,
 }
 
 /// One experiment as run.
@@ -52,6 +46,7 @@ pub struct ExperimentRecord {
 pub struct Timings {
     /// Training (or loading from the cache) the affordance model.
     pub affordances: f64,
+    /// Both readings' trainers.
     pub trainer: f64,
     /// All sweeps (each one's time is in its `ExperimentRecord`).
     pub sweeps: f64,
@@ -59,6 +54,22 @@ pub struct Timings {
     pub figures: f64,
     /// Everything up to writing the report.
     pub total: f64,
+}
+
+/// One reading of the paper as run (SPEC.md §2b).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ReadingReport {
+    /// `authors` or `text`.
+    pub reading: String,
+    /// Its sweep files and data, relative to the output directory (`READING/`).
+    pub dir: String,
+    /// Where its figures are, relative to the output directory: `""` for the closer reading's
+    /// (the output directory itself), `READING/` for the other's.
+    pub figures_dir: String,
+    /// The default trainer, trained under this reading.
+    pub trainer: InputRecord,
+    pub experiments: Vec<ExperimentRecord>,
+    pub findings: Findings,
 }
 
 /// Everything `report.json` holds.
@@ -71,10 +82,23 @@ pub struct Report {
     pub workers: usize,
     /// Whether the experiments have the paper's lengths (1000 and 100 episodes).
     pub paper_length: bool,
-    pub inputs: Inputs,
-    pub experiments: Vec<ExperimentRecord>,
+    /// The learned affordance model, shared by both readings, and its masks against the task.
+    pub affordances: InputRecord,
+    pub masks: MaskCheck,
+    /// Authors first, then text.
+    pub readings: Vec<ReadingReport>,
+    pub comparison: Comparison,
     pub timings: Timings,
-    pub findings: Findings,
+}
+
+impl Report {
+    /// The reading closer to the paper.
+    pub fn closer(&self) -> &ReadingReport {
+        self.readings
+            .iter()
+            .find(|r| r.reading == self.comparison.closer)
+            .expect("the closer reading is one of the readings")
+    }
 }
 
 /// A piece of the document; inline text uses Markdown's `**bold**`, `` `code` `` and
@@ -147,17 +171,27 @@ fn verdict_text(v: Verdict) -> String {
 
 fn blocks(report: &Report) -> Vec<Block> {
     let mut b = Vec::new();
+    let names: Vec<&str> = report.readings.iter().map(|r| r.reading.as_str()).collect();
+    let closer = report.closer();
     b.push(Block::Heading(
         1,
         "Reproducing Cruz et al. (2016): interactive RL with contextual affordances".into(),
     ));
     b.push(Block::Paragraph(format!(
-        "The experiments of SPEC.md §4 (the paper's Fig. 10–17) on the table-cleaning task, measured by irlab {}. Every curve is the mean of **{} independent runs** per episode; every point of every experiment uses **seed {}**, so all curves share random numbers and differ by method only. Sweeps ran on {} worker processes.",
-        report.irlab_version, report.runs, report.seed, report.workers
+        "The experiments of SPEC.md §4 (the paper's Fig. 10–17) on the table-cleaning task, measured by irlab {} under {} of the paper (SPEC.md §2b): the **text** reading (Q starts in [0, 1); failure is a SARSA update toward −1) and the **authors** reading (the authors' implementation: Q starts in [0, 0.01); failure sets Q(s, a) to −0.1). Every curve is the mean of **{} independent runs** per episode; every point of every experiment uses **seed {}**, so all curves share random numbers and differ by method and reading only. Sweeps ran on {} worker processes.",
+        report.irlab_version,
+        if names.len() == 1 {
+            "one reading".to_string()
+        } else {
+            "two readings".to_string()
+        },
+        report.runs,
+        report.seed,
+        report.workers
     )));
     if !report.paper_length {
-        let base = report.experiments.iter().find(|e| e.name == "baseline");
-        let irl = report.experiments.iter().find(|e| e.name == "feedback");
+        let base = closer.experiments.iter().find(|e| e.name == "baseline");
+        let irl = closer.experiments.iter().find(|e| e.name == "feedback");
         b.push(Block::Paragraph(format!(
             "**Shortened run:** the baseline has {} episodes and the interactive experiments {} (the paper's are 1000 and 100); its numbers are not comparable with the paper's.",
             base.map_or(0, |e| e.episodes),
@@ -166,6 +200,71 @@ fn blocks(report: &Report) -> Vec<Block> {
     }
     b.push(Block::Paragraph("Rerun everything with:".into()));
     b.push(Block::Code(report.command.clone()));
+
+    let c = &report.comparison;
+    b.push(Block::Heading(
+        2,
+        "Which reading is closer to the paper".into(),
+    ));
+    b.push(Block::Paragraph(format!(
+        "**The {} reading is closer to the paper:** {}. A reading is closer when more of the paper's orderings hold; when as many hold, when its headline numbers of Fig. 10–12 are nearer the paper's (distance |measured − paper| / (|measured| + |paper|), 0 when equal, 1 when not measured, averaged). Its figures are in this directory; the other reading's are in its own directory.",
+        c.closer, c.reason
+    )));
+    b.push(Block::Table {
+        header: [
+            "reading",
+            "orderings that hold",
+            "mean distance of the headline numbers",
+            "figures",
+            "sweeps and data",
+        ]
+        .map(String::from)
+        .to_vec(),
+        rows: c
+            .scores
+            .iter()
+            .map(|s| {
+                let r = report.readings.iter().find(|r| r.reading == s.reading);
+                let figures = r.map_or(String::new(), |r| {
+                    if r.figures_dir.is_empty() {
+                        "this directory".into()
+                    } else {
+                        format!("[{0}]({0})", r.figures_dir)
+                    }
+                });
+                vec![
+                    s.reading.clone(),
+                    format!("{} of {}", s.orderings_holding, s.orderings),
+                    format!("{:.3}", s.headline_distance),
+                    figures,
+                    r.map_or(String::new(), |r| format!("[{0}]({0})", r.dir)),
+                ]
+            })
+            .collect(),
+        numeric: false,
+    });
+    let mut header = vec!["the paper says".to_string(), "paper".to_string()];
+    header.extend(names.iter().map(|n| format!("{n} (distance)")));
+    b.push(Block::Table {
+        header,
+        rows: c
+            .headlines
+            .iter()
+            .map(|h| {
+                let mut row = vec![
+                    format!("{} ({}, `{}`)", cell(&h.claim), h.figure, h.key),
+                    h.paper_text.clone(),
+                ];
+                row.extend(
+                    h.values
+                        .iter()
+                        .map(|v| format!("{} ({:.2})", cell(&v.text), v.distance)),
+                );
+                row
+            })
+            .collect(),
+        numeric: true,
+    });
 
     b.push(Block::Heading(2, "Inputs".into()));
     let input_row = |name: &str, r: &InputRecord| {
@@ -177,17 +276,21 @@ fn blocks(report: &Report) -> Vec<Block> {
             seconds(r.seconds),
         ]
     };
+    let mut rows = vec![input_row("affordance model", &report.affordances)];
+    for r in &report.readings {
+        rows.push(input_row(
+            &format!("trainer, {} reading", r.reading),
+            &r.trainer,
+        ));
+    }
     b.push(Block::Table {
         header: ["input", "source", "checksum", "how it was made", "time"]
             .map(String::from)
             .to_vec(),
-        rows: vec![
-            input_row("affordance model", &report.inputs.affordances),
-            input_row("trainer", &report.inputs.trainer),
-        ],
+        rows,
         numeric: false,
     });
-    let m = &report.inputs.masks;
+    let m = &report.masks;
     b.push(Block::Paragraph(format!(
         "The learned affordances against the task's rules, over all {} (state, action) pairs: {} afforded pairs fail in the task, {} working pairs are forbidden.",
         m.pairs, m.afforded_but_failing, m.forbidden_but_working
@@ -196,6 +299,7 @@ fn blocks(report: &Report) -> Vec<Block> {
     b.push(Block::Heading(2, "Experiments".into()));
     b.push(Block::Table {
         header: [
+            "reading",
             "experiment",
             "sweep file",
             "data",
@@ -207,18 +311,21 @@ fn blocks(report: &Report) -> Vec<Block> {
         .map(String::from)
         .to_vec(),
         rows: report
-            .experiments
+            .readings
             .iter()
-            .map(|e| {
-                vec![
-                    e.name.clone(),
-                    format!("[{0}]({0})", e.sweep_file),
-                    format!("[{0}]({0})", e.data_dir),
-                    e.curves.join(", "),
-                    format!("{} × {}", e.runs, e.episodes),
-                    e.env_steps.to_string(),
-                    seconds(e.seconds),
-                ]
+            .flat_map(|r| {
+                r.experiments.iter().map(|e| {
+                    vec![
+                        r.reading.clone(),
+                        e.name.clone(),
+                        format!("[{0}]({0})", e.sweep_file),
+                        format!("[{0}]({0})", e.data_dir),
+                        e.curves.join(", "),
+                        format!("{} × {}", e.runs, e.episodes),
+                        e.env_steps.to_string(),
+                        seconds(e.seconds),
+                    ]
+                })
             })
             .collect(),
         numeric: false,
@@ -228,56 +335,86 @@ fn blocks(report: &Report) -> Vec<Block> {
     ));
     b.push(Block::Code(
         report
-            .experiments
+            .readings
             .iter()
-            .map(|e| e.rerun.clone())
+            .flat_map(|r| r.experiments.iter().map(|e| e.rerun.clone()))
             .collect::<Vec<_>>()
             .join("\n"),
     ));
 
     b.push(Block::Heading(2, "The paper's orderings".into()));
     b.push(Block::Paragraph(
-        "Each check compares two numbers of this run with their 95 % intervals in brackets (an interval of a mean over several episodes is the mean of the per-episode intervals, an upper bound). An ordering **holds** when it goes the paper's way and the intervals do not overlap.".into(),
+        "Each check compares two numbers of a run with their 95 % intervals in brackets (an interval of a mean over several episodes is the mean of the per-episode intervals, an upper bound). An ordering **holds** when it goes the paper's way and the intervals do not overlap.".into(),
     ));
-    b.push(ordering_table(&report.findings.orderings));
+    b.push(ordering_table(&report.readings));
 
-    for figure in &report.findings.figures {
+    let first = &report.readings[0];
+    for (f, figure) in first.findings.figures.iter().enumerate() {
         b.push(Block::Heading(2, figure.title.clone()));
-        b.push(Block::Figure(figure.id.clone(), figure.title.clone()));
+        b.push(Block::Figure(
+            figure.id.clone(),
+            format!("{} ({} reading)", figure.title, closer.reading),
+        ));
+        for r in report.readings.iter().filter(|r| !r.figures_dir.is_empty()) {
+            b.push(Block::Paragraph(format!(
+                "The same figure under the {} reading: [{1}{2}.svg]({1}{2}.svg).",
+                r.reading, r.figures_dir, figure.id
+            )));
+        }
         b.push(Block::Paragraph(format!("**Paper:** {}", figure.paper)));
-        let mut header = vec!["measure".to_string()];
-        header.extend(figure.curves.iter().cloned());
+        let mut header = vec!["measure".to_string(), "curve".to_string()];
+        header.extend(names.iter().map(|n| n.to_string()));
+        let mut rows = Vec::new();
+        for (m, measure) in figure.measures.iter().enumerate() {
+            for (k, cell0) in measure.cells.iter().enumerate() {
+                let mut row = vec![cell(&measure.description), cell(&cell0.curve)];
+                row.extend(
+                    report
+                        .readings
+                        .iter()
+                        .map(|r| cell(&r.findings.figures[f].measures[m].cells[k].text)),
+                );
+                rows.push(row);
+            }
+        }
         b.push(Block::Table {
             header,
-            rows: figure
-                .measures
-                .iter()
-                .map(|m| {
-                    let mut row = vec![cell(&m.description)];
-                    row.extend(m.cells.iter().map(|c| cell(&c.text)));
-                    row
-                })
-                .collect(),
+            rows,
             numeric: true,
         });
-        if !figure.remarks.is_empty() {
-            b.push(Block::Paragraph("**This run against the paper:**".into()));
-            b.push(Block::List(figure.remarks.clone()));
+        for r in &report.readings {
+            let remarks = &r.findings.figures[f].remarks;
+            if !remarks.is_empty() {
+                b.push(Block::Paragraph(format!(
+                    "**The {} reading against the paper:**",
+                    r.reading
+                )));
+                b.push(Block::List(remarks.clone()));
+            }
         }
-        let checks: Vec<String> = report
+        let checks: Vec<String> = first
             .findings
             .orderings
             .iter()
-            .filter(|o| o.figure == figure.id)
-            .map(|o| {
+            .enumerate()
+            .filter(|(_, o)| o.figure == figure.id)
+            .map(|(i, o)| {
                 let unit = ordering_unit(o);
-                format!(
-                    "{}: {} vs {} — {}",
-                    o.statement,
-                    side_text(&o.lower, unit),
-                    side_text(&o.higher, unit),
-                    verdict_text(o.verdict)
-                )
+                let per_reading: Vec<String> = report
+                    .readings
+                    .iter()
+                    .map(|r| {
+                        let o = &r.findings.orderings[i];
+                        format!(
+                            "{}: {} vs {} — {}",
+                            r.reading,
+                            side_text(&o.lower, unit),
+                            side_text(&o.higher, unit),
+                            verdict_text(o.verdict)
+                        )
+                    })
+                    .collect();
+                format!("{}: {}", o.statement, per_reading.join("; "))
             })
             .collect();
         if !checks.is_empty() {
@@ -293,14 +430,16 @@ fn blocks(report: &Report) -> Vec<Block> {
             "affordance model (train or load from the cache)".to_string(),
             seconds(t.affordances),
         ],
-        vec!["trainer".into(), seconds(t.trainer)],
+        vec!["trainers".into(), seconds(t.trainer)],
     ];
-    rows.extend(
-        report
-            .experiments
-            .iter()
-            .map(|e| vec![format!("sweep {}", e.name), seconds(e.seconds)]),
-    );
+    rows.extend(report.readings.iter().flat_map(|r| {
+        r.experiments.iter().map(|e| {
+            vec![
+                format!("sweep {}, {} reading", e.name, r.reading),
+                seconds(e.seconds),
+            ]
+        })
+    }));
     rows.push(vec!["all sweeps".into(), seconds(t.sweeps)]);
     rows.push(vec![
         "findings and figures (read the CSVs, compute, draw)".into(),
@@ -318,30 +457,32 @@ fn blocks(report: &Report) -> Vec<Block> {
     b
 }
 
-fn ordering_table(orderings: &[OrderingCheck]) -> Block {
-    Block::Table {
-        header: [
-            "figure",
-            "paper",
-            "checked here",
-            "lower",
-            "higher",
-            "verdict",
-        ]
+/// Every ordering, each reading's numbers and verdict side by side.
+fn ordering_table(readings: &[ReadingReport]) -> Block {
+    let mut header: Vec<String> = ["figure", "paper", "checked here"]
         .map(String::from)
-        .to_vec(),
-        rows: orderings
+        .to_vec();
+    for r in readings {
+        header.push(format!("{}: lower", r.reading));
+        header.push(format!("{}: higher", r.reading));
+        header.push(format!("{}: verdict", r.reading));
+    }
+    let first = &readings[0].findings.orderings;
+    Block::Table {
+        header,
+        rows: first
             .iter()
-            .map(|o| {
+            .enumerate()
+            .map(|(i, o)| {
                 let unit = ordering_unit(o);
-                vec![
-                    o.figure.clone(),
-                    cell(&o.claim),
-                    cell(&o.statement),
-                    side_text(&o.lower, unit),
-                    side_text(&o.higher, unit),
-                    verdict_text(o.verdict),
-                ]
+                let mut row = vec![o.figure.clone(), cell(&o.claim), cell(&o.statement)];
+                for r in readings {
+                    let o = &r.findings.orderings[i];
+                    row.push(side_text(&o.lower, unit));
+                    row.push(side_text(&o.higher, unit));
+                    row.push(verdict_text(o.verdict));
+                }
+                row
             })
             .collect(),
         numeric: false,

@@ -749,6 +749,41 @@ mod tests {
     }
 
     #[test]
+    fn the_json_schema_lists_every_point_key() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("schemas/sweep.schema.json");
+        let schema: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let keys = |v: &serde_json::Value| -> std::collections::BTreeSet<String> {
+            v.as_object().unwrap().keys().cloned().collect()
+        };
+        let expected: std::collections::BTreeSet<String> =
+            point_keys().iter().map(|k| k.to_string()).collect();
+        assert_eq!(keys(&schema["$defs"]["params"]["properties"]), expected);
+        assert_eq!(keys(&schema["properties"]["grid"]["properties"]), expected);
+    }
+
+    #[test]
+    fn a_shared_parameter_applies_where_it_can_and_must_apply_somewhere() {
+        let p = plan(
+            "name = \"x\"\n[params]\nfeedback = 0.3\nreading = \"authors\"\n[grid]\nmethod = [\"aff\", \"irl\"]\n",
+        )
+        .unwrap();
+        assert_eq!(p.points[0].spec.feedback, None);
+        assert_eq!(p.points[1].spec.feedback, Some(0.3));
+        assert!(
+            p.points
+                .iter()
+                .all(|q| q.spec.reading == crate::params::Reading::Authors)
+        );
+        let toml = p.resolved_toml();
+        assert!(toml.contains("reading = \"authors\""), "{toml}");
+        assert!(toml.contains("failure_q = -0.1"), "{toml}");
+        let e = err("name = \"x\"\n[params]\nmethod = \"aff\"\n[grid]\ndecay = [0.9, 1.0]\n");
+        assert_eq!(e.line, 5, "{e}");
+        assert!(e.message.contains("applies to no point"), "{e}");
+    }
+
+    #[test]
     fn the_plan_hash_follows_the_resolved_parameters_only() {
         let a = plan("name = \"x\"\n[params]\nmethod = \"aff\"\n").unwrap();
         let b =
