@@ -356,7 +356,7 @@ pub fn require_advisor(scope: &Scope, wait: bool) -> anyhow::Result<()> {
     let mut told = false;
     while advisors_attached(&service) == 0 {
         if !wait {
-            return Err(crate::cli::input_error(format!(
+            return Err(crate::error::input_error(format!(
                 "no external advisor is attached to {dir}: start `irlab advisor --trainer FILE --attach {dir}` or `irlab human-proxy --attach {dir}` first, or pass --wait-for-advisor",
                 dir = scope.dir.display()
             )));
@@ -369,9 +369,10 @@ pub fn require_advisor(scope: &Scope, wait: bool) -> anyhow::Result<()> {
             told = true;
         }
         if node.wait(Duration::from_millis(50)).is_err() {
-            return Err(
-                crate::cli::Interrupted("interrupted while waiting for an advisor".into()).into(),
-            );
+            return Err(crate::error::Interrupted(
+                "interrupted while waiting for an advisor".into(),
+            )
+            .into());
         }
         scope.clean_dead_nodes();
     }
@@ -411,7 +412,7 @@ pub fn run_threads<S: crate::engine::Sink + Send>(
                             external,
                         )
                         .map_err(|Stopped| {
-                            anyhow::Error::new(crate::cli::Interrupted(
+                            anyhow::Error::new(crate::error::Interrupted(
                                 "interrupted while waiting for advice; nothing was written".into(),
                             ))
                         })?;

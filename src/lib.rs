@@ -14,6 +14,7 @@ pub mod affordances;
 pub mod bench;
 pub mod cli;
 pub mod engine;
+pub mod error;
 pub mod fileformat;
 pub mod inputs;
 pub mod ipc;

@@ -258,6 +258,18 @@ impl<'a> Cells<'a> {
     }
 }
 
+/// Writes a TOML file atomically.
+pub fn write_toml(path: &std::path::Path, value: &impl serde::Serialize) -> anyhow::Result<()> {
+    use anyhow::Context;
+    use std::io::Write;
+    let text = toml::to_string_pretty(value).context("encoding a manifest")?;
+    let mut file = AtomicFile::create(path)?;
+    file.write_all(text.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))?;
+    file.commit()?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

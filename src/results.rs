@@ -5,9 +5,11 @@
 //! Tallies merge by addition, so the aggregate — and every byte of `episodes.csv` — is the same
 //! however runs were split over threads, batches, jobs or workers.
 
+use crate::engine::external::AdviceTraffic;
 use crate::engine::{EpisodeRecord, Outcome, Sink};
 use crate::output::Cells;
 use irlab_schemas::ipc::EpisodeSums;
+use irlab_schemas::manifest::AdviceSummary;
 use irlab_schemas::rows::{EpisodeRow, RunRow};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
@@ -300,6 +302,31 @@ pub fn run_cells(cells: &mut Cells, row: &RunRow) {
         .text(&row.outcome)
         .float(row.reward)
         .int(row.advised);
+}
+
+/// Totals of the advice of an experiment for its manifest.
+pub fn advice_summary(
+    tallies: &Tallies,
+    traffic: Option<&AdviceTraffic>,
+    timeout_ms: Option<u64>,
+) -> AdviceSummary {
+    let sum = |f: fn(&EpisodeTally) -> u64| tallies.episodes.iter().map(f).sum();
+    AdviceSummary {
+        advisor: if traffic.is_some() {
+            "external"
+        } else {
+            "builtin"
+        }
+        .into(),
+        timeout_ms,
+        asked: sum(|t| t.asked),
+        answered: sum(|t| t.answered),
+        timed_out: sum(|t| t.timed_out),
+        rejected: sum(|t| t.rejected),
+        late_or_duplicate: traffic.map_or(0, |t| t.late_or_duplicate),
+        latency_p50_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.5)),
+        latency_p99_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.99)),
+    }
 }
 
 #[cfg(test)]

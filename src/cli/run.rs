@@ -3,16 +3,17 @@
 use super::write_toml;
 use super::{ExperimentFlags, SpecArgs, input_error, parse_method};
 use crate::advice;
-use crate::engine::external::{AdviceTraffic, ExternalAdvice};
+use crate::engine::external::ExternalAdvice;
 use crate::engine::parallel::{DEFAULT_BATCH, run_threads};
 use crate::engine::{Experiment, Method};
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, TrainerChoice};
 use crate::ipc::Scope;
 use crate::output;
 use crate::params::{ExperimentSpec, check_runs, defaults};
+use crate::results::advice_summary;
 use crate::results::{self, RunRecords, Tallies};
 use irlab_schemas::files::TRAINER_VERSION;
-use irlab_schemas::manifest::{AdviceSummary, Execution, ExperimentParams, RunManifest, Versions};
+use irlab_schemas::manifest::{Execution, ExperimentParams, RunManifest, Versions};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use std::time::Instant;
@@ -257,31 +258,6 @@ pub fn affordances_for(method: Method, named: Option<&str>) -> anyhow::Result<Re
             let choice = AffordanceChoice::parse(named.unwrap_or("learned"), Path::new(""));
             inputs::resolve_affordances(&choice).map_err(input_error)
         }
-    }
-}
-
-/// Totals of the advice of an experiment for its manifest.
-pub fn advice_summary(
-    tallies: &Tallies,
-    traffic: Option<&AdviceTraffic>,
-    timeout_ms: Option<u64>,
-) -> AdviceSummary {
-    let sum = |f: fn(&crate::results::EpisodeTally) -> u64| tallies.episodes.iter().map(f).sum();
-    AdviceSummary {
-        advisor: if traffic.is_some() {
-            "external"
-        } else {
-            "builtin"
-        }
-        .into(),
-        timeout_ms,
-        asked: sum(|t| t.asked),
-        answered: sum(|t| t.answered),
-        timed_out: sum(|t| t.timed_out),
-        rejected: sum(|t| t.rejected),
-        late_or_duplicate: traffic.map_or(0, |t| t.late_or_duplicate),
-        latency_p50_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.5)),
-        latency_p99_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.99)),
     }
 }
 

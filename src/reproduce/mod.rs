@@ -21,8 +21,8 @@ pub mod findings;
 pub mod report;
 
 use crate::affordances::Affordances;
-use crate::cli::input_error;
 use crate::engine::parallel::DEFAULT_BATCH;
+use crate::error::input_error;
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
 use crate::ipc::MAX_WORKERS;
 use crate::output;

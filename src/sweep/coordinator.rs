@@ -7,8 +7,8 @@ use super::journal::Journal;
 use super::plan::{self, SweepPlan};
 use super::{JobKey, job_spec, remaining_jobs, worker};
 use crate::advisor::{Publication, TrainerPublisher};
-use crate::cli::{Interrupted, input_error};
 use crate::engine::external::AdviceTraffic;
+use crate::error::{Interrupted, input_error};
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
 use crate::ipc::{self, EVENT_RESPONSE, Ipc, MAX_WORKERS, Scope};
 use crate::output::{self, write_csv};
@@ -295,7 +295,7 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
         trainers: trainers.values().map(|t| t.provenance.clone()).collect(),
         affordances: affordances.values().map(|a| a.provenance.clone()).collect(),
         advice: plan.points.iter().any(|p| p.advisor.is_some()).then(|| {
-            crate::cli::advice_summary(
+            crate::results::advice_summary(
                 &all,
                 external.then_some(&traffic),
                 plan.points.iter().find_map(|p| match p.advisor {
@@ -309,7 +309,7 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
             trainer_format: irlab_schemas::files::TRAINER_VERSION,
         },
     };
-    crate::cli::write_toml(&opts.out.join(MANIFEST), &manifest)?;
+    crate::output::write_toml(&opts.out.join(MANIFEST), &manifest)?;
     tracing::debug!("outputs written");
     Ok(summary)
 }

@@ -44,7 +44,7 @@ pub fn run(dir: &Path) -> anyhow::Result<()> {
     let scope = match Scope::for_dir(dir) {
         Ok(scope) => scope,
         Err(_) => {
-            return Err(crate::cli::input_error(format!(
+            return Err(crate::error::input_error(format!(
                 "--attach {}: no such directory (give the --out directory of a running sweep)",
                 dir.display()
             )));
@@ -57,7 +57,7 @@ pub fn run(dir: &Path) -> anyhow::Result<()> {
 
 fn serve(dir: &Path, scope: &Scope) -> anyhow::Result<()> {
     if !dir.is_dir() {
-        return Err(crate::cli::input_error(format!(
+        return Err(crate::error::input_error(format!(
             "--attach {}: no such directory (give the --out directory of a running sweep)",
             dir.display()
         )));
@@ -73,7 +73,7 @@ fn serve(dir: &Path, scope: &Scope) -> anyhow::Result<()> {
             break id;
         }
         if Instant::now() > deadline {
-            return Err(crate::cli::input_error(format!(
+            return Err(crate::error::input_error(format!(
                 "no sweep is running in {} (nothing serves its jobs)",
                 dir.display()
             )));
