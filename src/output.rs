@@ -245,6 +245,17 @@ impl<'a> Cells<'a> {
         self
     }
 
+    /// An integer, or empty for "not defined".
+    pub fn maybe_int(&mut self, v: Option<impl itoa::Integer>) -> &mut Self {
+        match v {
+            Some(v) => self.int(v),
+            None => {
+                self.comma();
+                self
+            }
+        }
+    }
+
     pub fn text(&mut self, v: &str) -> &mut Self {
         self.comma();
         if v.contains([',', '"', '\n', '\r']) {

@@ -9,8 +9,12 @@
 //! for the records (`run.toml`, `sweep.toml`, `points.csv`, job messages, rerun commands).
 
 use crate::affordances::Affordances;
-use crate::engine::{Advice, Experiment, Learning, Method, Update};
-use crate::trainer::AdvicePolicy;
+use crate::engine::explore::{EXPLORATIONS, ExplorationKind};
+use crate::engine::teach::STRATEGIES;
+use crate::engine::{
+    Advice, AdvicePolicy, BadAdvice, Evaluation, Experiment, Exploration, Learning, Method,
+    Strategy, Update,
+};
 use std::fmt;
 
 /// Defaults of the paper (§V-A) and of SPEC.md.
@@ -27,6 +31,19 @@ pub mod defaults {
     pub const CONSISTENCY: f64 = 1.0;
     /// η = 1: constant L.
     pub const DECAY: f64 = 1.0;
+    /// Softmax's temperature τ.
+    pub const TAU: f64 = 0.1;
+    /// VDBE's σ and the ε(s) it starts from.
+    pub const SIGMA: f64 = 1.0;
+    pub const VDBE_EPSILON0: f64 = 1.0;
+    /// The teacher's importance threshold t and the student's t_ask: about half the states of
+    /// the default trainers have I_T(s) ≥ 0.05.
+    pub const THRESHOLD: f64 = 0.05;
+    pub const ASK_THRESHOLD: f64 = 0.05;
+    pub const FOLLOW: f64 = 1.0;
+    pub const EVAL_EPISODES: u32 = 1;
+    /// 1.2 × the shortest path of 15 actions.
+    pub const THRESHOLD_STEPS: f64 = 18.0;
 }
 
 /// A value as sweep files, job messages and Python give it.
@@ -169,6 +186,7 @@ pub struct Param {
 const METHODS: &[&str] = &["rl", "aff", "irl"];
 const READINGS: &[&str] = &["text", "authors"];
 const UPDATES: &[&str] = &["sarsa", "q-learning"];
+const BAD_ADVICE: &[&str] = &["worst", "random"];
 
 /// Every parameter of an experiment, in the order records list them.
 pub const PARAMS: &[Param] = &[
@@ -248,9 +266,39 @@ pub const PARAMS: &[Param] = &[
         per_point: true,
     },
     Param {
+        name: "exploration",
+        kind: Kind::Choice(EXPLORATIONS),
+        help: "Exploration: egreedy (ε-greedy), softmax (Boltzmann, --tau), vdbe (a value-difference based ε per state, --sigma, --vdbe-epsilon0) or vdbe-softmax (VDBE exploring by softmax) [default: egreedy]",
+        per_point: true,
+    },
+    Param {
+        name: "tau",
+        kind: Kind::Number,
+        help: "softmax: temperature τ, in [1e-30, 1e30] [default: 0.1]",
+        per_point: true,
+    },
+    Param {
+        name: "sigma",
+        kind: Kind::Number,
+        help: "vdbe, vdbe-softmax: inverse sensitivity σ of ε(s) to the TD error, in [1e-30, 1e30] [default: 1]",
+        per_point: true,
+    },
+    Param {
+        name: "vdbe_epsilon0",
+        kind: Kind::Number,
+        help: "vdbe, vdbe-softmax: ε(s) at the start of a run, in [0, 1] [default: 1]",
+        per_point: true,
+    },
+    Param {
+        name: "advice",
+        kind: Kind::Choice(STRATEGIES),
+        help: "irl: teaching strategy: random (the paper: advice with probability L), early, importance, mistake, predictive, ask-uncertain, ask-important, joint, or advise (right/wrong labels with probability L, Advise policy shaping) [default: random]",
+        per_point: true,
+    },
+    Param {
         name: "feedback",
         kind: Kind::Number,
-        help: "irl: probability of feedback L, in [0, 1] [default: 0.5]",
+        help: "irl random, advise: probability of feedback L, in [0, 1] [default: 0.5]",
         per_point: true,
     },
     Param {
@@ -262,7 +310,70 @@ pub const PARAMS: &[Param] = &[
     Param {
         name: "decay",
         kind: Kind::Number,
-        help: "irl: decay η of L per episode, in (0, 1] [default: 1, constant L]",
+        help: "irl random, advise: decay η of L per episode, in (0, 1] [default: 1, constant L]",
+        per_point: true,
+    },
+    Param {
+        name: "budget",
+        kind: Kind::Integer {
+            min: 0,
+            max: i64::MAX as u64,
+        },
+        help: "irl (every strategy but advise): advice per run; one unit is spent each time advice is given [default: unlimited]",
+        per_point: true,
+    },
+    Param {
+        name: "threshold",
+        kind: Kind::Number,
+        help: "irl importance, mistake, predictive, joint: the teacher advises in states with I_T(s) = max - min of its Q over A_s ≥ t [default: 0.05]",
+        per_point: true,
+    },
+    Param {
+        name: "ask_threshold",
+        kind: Kind::Number,
+        help: "irl ask-uncertain, ask-important, joint: the student asks when its own gap max - min of Q over A_s is below (ask-important: above) t_ask [default: 0.05]",
+        per_point: true,
+    },
+    Param {
+        name: "follow",
+        kind: Kind::Number,
+        help: "irl (every strategy but advise): probability that the student follows given advice, in [0, 1] [default: 1]",
+        per_point: true,
+    },
+    Param {
+        name: "bad_advice",
+        kind: Kind::Choice(BAD_ADVICE),
+        help: "irl (every strategy but advise): what the teacher advises with probability 1 - C: worst (its worst afforded action) or random (a random afforded action) [default: worst]",
+        per_point: true,
+    },
+    Param {
+        name: "assumed_consistency",
+        kind: Kind::Number,
+        help: "irl advise: the consistency Ĉ the student assumes of the teacher, in (0.5, 1] [default: C]",
+        per_point: true,
+    },
+    Param {
+        name: "eval_every",
+        kind: Kind::Integer {
+            min: 1,
+            max: u32::MAX as u64,
+        },
+        help: "After every K training episodes, --eval-episodes greedy episodes (no exploration, advice or learning; evals.csv) [default: none]",
+        per_point: true,
+    },
+    Param {
+        name: "eval_episodes",
+        kind: Kind::Integer {
+            min: 1,
+            max: 1_000_000,
+        },
+        help: "With --eval-every: greedy episodes per evaluation (the task and the greedy policy are deterministic, so they are alike) [default: 1]",
+        per_point: true,
+    },
+    Param {
+        name: "threshold_steps",
+        kind: Kind::Number,
+        help: "summary.csv: episode_to_threshold is the first episode from which the 10-episode moving average of mean actions stays at or below this [default: 18]",
         per_point: true,
     },
 ];
@@ -304,10 +415,24 @@ pub struct ExperimentSpec {
     pub q_init_max: Option<f64>,
     pub failure_q: Option<f64>,
     pub update: Option<Update>,
-    /// `irl` only: L, C and η.
+    pub exploration: Option<ExplorationKind>,
+    pub tau: Option<f64>,
+    pub sigma: Option<f64>,
+    pub vdbe_epsilon0: Option<f64>,
+    /// `irl` only: the strategy, L, C, η and the strategy's parameters.
+    pub advice: Option<Strategy>,
     pub feedback: Option<f64>,
     pub consistency: Option<f64>,
     pub decay: Option<f64>,
+    pub budget: Option<u64>,
+    pub threshold: Option<f64>,
+    pub ask_threshold: Option<f64>,
+    pub follow: Option<f64>,
+    pub bad_advice: Option<BadAdvice>,
+    pub assumed_consistency: Option<f64>,
+    pub eval_every: Option<u32>,
+    pub eval_episodes: Option<u32>,
+    pub threshold_steps: Option<f64>,
 }
 
 impl Default for ExperimentSpec {
@@ -324,9 +449,23 @@ impl Default for ExperimentSpec {
             q_init_max: None,
             failure_q: None,
             update: None,
+            exploration: None,
+            tau: None,
+            sigma: None,
+            vdbe_epsilon0: None,
+            advice: None,
             feedback: None,
             consistency: None,
             decay: None,
+            budget: None,
+            threshold: None,
+            ask_threshold: None,
+            follow: None,
+            bad_advice: None,
+            assumed_consistency: None,
+            eval_every: None,
+            eval_episodes: None,
+            threshold_steps: None,
         }
     }
 }
@@ -449,9 +588,33 @@ impl ExperimentSpec {
                 self.update =
                     Some(Update::from_name(choice(name, value, UPDATES)?).expect("listed"))
             }
+            "exploration" => {
+                self.exploration = Some(
+                    ExplorationKind::from_name(choice(name, value, EXPLORATIONS)?).expect("listed"),
+                )
+            }
+            "tau" => self.tau = Some(number()?),
+            "sigma" => self.sigma = Some(number()?),
+            "vdbe_epsilon0" => self.vdbe_epsilon0 = Some(number()?),
+            "advice" => {
+                self.advice =
+                    Some(Strategy::from_name(choice(name, value, STRATEGIES)?).expect("listed"))
+            }
             "feedback" => self.feedback = Some(number()?),
             "consistency" => self.consistency = Some(number()?),
             "decay" => self.decay = Some(number()?),
+            "budget" => self.budget = Some(integer()?),
+            "threshold" => self.threshold = Some(number()?),
+            "ask_threshold" => self.ask_threshold = Some(number()?),
+            "follow" => self.follow = Some(number()?),
+            "bad_advice" => {
+                self.bad_advice =
+                    Some(BadAdvice::from_name(choice(name, value, BAD_ADVICE)?).expect("listed"))
+            }
+            "assumed_consistency" => self.assumed_consistency = Some(number()?),
+            "eval_every" => self.eval_every = Some(integer()? as u32),
+            "eval_episodes" => self.eval_episodes = Some(integer()? as u32),
+            "threshold_steps" => self.threshold_steps = Some(number()?),
             _ => unreachable!("every parameter of PARAMS is handled"),
         }
         Ok(())
@@ -494,9 +657,23 @@ impl ExperimentSpec {
             "q_init_max" => self.q_init_max = None,
             "failure_q" => self.failure_q = None,
             "update" => self.update = None,
+            "exploration" => self.exploration = None,
+            "tau" => self.tau = None,
+            "sigma" => self.sigma = None,
+            "vdbe_epsilon0" => self.vdbe_epsilon0 = None,
+            "advice" => self.advice = None,
             "feedback" => self.feedback = None,
             "consistency" => self.consistency = None,
             "decay" => self.decay = None,
+            "budget" => self.budget = None,
+            "threshold" => self.threshold = None,
+            "ask_threshold" => self.ask_threshold = None,
+            "follow" => self.follow = None,
+            "bad_advice" => self.bad_advice = None,
+            "assumed_consistency" => self.assumed_consistency = None,
+            "eval_every" => self.eval_every = None,
+            "eval_episodes" => self.eval_episodes = None,
+            "threshold_steps" => self.threshold_steps = None,
             "reading" => self.reading = default.reading,
             "alpha" => self.alpha = default.alpha,
             "gamma" => self.gamma = default.gamma,
@@ -506,13 +683,72 @@ impl ExperimentSpec {
         }
     }
 
+    /// The exploration rule (ε-greedy unless given).
+    pub fn exploration_kind(&self) -> ExplorationKind {
+        self.exploration.unwrap_or_default()
+    }
+
+    /// The teaching strategy (the paper's `random` unless given); meaningful for `irl`.
+    pub fn strategy(&self) -> Strategy {
+        self.advice.unwrap_or_default()
+    }
+
     /// Whether parameter `name` has an effect in this experiment; `Err` says why not.
     pub fn applies(&self, name: &str) -> Result<(), String> {
+        let irl = self.method == Method::Irl;
+        let strategy = self.strategy();
+        let exploration = self.exploration_kind();
+        let only = |what: &str, this: String| {
+            Err(format!(
+                "applies only to {what} (this experiment is {this})"
+            ))
+        };
+        let irl_only = || only("method irl", self.method.to_string());
+        let with_strategy = |what: &str| only(what, format!("--advice {strategy}"));
         match name {
-            "feedback" | "consistency" | "decay" if self.method != Method::Irl => Err(format!(
-                "applies only to method irl (this experiment is {})",
-                self.method
-            )),
+            "epsilon" if exploration != ExplorationKind::EGreedy => only(
+                "exploration egreedy",
+                format!("--exploration {}", exploration.name()),
+            ),
+            "tau" if exploration != ExplorationKind::Softmax => only(
+                "exploration softmax",
+                format!("--exploration {}", exploration.name()),
+            ),
+            "sigma" | "vdbe_epsilon0" if !exploration.is_vdbe() => only(
+                "exploration vdbe and vdbe-softmax",
+                format!("--exploration {}", exploration.name()),
+            ),
+            "advice" | "consistency" if !irl => irl_only(),
+            "feedback"
+            | "decay"
+            | "budget"
+            | "threshold"
+            | "ask_threshold"
+            | "follow"
+            | "bad_advice"
+            | "assumed_consistency"
+                if !irl =>
+            {
+                irl_only()
+            }
+            "feedback" | "decay" if !strategy.uses_feedback() => {
+                with_strategy("the strategies random and advise")
+            }
+            "threshold" if !strategy.uses_threshold() => {
+                with_strategy("the strategies importance, mistake, predictive and joint")
+            }
+            "ask_threshold" if !strategy.uses_ask_threshold() => {
+                with_strategy("the strategies ask-uncertain, ask-important and joint")
+            }
+            "budget" | "follow" | "bad_advice" if !strategy.advises() => {
+                with_strategy("the strategies that give advice, not to advise")
+            }
+            "assumed_consistency" if strategy != Strategy::Advise => {
+                with_strategy("the strategy advise")
+            }
+            "eval_episodes" if self.eval_every.is_none() => {
+                Err("applies only with eval_every (evaluation is off)".to_string())
+            }
             _ => Ok(()),
         }
     }
@@ -524,23 +760,53 @@ impl ExperimentSpec {
             "q_init_max" => self.q_init_max.is_some(),
             "failure_q" => self.failure_q.is_some(),
             "update" => self.update.is_some(),
+            "exploration" => self.exploration.is_some(),
+            "tau" => self.tau.is_some(),
+            "sigma" => self.sigma.is_some(),
+            "vdbe_epsilon0" => self.vdbe_epsilon0.is_some(),
+            "advice" => self.advice.is_some(),
             "feedback" => self.feedback.is_some(),
             "consistency" => self.consistency.is_some(),
             "decay" => self.decay.is_some(),
+            "budget" => self.budget.is_some(),
+            "threshold" => self.threshold.is_some(),
+            "ask_threshold" => self.ask_threshold.is_some(),
+            "follow" => self.follow.is_some(),
+            "bad_advice" => self.bad_advice.is_some(),
+            "assumed_consistency" => self.assumed_consistency.is_some(),
+            "eval_every" => self.eval_every.is_some(),
+            "eval_episodes" => self.eval_episodes.is_some(),
+            "threshold_steps" => self.threshold_steps.is_some(),
+            // Plain values that apply everywhere, except ε: see `epsilon_given`.
+            "epsilon" => self.epsilon != defaults::EPSILON,
             _ => true,
         }
     }
 
+    /// The value given for `name` as text, for messages.
+    fn given_text(&self, name: &str) -> String {
+        self.entries_all()
+            .into_iter()
+            .find(|(n, _)| *n == name)
+            .map_or_else(|| "given".into(), |(_, v)| shown(&v))
+    }
+
     /// Every parameter that applies to this experiment, resolved (defaults and the reading's
-    /// presets filled in), in `PARAMS` order. `failure_q` is left out when no value applies.
+    /// presets filled in), in `PARAMS` order. Parameters without a value (`failure_q` unset,
+    /// an unlimited `budget`, no `eval_every`) are left out.
     pub fn entries(&self) -> Vec<(&'static str, Value)> {
+        self.entries_all()
+            .into_iter()
+            .filter(|(name, _)| self.applies(name).is_ok())
+            .collect()
+    }
+
+    /// Every parameter with a value, whether it applies or not.
+    fn entries_all(&self) -> Vec<(&'static str, Value)> {
         let rules = self.rules();
         let (l, c, eta) = self.feedback_params();
         let mut out = Vec::new();
         for p in PARAMS {
-            if self.applies(p.name).is_err() {
-                continue;
-            }
             let value = match p.name {
                 "method" => Value::from(self.method.name()),
                 "episodes" => Value::from(self.episodes as i64),
@@ -556,9 +822,37 @@ impl ExperimentSpec {
                     None => continue,
                 },
                 "update" => Value::from(rules.update.name()),
+                "exploration" => Value::from(self.exploration_kind().name()),
+                "tau" => Value::from(self.tau.unwrap_or(defaults::TAU)),
+                "sigma" => Value::from(self.sigma.unwrap_or(defaults::SIGMA)),
+                "vdbe_epsilon0" => {
+                    Value::from(self.vdbe_epsilon0.unwrap_or(defaults::VDBE_EPSILON0))
+                }
+                "advice" => Value::from(self.strategy().name()),
                 "feedback" => Value::from(l),
                 "consistency" => Value::from(c),
                 "decay" => Value::from(eta),
+                "budget" => match self.budget {
+                    Some(b) => Value::from(b as i64),
+                    None => continue,
+                },
+                "threshold" => Value::from(self.threshold.unwrap_or(defaults::THRESHOLD)),
+                "ask_threshold" => {
+                    Value::from(self.ask_threshold.unwrap_or(defaults::ASK_THRESHOLD))
+                }
+                "follow" => Value::from(self.follow.unwrap_or(defaults::FOLLOW)),
+                "bad_advice" => Value::from(self.bad_advice.unwrap_or_default().name()),
+                "assumed_consistency" => Value::from(self.assumed_consistency.unwrap_or(c)),
+                "eval_every" => match self.eval_every {
+                    Some(k) => Value::from(k as i64),
+                    None => continue,
+                },
+                "eval_episodes" => {
+                    Value::from(self.eval_episodes.unwrap_or(defaults::EVAL_EPISODES) as i64)
+                }
+                "threshold_steps" => {
+                    Value::from(self.threshold_steps.unwrap_or(defaults::THRESHOLD_STEPS))
+                }
                 _ => unreachable!("every parameter of PARAMS is handled"),
             };
             out.push((p.name, value));
@@ -573,17 +867,7 @@ impl ExperimentSpec {
             if let Err(why) = self.applies(p.name)
                 && self.is_given(p.name)
             {
-                let value = match p.name {
-                    "feedback" => self.feedback,
-                    "consistency" => self.consistency,
-                    "decay" => self.decay,
-                    _ => None,
-                };
-                return Err(ParamError::new(
-                    p.name,
-                    value.map_or_else(|| "given".to_string(), |v| v.to_string()),
-                    why,
-                ));
+                return Err(ParamError::new(p.name, self.given_text(p.name), why));
             }
         }
         if self.episodes == 0 {
@@ -627,10 +911,81 @@ impl ExperimentSpec {
                 "the Q-value set on failure must be a number in [-1e30, 1e30]",
             )?;
         }
+        let scale = |name: &'static str, v: Option<f64>, what: &str| match v {
+            Some(v) => check(
+                name,
+                v,
+                |v| (1e-30..=1e30).contains(&v),
+                &format!("{what} must be in [1e-30, 1e30]"),
+            ),
+            None => Ok(()),
+        };
+        scale("tau", self.tau, "the softmax temperature τ")?;
+        scale("sigma", self.sigma, "VDBE's σ")?;
+        if let Some(v) = self.vdbe_epsilon0 {
+            check(
+                "vdbe_epsilon0",
+                v,
+                |v| (0.0..=1.0).contains(&v),
+                "VDBE's initial ε(s) must be in [0, 1]",
+            )?;
+        }
+        if let Some(k) = self.eval_every
+            && k > self.episodes
+        {
+            return Err(ParamError::new(
+                "eval_every",
+                k,
+                format!(
+                    "larger than episodes ({}): no evaluation would happen",
+                    self.episodes
+                ),
+            ));
+        }
+        if let Some(v) = self.threshold_steps {
+            check(
+                "threshold_steps",
+                v,
+                |v| v > 0.0,
+                "the mean actions threshold must be a positive number",
+            )?;
+        }
         if self.method != Method::Irl {
             return Ok(());
         }
         let (l, c, eta) = self.feedback_params();
+        for (name, value) in [
+            ("threshold", self.threshold),
+            ("ask_threshold", self.ask_threshold),
+        ] {
+            if let Some(v) = value {
+                check(name, v, |_| true, "a threshold must be a finite number")?;
+            }
+        }
+        if let Some(v) = self.follow {
+            check(
+                "follow",
+                v,
+                |v| (0.0..=1.0).contains(&v),
+                "the probability of following advice must be in [0, 1]",
+            )?;
+        }
+        if self.strategy() == Strategy::Advise {
+            let (value, from) = match self.assumed_consistency {
+                Some(v) => (v, String::new()),
+                None => (
+                    c,
+                    format!(" (it defaults to consistency = {c}; give assumed_consistency)"),
+                ),
+            };
+            if !(value.is_finite() && value > 0.5 && value <= 1.0) {
+                return Err(ParamError::new(
+                    "assumed_consistency",
+                    value,
+                    format!("the assumed consistency Ĉ must be in (0.5, 1]{from}"),
+                ));
+            }
+        }
         check(
             "feedback",
             l,
@@ -661,17 +1016,47 @@ impl ExperimentSpec {
         trainer_q: Option<&[f32]>,
     ) -> Result<Experiment, ParamError> {
         self.validate()?;
+        let strategy = self.strategy();
         let advice = if self.method == Method::Irl {
             let (feedback, consistency, decay) = self.feedback_params();
+            let threshold = strategy
+                .uses_threshold()
+                .then(|| self.threshold.unwrap_or(defaults::THRESHOLD));
             Some(Advice {
+                strategy,
                 feedback,
                 consistency,
                 decay,
-                policy: trainer_q.map(|q| AdvicePolicy::new(q, &affordances)),
+                budget: self.budget,
+                ask_threshold: self.ask_threshold.unwrap_or(defaults::ASK_THRESHOLD),
+                follow: self.follow.unwrap_or(defaults::FOLLOW),
+                bad_advice: self.bad_advice.unwrap_or_default(),
+                assumed_consistency: self.assumed_consistency.unwrap_or(consistency),
+                policy: trainer_q.map(|q| AdvicePolicy::new(q, &affordances, threshold)),
             })
         } else {
             None
         };
+        let exploration = match self.exploration_kind() {
+            ExplorationKind::EGreedy => Exploration::EGreedy {
+                epsilon: self.epsilon,
+            },
+            ExplorationKind::Softmax => Exploration::Softmax {
+                tau: self.tau.unwrap_or(defaults::TAU),
+            },
+            ExplorationKind::Vdbe => Exploration::Vdbe {
+                sigma: self.sigma.unwrap_or(defaults::SIGMA),
+                epsilon0: self.vdbe_epsilon0.unwrap_or(defaults::VDBE_EPSILON0),
+            },
+            ExplorationKind::VdbeSoftmax => Exploration::VdbeSoftmax {
+                sigma: self.sigma.unwrap_or(defaults::SIGMA),
+                epsilon0: self.vdbe_epsilon0.unwrap_or(defaults::VDBE_EPSILON0),
+            },
+        };
+        let evaluation = self.eval_every.map(|every| Evaluation {
+            every,
+            episodes: self.eval_episodes.unwrap_or(defaults::EVAL_EPISODES),
+        });
         if self.method.uses_affordances() && affordances.mask(crate::task::INITIAL) == 0 {
             return Err(ParamError::new(
                 "affordances",
@@ -694,7 +1079,9 @@ impl ExperimentSpec {
                 update: rules.update,
             },
             affordances,
+            exploration,
             advice,
+            evaluation,
         })
     }
 }

@@ -7,11 +7,12 @@
 
 use crate::engine::external::AdviceTraffic;
 use crate::engine::{EpisodeRecord, Outcome, Sink};
-use crate::output::Cells;
+use crate::output::{Cells, write_csv, write_csv_parallel};
 use irlab_schemas::ipc::EpisodeSums;
 use irlab_schemas::manifest::AdviceSummary;
-use irlab_schemas::rows::{EpisodeRow, RunRow};
+use irlab_schemas::rows::{EpisodeRow, EvalRow, RunRow, SummaryRow};
 use statrs::distribution::{ContinuousCDF, StudentsT};
+use std::path::Path;
 
 macro_rules! define_tally {
     ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
@@ -52,6 +53,11 @@ impl EpisodeTally {
         let steps = record.steps as u64;
         let reward = record.outcome.reward_centi(record.steps);
         let success = record.outcome == Outcome::Success;
+        let t = &record.teaching;
+        let eval = record.eval;
+        let e = eval.unwrap_or_default();
+        let run = record.run_total;
+        let r = run.unwrap_or_default();
         EpisodeTally {
             runs: 1,
             successes: success as u64,
@@ -67,6 +73,28 @@ impl EpisodeTally {
             answered: record.advice.answered as u64,
             timed_out: record.advice.timed_out as u64,
             rejected: record.advice.rejected as u64,
+            given: t.given as u64,
+            asks: t.asks as u64,
+            attention: t.attention as u64,
+            budget_left: t.budget_left.unwrap_or(0),
+            budget_runs: t.budget_left.is_some() as u64,
+            budget_out: t.budget_out as u64,
+            feedback_given: t.feedback_given as u64,
+            feedback_right: t.feedback_right as u64,
+            feedback_wrong: t.feedback_wrong as u64,
+            eval_runs: eval.is_some() as u64,
+            eval_episodes: e.episodes as u64,
+            eval_successes: e.successes as u64,
+            eval_failures: e.failures as u64,
+            eval_truncations: e.truncations as u64,
+            eval_steps: e.steps,
+            eval_steps_sq: (e.steps as u128).pow(2),
+            eval_reward_centi: e.reward_centi,
+            eval_reward_centi_sq: (e.reward_centi.unsigned_abs() as u128).pow(2),
+            run_ends: run.is_some() as u64,
+            run_reward_centi: r.reward_centi,
+            run_reward_centi_sq: (r.reward_centi.unsigned_abs() as u128).pow(2),
+            run_eval_reward_centi: r.eval_reward_centi,
         }
     }
 
@@ -103,7 +131,45 @@ impl EpisodeTally {
             advice_answered: self.answered,
             advice_timed_out: self.timed_out,
             advice_rejected: self.rejected,
+            advice_given: self.given,
+            advice_followed: self.advised,
+            asks: self.asks,
+            attention: self.attention,
+            budget_left: (self.budget_runs > 0)
+                .then(|| self.budget_left as f64 / self.budget_runs as f64),
+            feedback_given: self.feedback_given,
+            feedback_right: self.feedback_right,
+            feedback_wrong: self.feedback_wrong,
         }
+    }
+
+    /// The `evals.csv` row of the evaluation after this episode (1-based `episode`), if one
+    /// was run.
+    pub fn eval_row(&self, episode: u32) -> Option<EvalRow> {
+        let n = self.eval_runs;
+        if n == 0 {
+            return None;
+        }
+        // Every run has the same number of evaluation episodes.
+        let per_run = (self.eval_episodes / n) as f64;
+        let steps = Moments::new(n, self.eval_steps as i128, self.eval_steps_sq, per_run);
+        let reward = Moments::new(
+            n,
+            self.eval_reward_centi as i128,
+            self.eval_reward_centi_sq,
+            100.0 * per_run,
+        );
+        let rate = |k: u64| k as f64 / self.eval_episodes as f64;
+        Some(EvalRow {
+            after_episode: episode,
+            runs: n,
+            success_rate: rate(self.eval_successes),
+            mean_steps: steps.mean,
+            ci95_steps: steps.ci95,
+            mean_reward: reward.mean,
+            ci95_reward: reward.ci95,
+            truncated_rate: rate(self.eval_truncations),
+        })
     }
 }
 
@@ -184,6 +250,103 @@ impl Tallies {
             .enumerate()
             .map(|(e, tally)| tally.row(e as u32 + 1))
     }
+
+    /// The rows of `evals.csv`: the episodes after which runs were evaluated.
+    pub fn eval_rows(&self) -> impl Iterator<Item = EvalRow> + '_ {
+        self.episodes
+            .iter()
+            .enumerate()
+            .filter_map(|(e, tally)| tally.eval_row(e as u32 + 1))
+    }
+
+    /// Whether any run was evaluated (the experiment writes `evals.csv`).
+    pub fn has_evaluations(&self) -> bool {
+        self.episodes.iter().any(|t| t.eval_runs > 0)
+    }
+
+    /// The experiment in a few numbers (`summary.csv`); `threshold_steps` is the level of
+    /// `episode_to_threshold`.
+    pub fn summary(&self, threshold_steps: f64) -> SummaryRow {
+        let mut total = EpisodeTally::default();
+        for t in &self.episodes {
+            total.merge(t);
+        }
+        let runs = total.run_ends;
+        let per_run = |sum: u64| {
+            if runs == 0 {
+                0.0
+            } else {
+                sum as f64 / runs as f64
+            }
+        };
+        let auc = Moments::new(
+            runs.max(1),
+            total.run_reward_centi as i128,
+            total.run_reward_centi_sq,
+            100.0,
+        );
+        let rows: Vec<EpisodeRow> = self.rows().collect();
+        let mean_reward = |window: &[EpisodeRow]| {
+            window.iter().map(|r| r.mean_reward).sum::<f64>() / window.len().max(1) as f64
+        };
+        let episodes = rows.len();
+        let last_tenth = episodes.div_ceil(10).max(1).min(episodes);
+        let steps: Vec<f64> = rows.iter().map(|r| r.mean_steps).collect();
+        let evaluated = self.has_evaluations();
+        SummaryRow {
+            runs,
+            episodes: episodes as u32,
+            auc_reward: auc.mean,
+            auc_reward_ci95: auc.ci95,
+            reward_first_10: mean_reward(&rows[..episodes.min(10)]),
+            reward_last_10pct: mean_reward(&rows[episodes - last_tenth..]),
+            episode_to_threshold: episode_to_threshold(&steps, threshold_steps),
+            advice_given: per_run(total.given),
+            advice_followed: per_run(total.advised),
+            asks: per_run(total.asks),
+            attention: per_run(total.attention),
+            budget_spent_by_episode: {
+                let out: u64 = self.episodes.iter().map(|t| t.budget_out).sum();
+                let weighted: u64 = (1..)
+                    .zip(&self.episodes)
+                    .map(|(e, t)| e * t.budget_out)
+                    .sum();
+                (out > 0).then(|| weighted as f64 / out as f64)
+            },
+            feedback_given: per_run(total.feedback_given),
+            feedback_right: per_run(total.feedback_right),
+            feedback_wrong: per_run(total.feedback_wrong),
+            eval_auc_reward: evaluated.then(|| {
+                // Each evaluation point's reward is a run's mean over its evaluation episodes.
+                let per_point = self
+                    .episodes
+                    .iter()
+                    .find(|t| t.eval_runs > 0)
+                    .map_or(1, |t| t.eval_episodes / t.eval_runs);
+                total.run_eval_reward_centi as f64 / (runs.max(1) * per_point) as f64 / 100.0
+            }),
+        }
+    }
+}
+
+/// Width of the moving average of `episode_to_threshold`.
+pub const THRESHOLD_WINDOW: usize = 10;
+
+/// The first episode (1-based) from which the trailing `THRESHOLD_WINDOW`-episode moving
+/// average of `steps` stays at or below `level` to the end; `None` if the last one is above.
+pub fn episode_to_threshold(steps: &[f64], level: f64) -> Option<u32> {
+    let average = |e: usize| {
+        let from = (e + 1).saturating_sub(THRESHOLD_WINDOW);
+        steps[from..=e].iter().sum::<f64>() / (e + 1 - from) as f64
+    };
+    let mut first = None;
+    for e in (0..steps.len()).rev() {
+        if average(e) > level {
+            break;
+        }
+        first = Some(e as u32 + 1);
+    }
+    first
 }
 
 impl Sink for Tallies {
@@ -212,6 +375,13 @@ impl RunRecords {
                 outcome: record.outcome.name().into(),
                 reward: record.outcome.reward_centi(record.steps) as f64 / 100.0,
                 advised: record.advised,
+                advice_given: record.teaching.given,
+                asks: record.teaching.asks,
+                attention: record.teaching.attention,
+                budget_left: record.teaching.budget_left,
+                feedback_given: record.teaching.feedback_given,
+                feedback_right: record.teaching.feedback_right,
+                feedback_wrong: record.teaching.feedback_wrong,
             })
     }
 }
@@ -249,7 +419,7 @@ impl<S: Sink> Sink for Option<S> {
 }
 
 /// Column names of `episodes.csv`.
-pub const EPISODE_COLUMNS: [&str; 17] = [
+pub const EPISODE_COLUMNS: [&str; 25] = [
     "episode",
     "runs",
     "success_rate",
@@ -267,6 +437,14 @@ pub const EPISODE_COLUMNS: [&str; 17] = [
     "advice_answered",
     "advice_timed_out",
     "advice_rejected",
+    "advice_given",
+    "advice_followed",
+    "asks",
+    "attention",
+    "budget_left",
+    "feedback_given",
+    "feedback_right",
+    "feedback_wrong",
 ];
 
 /// Appends the cells of an `episodes.csv` row in column order.
@@ -288,11 +466,99 @@ pub fn episode_cells(cells: &mut Cells, row: &EpisodeRow) {
         .int(row.advice_asked)
         .int(row.advice_answered)
         .int(row.advice_timed_out)
-        .int(row.advice_rejected);
+        .int(row.advice_rejected)
+        .int(row.advice_given)
+        .int(row.advice_followed)
+        .int(row.asks)
+        .int(row.attention)
+        .maybe(row.budget_left)
+        .int(row.feedback_given)
+        .int(row.feedback_right)
+        .int(row.feedback_wrong);
+}
+
+/// Column names of `evals.csv`.
+pub const EVAL_COLUMNS: [&str; 8] = [
+    "after_episode",
+    "runs",
+    "success_rate",
+    "mean_steps",
+    "ci95_steps",
+    "mean_reward",
+    "ci95_reward",
+    "truncated_rate",
+];
+
+pub fn eval_cells(cells: &mut Cells, row: &EvalRow) {
+    cells
+        .int(row.after_episode)
+        .int(row.runs)
+        .float(row.success_rate)
+        .float(row.mean_steps)
+        .maybe(row.ci95_steps)
+        .float(row.mean_reward)
+        .maybe(row.ci95_reward)
+        .float(row.truncated_rate);
+}
+
+/// Column names of `summary.csv`.
+pub const SUMMARY_COLUMNS: [&str; 17] = [
+    "runs",
+    "episodes",
+    "auc_reward",
+    "auc_reward_ci95",
+    "reward_first_10",
+    "reward_last_10pct",
+    "episode_to_threshold",
+    "advice_given",
+    "advice_followed",
+    "asks",
+    "attention",
+    "budget_spent_by_episode",
+    "feedback_given",
+    "feedback_right",
+    "feedback_wrong",
+    "eval_auc_reward",
+    "threshold_steps",
+];
+
+pub fn summary_cells(cells: &mut Cells, row: &SummaryRow, threshold_steps: f64) {
+    cells
+        .int(row.runs)
+        .int(row.episodes)
+        .float(row.auc_reward)
+        .maybe(row.auc_reward_ci95)
+        .float(row.reward_first_10)
+        .float(row.reward_last_10pct)
+        .maybe_int(row.episode_to_threshold)
+        .float(row.advice_given)
+        .float(row.advice_followed)
+        .float(row.asks)
+        .float(row.attention)
+        .maybe(row.budget_spent_by_episode)
+        .float(row.feedback_given)
+        .float(row.feedback_right)
+        .float(row.feedback_wrong)
+        .maybe(row.eval_auc_reward)
+        .float(threshold_steps);
 }
 
 /// Column names of `runs.csv`.
-pub const RUN_COLUMNS: [&str; 6] = ["run", "episode", "steps", "outcome", "reward", "advised"];
+pub const RUN_COLUMNS: [&str; 13] = [
+    "run",
+    "episode",
+    "steps",
+    "outcome",
+    "reward",
+    "advised",
+    "advice_given",
+    "asks",
+    "attention",
+    "budget_left",
+    "feedback_given",
+    "feedback_right",
+    "feedback_wrong",
+];
 
 pub fn run_cells(cells: &mut Cells, row: &RunRow) {
     cells
@@ -301,7 +567,89 @@ pub fn run_cells(cells: &mut Cells, row: &RunRow) {
         .int(row.steps)
         .text(&row.outcome)
         .float(row.reward)
-        .int(row.advised);
+        .int(row.advised)
+        .int(row.advice_given)
+        .int(row.asks)
+        .int(row.attention)
+        .maybe_int(row.budget_left)
+        .int(row.feedback_given)
+        .int(row.feedback_right)
+        .int(row.feedback_wrong);
+}
+
+/// Files of an experiment's results.
+pub const EPISODES_CSV: &str = "episodes.csv";
+pub const SUMMARY_CSV: &str = "summary.csv";
+pub const EVALS_CSV: &str = "evals.csv";
+
+/// Writes one experiment's `episodes.csv`, `summary.csv` and, when runs were evaluated,
+/// `evals.csv` into `dir`.
+pub fn write_experiment(dir: &Path, tallies: &Tallies, threshold_steps: f64) -> anyhow::Result<()> {
+    write_csv(
+        &dir.join(EPISODES_CSV),
+        &EPISODE_COLUMNS,
+        tallies.rows(),
+        |cells, r| episode_cells(cells, &r),
+    )?;
+    write_csv(
+        &dir.join(SUMMARY_CSV),
+        &SUMMARY_COLUMNS,
+        [tallies.summary(threshold_steps)],
+        |cells, r| summary_cells(cells, &r, threshold_steps),
+    )?;
+    if tallies.has_evaluations() {
+        write_csv(
+            &dir.join(EVALS_CSV),
+            &EVAL_COLUMNS,
+            tallies.eval_rows(),
+            |cells, r| eval_cells(cells, &r),
+        )?;
+    }
+    Ok(())
+}
+
+/// One point of a sweep for its files: its id, its tallies, its `threshold_steps`.
+pub type PointTallies<'a> = (u32, &'a Tallies, f64);
+
+/// Writes a sweep's `episodes.csv`, `summary.csv` and, when a point's runs were evaluated,
+/// `evals.csv` into `dir`: the experiment files with a leading `point` column.
+pub fn write_sweep(dir: &Path, points: &[PointTallies]) -> anyhow::Result<()> {
+    let with_point = |columns: &[&'static str]| {
+        let mut header = vec!["point"];
+        header.extend(columns);
+        header
+    };
+    let rows: Vec<(u32, u32, &EpisodeTally)> = points
+        .iter()
+        .flat_map(|&(id, tallies, _)| (1..).zip(&tallies.episodes).map(move |(e, t)| (id, e, t)))
+        .collect();
+    write_csv_parallel(
+        &dir.join(EPISODES_CSV),
+        &with_point(&EPISODE_COLUMNS),
+        &rows,
+        |cells, &(id, episode, tally)| episode_cells(cells.int(id), &tally.row(episode)),
+    )?;
+    write_csv(
+        &dir.join(SUMMARY_CSV),
+        &with_point(&SUMMARY_COLUMNS),
+        points.iter(),
+        |cells, &(id, tallies, threshold)| {
+            summary_cells(cells.int(id), &tallies.summary(threshold), threshold)
+        },
+    )?;
+    if points.iter().any(|(_, t, _)| t.has_evaluations()) {
+        let rows: Vec<(u32, EvalRow)> = points
+            .iter()
+            .flat_map(|&(id, tallies, _)| tallies.eval_rows().map(move |r| (id, r)))
+            .collect();
+        write_csv(
+            &dir.join(EVALS_CSV),
+            &with_point(&EVAL_COLUMNS),
+            rows,
+            |cells, (id, r)| eval_cells(cells.int(id), &r),
+        )?;
+    }
+    Ok(())
 }
 
 /// Totals of the advice of an experiment for its manifest.
@@ -339,7 +687,10 @@ mod tests {
             steps,
             outcome,
             advised: steps / 2,
+            teaching: crate::engine::TeachingCounts::random(steps / 2),
             advice: crate::engine::AdviceCounts::builtin(steps / 2),
+            eval: None,
+            run_total: None,
         }
     }
 

@@ -6,7 +6,7 @@ use crate::affordances::Affordances;
 use crate::engine::{EpisodeRecord, Method, Sink, greedy, parallel};
 use crate::fileformat::{self, FileError, Kind};
 use crate::params::{ExperimentSpec, ParamError, Reading};
-use crate::task::{self, ACTING_STATES, ACTIONS, FINAL, REGULAR_STATES};
+use crate::task::{self, ACTIONS, FINAL, REGULAR_STATES};
 use irlab_schemas::files::{
     TRAINER_MAGIC, TRAINER_VERSION, TrainerFile, TrainerFileV1, TrainerTraining,
 };
@@ -260,63 +260,7 @@ fn names(actions: &[u8]) -> String {
         .join(", ")
 }
 
-/// The best and the worst action of a trainer's row over the actions in `mask`, ties to the
-/// lowest code (Algorithm 4); (0, 0) for an empty mask.
-pub fn best_and_worst(row: &[f32], mask: u8) -> (u8, u8) {
-    let best = greedy(row, mask);
-    let mut worst = 0;
-    let mut lowest = f32::INFINITY;
-    for a in (0..ACTIONS).filter(|a| mask >> a & 1 == 1) {
-        if row[a] < lowest {
-            lowest = row[a];
-            worst = a as u8;
-        }
-    }
-    (best, worst)
-}
-
-/// What the trainer advises in each acting state (Algorithm 4): the best and the worst afforded
-/// action by its Q-values, ties to the lowest code. Derived from a trainer table that stays where
-/// it is (a file, or another process's shared memory); 90 bytes, not a copy of the table.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct AdvicePolicy {
-    best: [u8; ACTING_STATES],
-    worst: [u8; ACTING_STATES],
-}
-
-impl AdvicePolicy {
-    /// `q` is a trainer table (46 × 8, row-major), `affordances` the apprentice's A_s.
-    pub fn new(q: &[f32], affordances: &Affordances) -> AdvicePolicy {
-        assert!(
-            q.len() >= ACTING_STATES * ACTIONS,
-            "trainer table too short"
-        );
-        let mut best = [0u8; ACTING_STATES];
-        let mut worst = [0u8; ACTING_STATES];
-        for s in 0..ACTING_STATES {
-            let row = &q[s * ACTIONS..(s + 1) * ACTIONS];
-            (best[s], worst[s]) = best_and_worst(row, affordances.mask(s as u8));
-        }
-        AdvicePolicy { best, worst }
-    }
-
-    pub fn best(&self) -> &[u8; ACTING_STATES] {
-        &self.best
-    }
-
-    pub fn worst(&self) -> &[u8; ACTING_STATES] {
-        &self.worst
-    }
-
-    /// Algorithm 4 for one state given the consistency coin.
-    pub fn advise(&self, state: u8, consistent: bool) -> u8 {
-        if consistent {
-            self.best[state as usize]
-        } else {
-            self.worst[state as usize]
-        }
-    }
-}
+pub use crate::engine::teach::{AdvicePolicy, best_and_worst};
 
 #[cfg(test)]
 mod tests {
@@ -339,22 +283,6 @@ mod tests {
         let msg = err.to_string();
         assert!(msg.contains("greedy policy"), "{msg}");
         assert!(msg.contains("--episodes"), "{msg}");
-    }
-
-    #[test]
-    fn advice_policy_best_and_worst_ties_to_lowest() {
-        let mut q = vec![0f32; REGULAR_STATES * ACTIONS];
-        // State 0 affords 0, 5, 6.
-        q[0] = 0.5;
-        q[5] = 0.5;
-        q[6] = 0.2;
-        q[1] = 9.0; // not afforded: never advised
-        let p = AdvicePolicy::new(&q, &Affordances::oracle());
-        assert_eq!(p.advise(0, true), 0);
-        assert_eq!(p.advise(0, false), 6);
-        q[6] = 0.5;
-        let p = AdvicePolicy::new(&q, &Affordances::oracle());
-        assert_eq!((p.advise(0, true), p.advise(0, false)), (0, 0));
     }
 
     #[test]

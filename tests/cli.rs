@@ -28,12 +28,14 @@ fn run_writes_episodes_runs_and_manifest() {
     let mut lines = episodes.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "episode,runs,success_rate,failure_rate,truncated_rate,mean_steps,std_steps,ci95_steps,mean_steps_success,mean_reward,std_reward,ci95_reward,advice_rate,advice_asked,advice_answered,advice_timed_out,advice_rejected"
+        "episode,runs,success_rate,failure_rate,truncated_rate,mean_steps,std_steps,ci95_steps,mean_steps_success,mean_reward,std_reward,ci95_reward,advice_rate,advice_asked,advice_answered,advice_timed_out,advice_rejected,advice_given,advice_followed,asks,attention,budget_left,feedback_given,feedback_right,feedback_wrong"
     );
     assert_eq!(lines.count(), 12);
     let runs = fs::read_to_string(out.join("runs.csv")).unwrap();
     assert_eq!(runs.lines().count(), 1 + 7 * 12);
-    assert!(runs.starts_with("run,episode,steps,outcome,reward,advised\n0,1,"));
+    assert!(runs.starts_with(
+        "run,episode,steps,outcome,reward,advised,advice_given,asks,attention,budget_left,feedback_given,feedback_right,feedback_wrong\n0,1,"
+    ));
     let manifest: toml::Table = fs::read_to_string(out.join("run.toml"))
         .unwrap()
         .parse()
@@ -46,7 +48,10 @@ fn run_writes_episodes_runs_and_manifest() {
         .map(|e| e.unwrap().file_name().into_string().unwrap())
         .collect();
     names.sort();
-    assert_eq!(names, ["episodes.csv", "run.toml", "runs.csv"]);
+    assert_eq!(
+        names,
+        ["episodes.csv", "run.toml", "runs.csv", "summary.csv"]
+    );
 }
 
 #[test]

@@ -169,6 +169,41 @@ macro_rules! episode_sum_fields {
             timed_out: u64 => u64,
             /// Σ answers rejected.
             rejected: u64 => u64,
+            /// Σ advice given by the teaching strategy (followed or not).
+            given: u64 => u64,
+            /// Σ questions the student asked.
+            asks: u64 => u64,
+            /// Σ steps at which the teacher paid attention.
+            attention: u64 => u64,
+            /// Σ budget left at the episode's end, over the runs with a limited budget.
+            budget_left: u64 => u64,
+            /// Runs with a limited budget.
+            budget_runs: u64 => u64,
+            /// Runs whose budget ran out in this episode.
+            budget_out: u64 => u64,
+            /// Advise: Σ labels given, right, wrong.
+            feedback_given: u64 => u64,
+            feedback_right: u64 => u64,
+            feedback_wrong: u64 => u64,
+            /// Evaluation after this episode: runs evaluated, their episodes and outcomes.
+            eval_runs: u64 => u64,
+            eval_episodes: u64 => u64,
+            eval_successes: u64 => u64,
+            eval_failures: u64 => u64,
+            eval_truncations: u64 => u64,
+            /// Σ over runs of S_r, the actions of run r's evaluation episodes, and Σ S_r².
+            eval_steps: u64 => u64,
+            eval_steps_sq: u128 => $crate::ipc::Wide,
+            /// Σ over runs of R_r, the reward in hundredths of run r's evaluation episodes,
+            /// and Σ R_r².
+            eval_reward_centi: i64 => i64,
+            eval_reward_centi_sq: u128 => $crate::ipc::Wide,
+            /// Runs whose last episode this is, and over them: Σ of each run's total reward
+            /// (hundredths), Σ of its square, Σ of its total evaluation reward.
+            run_ends: u64 => u64,
+            run_reward_centi: i64 => i64,
+            run_reward_centi_sq: u128 => $crate::ipc::Wide,
+            run_eval_reward_centi: i64 => i64,
         }
     };
 }

@@ -197,7 +197,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let env_steps: u64 = tallies.episodes.iter().map(|t| t.steps).sum();
 
-    write_episodes(&args.out.join("episodes.csv"), &tallies)?;
+    results::write_experiment(
+        &args.out,
+        &tallies,
+        spec.threshold_steps.unwrap_or(defaults::THRESHOLD_STEPS),
+    )?;
     if args.per_run {
         output::write_csv(
             &args.out.join("runs.csv"),
@@ -270,17 +274,6 @@ pub fn warn_dead_ends(exp: &Experiment) {
             "the affordances allow no action in these states; episodes that reach one end as truncated"
         );
     }
-}
-
-/// Writes `episodes.csv` from merged tallies.
-pub fn write_episodes(path: &Path, tallies: &Tallies) -> anyhow::Result<()> {
-    output::write_csv(
-        path,
-        &results::EPISODE_COLUMNS,
-        tallies.rows(),
-        |cells, r| results::episode_cells(cells, &r),
-    )?;
-    Ok(())
 }
 
 /// The parameters that decided the results, resolved. An external advisor's consistency is its

@@ -17,8 +17,8 @@
 
 use super::kernel::{Kernel, KernelOps, LANES, WideTables};
 use super::{
-    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_ROWS, Sink, TABLE_STATES, Tables, Update,
-    initial_q, sarsa,
+    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_ROWS, RunTotal, Sink, TABLE_STATES, Tables,
+    TeachingCounts, Update, initial_q, sarsa,
 };
 use crate::rng::{self, high, low, pick_index, xoshiro_next};
 use crate::task::{ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
@@ -44,6 +44,8 @@ pub struct Chunk {
     pub(super) steps: [u32; LANES],
     pub(super) episode: [u32; LANES],
     pub(super) advised: [u32; LANES],
+    /// Σ reward of the run's episodes so far, in hundredths.
+    pub(super) reward_total: [i64; LANES],
     /// The current state and pending action as one index, `state * 8 + action`: the flat
     /// position of Q(s, a) in the slot's table.
     pub(super) pair: [u16; LANES],
@@ -62,6 +64,7 @@ impl Chunk {
             steps: [0; LANES],
             episode: [0; LANES],
             advised: [0; LANES],
+            reward_total: [0; LANES],
             pair: [0; LANES],
             idle: [true; LANES],
             run: [0; LANES],
@@ -86,6 +89,7 @@ struct Slot {
     steps: u32,
     episode: u32,
     advised: u32,
+    reward_total: i64,
     pair: u16,
     idle: bool,
     run: u64,
@@ -99,6 +103,7 @@ impl Chunk {
             steps: self.steps[k],
             episode: self.episode[k],
             advised: self.advised[k],
+            reward_total: self.reward_total[k],
             pair: self.pair[k],
             idle: self.idle[k],
             run: self.run[k],
@@ -111,6 +116,7 @@ impl Chunk {
         self.steps[k] = slot.steps;
         self.episode[k] = slot.episode;
         self.advised[k] = slot.advised;
+        self.reward_total[k] = slot.reward_total;
         self.pair[k] = slot.pair;
         self.idle[k] = slot.idle;
         self.run[k] = slot.run;
@@ -133,6 +139,11 @@ pub fn run_with(
     sink: &mut impl Sink,
 ) {
     assert!(kernel.is_available(), "kernel {kernel:?} is not available");
+    if !exp.batch_supported() {
+        // Strategies, explorations and evaluation the batch engine does not step yet.
+        super::run_reference_queue(exp, queue, sink);
+        return;
+    }
     assert!(
         exp.advice.as_ref().is_none_or(|a| a.policy.is_some()),
         "the batch engine advises with the built-in trainer; external advice runs in engine::external"
@@ -229,6 +240,7 @@ impl Batch<'_> {
         chunk.set_stream(k, words);
         chunk.run[k] = run;
         chunk.episode[k] = 0;
+        chunk.reward_total[k] = 0;
         chunk.idle[k] = false;
         let x = self.fresh_choice_draw(c, k);
         self.start_episode(c, k, x);
@@ -344,6 +356,8 @@ impl Batch<'_> {
             FAILED => Outcome::Failure,
             _ => Outcome::Truncated,
         };
+        chunk.reward_total[k] += outcome.reward_centi(chunk.steps[k]);
+        let last = chunk.episode[k] + 1 == t.episodes;
         sink.episode(
             chunk.run[k],
             chunk.episode[k],
@@ -351,7 +365,21 @@ impl Batch<'_> {
                 steps: chunk.steps[k],
                 outcome,
                 advised: chunk.advised[k],
-                advice: AdviceCounts::builtin(chunk.advised[k]),
+                teaching: if t.advice.is_some() {
+                    TeachingCounts::random(chunk.advised[k])
+                } else {
+                    TeachingCounts::NONE
+                },
+                advice: if t.advice.is_some() {
+                    AdviceCounts::builtin(chunk.advised[k])
+                } else {
+                    AdviceCounts::default()
+                },
+                eval: None,
+                run_total: last.then_some(RunTotal {
+                    reward_centi: chunk.reward_total[k],
+                    eval_reward_centi: 0,
+                }),
             },
         );
         chunk.episode[k] += 1;

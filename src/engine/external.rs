@@ -9,8 +9,8 @@
 //! shared memory.
 
 use super::{
-    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_LEN, Sink, Tables, Update, greedy,
-    initial_q, sarsa,
+    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_LEN, RunTotal, Sink, Tables,
+    TeachingCounts, Update, greedy, initial_q, sarsa,
 };
 use crate::engine::batch::RunQueue;
 use crate::rng::{self, high, xoshiro_next};
@@ -146,6 +146,8 @@ struct Slot {
     run: u64,
     advised: u32,
     advice: AdviceCounts,
+    /// Σ reward of the run's episodes so far, in hundredths.
+    reward_total: i64,
     waiting: Option<Waiting>,
     idle: bool,
 }
@@ -215,6 +217,7 @@ impl Engine<'_> {
             run,
             advised: 0,
             advice: AdviceCounts::default(),
+            reward_total: 0,
             waiting: None,
             idle: false,
         };
@@ -412,6 +415,8 @@ impl Engine<'_> {
             FAILED => Outcome::Failure,
             _ => Outcome::Truncated,
         };
+        slot.reward_total += outcome.reward_centi(slot.steps);
+        let last = slot.episode + 1 == t.episodes;
         sink.episode(
             slot.run,
             slot.episode,
@@ -419,7 +424,17 @@ impl Engine<'_> {
                 steps: slot.steps,
                 outcome,
                 advised: slot.advised,
+                teaching: TeachingCounts {
+                    given: slot.advised,
+                    attention: slot.advice.asked,
+                    ..TeachingCounts::NONE
+                },
                 advice: slot.advice,
+                eval: None,
+                run_total: last.then_some(RunTotal {
+                    reward_centi: slot.reward_total,
+                    eval_reward_centi: 0,
+                }),
             },
         );
         slot.episode += 1;

@@ -21,16 +21,19 @@
 //! step ended the episode, reusing that same `x` for the first action of the next episode.
 
 pub mod batch;
+pub mod explore;
 pub mod external;
 pub mod kernel;
 pub mod parallel;
 pub mod reference;
+pub mod teach;
 
 use crate::affordances::Affordances;
 use crate::rng::{self, Chance, high, low, pick_index};
 use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL};
-use crate::trainer::AdvicePolicy;
+pub use explore::Exploration;
 use std::fmt;
+pub use teach::{AdvicePolicy, BadAdvice, Strategy};
 
 /// The paper's three methods (SPEC.md §2).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
@@ -109,10 +112,126 @@ pub struct EpisodeRecord {
     /// Actions taken.
     pub steps: u32,
     pub outcome: Outcome,
-    /// Actions replaced by the trainer's advice.
+    /// Actions replaced by the teacher's advice: the advice followed.
     pub advised: u32,
+    /// The teaching strategy's counts (zero without a teacher).
+    pub teaching: TeachingCounts,
+    /// What became of the questions to external advisors.
     pub advice: AdviceCounts,
+    /// The evaluation episodes run right after this one, if any were due.
+    pub eval: Option<EvalResult>,
+    /// The run's totals, on the run's last episode.
+    pub run_total: Option<RunTotal>,
 }
+
+impl EpisodeRecord {
+    /// The record of an episode without teaching, evaluation or external advice.
+    pub const fn plain(steps: u32, outcome: Outcome) -> EpisodeRecord {
+        EpisodeRecord {
+            steps,
+            outcome,
+            advised: 0,
+            teaching: TeachingCounts::NONE,
+            advice: AdviceCounts {
+                asked: 0,
+                answered: 0,
+                timed_out: 0,
+                rejected: 0,
+            },
+            eval: None,
+            run_total: None,
+        }
+    }
+}
+
+/// What the teaching strategy did in one episode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct TeachingCounts {
+    /// Advice given (one unit of budget each), followed or not.
+    pub given: u32,
+    /// Questions the student asked (student-initiated strategies).
+    pub asks: u32,
+    /// Steps at which the teacher paid attention.
+    pub attention: u32,
+    /// Budget left at the end of the episode; `None` when unlimited.
+    pub budget_left: Option<u64>,
+    /// The last unit of budget was spent in this episode.
+    pub budget_out: bool,
+    /// Advise: labels given, and how many said right and wrong.
+    pub feedback_given: u32,
+    pub feedback_right: u32,
+    pub feedback_wrong: u32,
+}
+
+impl TeachingCounts {
+    pub const NONE: TeachingCounts = TeachingCounts {
+        given: 0,
+        asks: 0,
+        attention: 0,
+        budget_left: None,
+        budget_out: false,
+        feedback_given: 0,
+        feedback_right: 0,
+        feedback_wrong: 0,
+    };
+
+    /// The paper's teacher (`random`, unlimited budget, always followed): every advice given
+    /// was attended to and followed.
+    pub const fn random(advised: u32) -> TeachingCounts {
+        TeachingCounts {
+            given: advised,
+            attention: advised,
+            ..TeachingCounts::NONE
+        }
+    }
+}
+
+/// The greedy evaluation episodes of one run at one point of its training.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct EvalResult {
+    pub episodes: u32,
+    pub successes: u32,
+    pub failures: u32,
+    pub truncations: u32,
+    /// Σ actions over the episodes.
+    pub steps: u64,
+    /// Σ reward in hundredths over the episodes.
+    pub reward_centi: i64,
+}
+
+impl EvalResult {
+    /// Adds one evaluation episode.
+    pub fn add(&mut self, steps: u32, outcome: Outcome) {
+        self.episodes += 1;
+        match outcome {
+            Outcome::Success => self.successes += 1,
+            Outcome::Failure => self.failures += 1,
+            Outcome::Truncated => self.truncations += 1,
+        }
+        self.steps += steps as u64;
+        self.reward_centi += outcome.reward_centi(steps);
+    }
+}
+
+/// Sums over all episodes of one run, for the run-level summary metrics.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub struct RunTotal {
+    /// Σ reward of its training episodes, in hundredths.
+    pub reward_centi: i64,
+    /// Σ reward of its evaluation episodes (all evaluation points), in hundredths.
+    pub eval_reward_centi: i64,
+}
+
+/// Evaluation episodes: after every `every` training episodes, `episodes` greedy episodes
+/// (no exploration, no advice, no learning, no draws), truncated after `EVAL_MAX_STEPS`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Evaluation {
+    pub every: u32,
+    pub episodes: u32,
+}
+
+/// Actions after which an evaluation episode is truncated.
+pub const EVAL_MAX_STEPS: u32 = 100;
 
 /// What became of the advice an episode asked for (the feedback coin L said ask).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -182,18 +301,36 @@ impl Update {
     }
 }
 
-/// The trainer's involvement in `irl`.
+/// The teacher's involvement in `irl`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Advice {
-    /// L at the first episode.
+    pub strategy: Strategy,
+    /// L at the first episode (`random`, `advise`).
     pub feedback: f64,
     /// C.
     pub consistency: f64,
     /// η: L is multiplied by it after every episode (eq. 9).
     pub decay: f64,
-    /// What the built-in trainer advises in each state; `None` when an external advisor
-    /// answers instead (the apprentice then only needs the schedule of L).
+    /// Advice per run; `None` is unlimited.
+    pub budget: Option<u64>,
+    /// The student's threshold t_ask on its own gap.
+    pub ask_threshold: f64,
+    /// The student follows given advice with this probability.
+    pub follow: f64,
+    pub bad_advice: BadAdvice,
+    /// Advise: the student's assumed consistency Ĉ of the teacher.
+    pub assumed_consistency: f64,
+    /// What the built-in teacher advises in each state (with the importance threshold
+    /// applied); `None` when an external advisor answers instead.
     pub policy: Option<AdvicePolicy>,
+}
+
+impl Advice {
+    /// The strategy draws a third random number per step (`z`): the follow coin, or a random
+    /// bad advice.
+    pub fn draws_z(&self) -> bool {
+        self.strategy.advises() && (self.follow < 1.0 || self.bad_advice == BadAdvice::Random)
+    }
 }
 
 impl Advice {
@@ -220,8 +357,10 @@ pub struct Experiment {
     pub learning: Learning,
     /// A_s for `aff` and `irl`; `rl` ignores it.
     pub affordances: Affordances,
+    pub exploration: Exploration,
     /// Present exactly for `irl`.
     pub advice: Option<Advice>,
+    pub evaluation: Option<Evaluation>,
 }
 
 impl Experiment {
@@ -233,12 +372,33 @@ impl Experiment {
         }
     }
 
+    /// Whether the batch engine steps this experiment itself: today's methods with ε-greedy
+    /// and the paper's teacher. Everything else runs in the reference engine, one run at a
+    /// time per thread, with the same results.
+    pub fn batch_supported(&self) -> bool {
+        matches!(self.exploration, Exploration::EGreedy { .. })
+            && self.evaluation.is_none()
+            && self.advice.as_ref().is_none_or(|a| {
+                a.strategy == Strategy::Random
+                    && a.budget.is_none()
+                    && a.follow == 1.0
+                    && a.bad_advice == BadAdvice::Worst
+            })
+    }
+
     /// Acting states where the agent has nothing to choose from.
     pub fn dead_ends(&self) -> Vec<u8> {
         match self.method {
             Method::Rl => Vec::new(),
             Method::Aff | Method::Irl => self.affordances.dead_ends(),
         }
+    }
+}
+
+/// Runs every run the queue hands out in the reference engine, one after another.
+pub fn run_reference_queue(exp: &Experiment, queue: &impl batch::RunQueue, sink: &mut impl Sink) {
+    while let Some(run) = queue.next_run() {
+        reference::run(exp, run, sink);
     }
 }
 

@@ -1,35 +1,47 @@
-//! The scalar reference: one run at a time, written as the paper's algorithms read. Every fast
-//! engine is tested against it bit for bit.
+//! The scalar reference: one run at a time, written as the papers' algorithms read. Every fast
+//! engine is tested against it bit for bit. The exploration rules' formulas come from
+//! `explore` (shared by every engine, so that their f32 operations are the same); everything
+//! else — the step, the update, the teaching strategies, Advise's labels, evaluation — is
+//! spelled out here.
 
-use super::{AdviceCounts, EpisodeRecord, Experiment, Method, Outcome, Sink, Update, initial_q};
+use super::explore::{self, Row, Rule};
+use super::teach::gap;
+use super::{
+    AdviceCounts, EVAL_MAX_STEPS, EpisodeRecord, EvalResult, Experiment, Outcome, RunTotal, Sink,
+    Strategy, TeachingCounts, Update, initial_q,
+};
 use crate::rng::{self, Chance, draw, high, low, pick_index};
 use crate::task::{self, ACTING_STATES, ACTIONS, REGULAR_STATES};
 use rand_xoshiro::Xoshiro256PlusPlus;
 
 const BUILTIN_ONLY: &str = "the reference engine advises with the built-in trainer; external advice runs in engine::external";
 
-/// Algorithm 1 / 3: ε-greedy over the agent's action set in `state`.
-fn select_action(exp: &Experiment, q: &[[f32; ACTIONS]], state: u8, x: u64) -> u8 {
-    let choices: Vec<u8> = (0..ACTIONS as u8)
-        .filter(|&a| exp.choice_mask(state) >> a & 1 == 1)
-        .collect();
-    if Chance::new(exp.learning.epsilon).hits(high(x)) {
-        let index = pick_index(low(x), choices.len() as u32) as usize;
-        choices.get(index).copied().unwrap_or(0)
-    } else {
-        let mut best: Option<u8> = None;
-        for &a in &choices {
-            if best.is_none_or(|b| q[state as usize][a as usize] > q[state as usize][b as usize]) {
-                best = Some(a);
-            }
-        }
-        best.unwrap_or(0)
-    }
-}
-
 /// Runs every episode of run `run` and reports them to `sink`.
 pub fn run(exp: &Experiment, run: u64, sink: &mut impl Sink) {
     run_observed(exp, run, sink, &mut |_, _, _| {});
+}
+
+/// The draws of one action choice (the schedule's rule 2): `x`, then `y` with a teacher, then
+/// `z` when the strategy needs it; the ones not drawn are 0.
+fn draws(exp: &Experiment, rng: &mut Xoshiro256PlusPlus) -> (u64, u64, u64) {
+    let x = draw(rng);
+    let y = if exp.advice.is_some() { draw(rng) } else { 0 };
+    let z = match &exp.advice {
+        Some(a) if a.draws_z() => draw(rng),
+        _ => 0,
+    };
+    (x, y, z)
+}
+
+/// The greedy action over the allowed actions of a row, ties to the lowest code.
+fn greedy(q: &[f32; ACTIONS], allowed: &[u8]) -> Option<u8> {
+    let mut best: Option<u8> = None;
+    for &a in allowed {
+        if best.is_none_or(|b| q[a as usize] > q[b as usize]) {
+            best = Some(a);
+        }
+    }
+    best
 }
 
 /// `run`, also telling `observe` every transition `(state, action, next state)` taken: what an
@@ -43,6 +55,17 @@ pub fn run_observed(
     let mut rng: Xoshiro256PlusPlus = rng::run_stream(exp.seed, run);
     let alpha = exp.learning.alpha;
     let gamma = exp.learning.gamma;
+    let rule = Rule::new(exp.exploration);
+    let allowed: Vec<Vec<u8>> = (0..REGULAR_STATES as u8)
+        .map(|s| {
+            let mask = if (s as usize) < ACTING_STATES {
+                exp.choice_mask(s)
+            } else {
+                0
+            };
+            (0..ACTIONS as u8).filter(|a| mask >> a & 1 == 1).collect()
+        })
+        .collect();
 
     // Q of the regular states; the final state's row stays 0. The failed state is not stored:
     // entering it ends the episode and the target is the reward.
@@ -56,20 +79,48 @@ pub fn run_observed(
     for &s in &dead_ends {
         q[s as usize] = [0.0; ACTIONS];
     }
+    // VDBE's ε(s); Advise's Δ(s, a) = #right − #wrong; predictive's last action seen in s.
+    let mut epsilon = vec![rule.epsilon0; ACTING_STATES];
+    let mut labels = vec![[0i32; ACTIONS]; ACTING_STATES];
+    let mut last_seen: Vec<Option<u8>> = vec![None; ACTING_STATES];
 
-    let irl = exp.method == Method::Irl;
     let advice = exp.advice.as_ref();
+    let policy = advice.map(|a| a.policy.as_ref().expect(BUILTIN_ONLY));
     let mut feedback = advice.map_or(0.0, |a| a.feedback);
+    let mut budget: Option<u64> = advice.and_then(|a| a.budget);
+    let ln_ratio = advice.map_or(0.0, |a| explore::advise_ln_ratio(a.assumed_consistency));
+    let advise = advice.is_some_and(|a| a.strategy == Strategy::Advise);
+    let mut run_total = RunTotal::default();
+
+    // The student's own choice in `state` from draw `x`: the exploration rule, shaped by
+    // Advise's labels when the teacher critiques.
+    let choose =
+        |q: &[[f32; ACTIONS]], epsilon: &[f32], labels: &[[i32; ACTIONS]], state: u8, x: u64| {
+            let s = state as usize;
+            let actions = &allowed[s];
+            let values: Vec<f32> = actions.iter().map(|&a| q[s][a as usize]).collect();
+            let row = Row {
+                values: &values,
+                actions,
+            };
+            let index = if advise {
+                let deltas: Vec<i32> = actions.iter().map(|&a| labels[s][a as usize]).collect();
+                let base_top = explore::egreedy_base_top(rule.epsilon, actions.len());
+                explore::advise_choose(&rule, row, epsilon[s], base_top, &deltas, ln_ratio, x)
+            } else {
+                explore::choose(&rule, row, epsilon[s], x)
+            };
+            actions.get(index).copied().unwrap_or(0)
+        };
 
     for episode in 0..exp.episodes {
         let mut state = task::INITIAL;
-        let x = draw(&mut rng);
-        if irl {
-            draw(&mut rng); // the first action of an episode is never advised
-        }
-        let mut action = select_action(exp, &q, state, x);
+        // The first action of an episode is never advised nor labelled: y and z are unused.
+        let (x, _, _) = draws(exp, &mut rng);
+        let mut action = choose(&q, &epsilon, &labels, state, x);
         let mut steps = 0u32;
         let mut advised = 0u32;
+        let mut teaching = TeachingCounts::default();
         let outcome = loop {
             let next = task::next_state(state, action);
             observe(state, action, next);
@@ -77,9 +128,13 @@ pub fn run_observed(
             steps += 1;
             let (s, a) = (state as usize, action as usize);
             if task::is_terminal(next) || dead_ends.contains(&next) {
-                match (next, exp.learning.failure_q) {
-                    (task::FAILED, Some(value)) => q[s][a] = value,
-                    _ => q[s][a] += alpha * (r - q[s][a]),
+                let old = q[s][a];
+                q[s][a] = match (next, exp.learning.failure_q) {
+                    (task::FAILED, Some(value)) => value,
+                    _ => old + alpha * (r - old),
+                };
+                if rule.exploration.is_vdbe() {
+                    epsilon[s] = vdbe(&rule, &allowed[s], epsilon[s], alpha, r - old);
                 }
                 break match next {
                     task::FINAL => Outcome::Success,
@@ -87,32 +142,148 @@ pub fn run_observed(
                     _ => Outcome::Truncated,
                 };
             }
-            let x = draw(&mut rng);
-            let mut next_action = select_action(exp, &q, next, x);
-            if let Some(advice) = advice {
-                let y = draw(&mut rng);
-                if Chance::new(feedback).hits(high(y)) {
-                    let consistent = Chance::new(advice.consistency).hits(low(y));
-                    let policy = advice.policy.as_ref().expect(BUILTIN_ONLY);
-                    next_action = policy.advise(next, consistent);
-                    advised += 1;
+            let (x, y, z) = draws(exp, &mut rng);
+            let own = choose(&q, &epsilon, &labels, next, x);
+            let mut next_action = own;
+            if let (Some(advice), Some(policy)) = (advice, policy) {
+                let n = next as usize;
+                let best = policy.best()[n];
+                let important = policy.important()[n];
+                let coin = Chance::new(feedback).hits(high(y));
+                if advice.strategy == Strategy::Advise {
+                    // The teacher labels the action the student takes; with probability 1 − C
+                    // the label is flipped.
+                    if coin {
+                        let flip = !Chance::new(advice.consistency).hits(low(y));
+                        let right = (next_action == best) != flip;
+                        let label = &mut labels[n][next_action as usize];
+                        *label = if right {
+                            label.saturating_add(1)
+                        } else {
+                            label.saturating_sub(1)
+                        };
+                        teaching.feedback_given += 1;
+                        if right {
+                            teaching.feedback_right += 1;
+                        } else {
+                            teaching.feedback_wrong += 1;
+                        }
+                    }
+                } else {
+                    let left = budget.is_none_or(|b| b > 0);
+                    let student_gap = gap(&q[n], exp.choice_mask(next));
+                    let t_ask = advice.ask_threshold as f32;
+                    let mut watch = || {
+                        teaching.attention += 1;
+                    };
+                    let give = match advice.strategy {
+                        Strategy::Random => {
+                            let give = coin && left;
+                            if give {
+                                watch();
+                            }
+                            give
+                        }
+                        Strategy::Early => {
+                            if left {
+                                watch();
+                            }
+                            left
+                        }
+                        Strategy::Importance => {
+                            if left {
+                                watch();
+                            }
+                            left && important
+                        }
+                        Strategy::Mistake => {
+                            if left {
+                                watch();
+                            }
+                            left && important && own != best
+                        }
+                        Strategy::Predictive => {
+                            if left {
+                                watch();
+                            }
+                            // The teacher cannot see the student's action: it predicts the one
+                            // it last saw executed here (never seen: predicted wrong).
+                            left && important && last_seen[n] != Some(best)
+                        }
+                        Strategy::AskUncertain | Strategy::AskImportant | Strategy::Joint => {
+                            let asks = match advice.strategy {
+                                Strategy::AskImportant => student_gap > t_ask,
+                                _ => student_gap < t_ask,
+                            };
+                            if left && asks {
+                                teaching.asks += 1;
+                                watch();
+                                match advice.strategy {
+                                    Strategy::Joint => important && own != best,
+                                    _ => true,
+                                }
+                            } else {
+                                false
+                            }
+                        }
+                        Strategy::Advise => unreachable!("handled above"),
+                    };
+                    if give {
+                        if let Some(b) = budget.as_mut() {
+                            *b -= 1;
+                            if *b == 0 {
+                                teaching.budget_out = true;
+                            }
+                        }
+                        teaching.given += 1;
+                        let bad = match advice.bad_advice {
+                            super::BadAdvice::Worst => policy.worst()[n],
+                            super::BadAdvice::Random => {
+                                let afforded = &allowed[n];
+                                afforded[pick_index(low(z), afforded.len() as u32) as usize]
+                            }
+                        };
+                        let advised_action = if Chance::new(advice.consistency).hits(low(y)) {
+                            best
+                        } else {
+                            bad
+                        };
+                        if Chance::new(advice.follow).hits(high(z)) {
+                            next_action = advised_action;
+                            advised += 1;
+                        }
+                    }
+                    last_seen[n] = Some(next_action);
                 }
             }
             let q_next = match exp.learning.update {
                 Update::Sarsa => q[next as usize][next_action as usize],
-                Update::QLearning => (0..ACTIONS)
-                    .filter(|&b| exp.choice_mask(next) >> b & 1 == 1)
-                    .map(|b| q[next as usize][b])
+                Update::QLearning => allowed[next as usize]
+                    .iter()
+                    .map(|&b| q[next as usize][b as usize])
                     .fold(f32::NEG_INFINITY, f32::max),
             };
             let target = r + gamma * q_next;
-            q[s][a] += alpha * (target - q[s][a]);
+            let old = q[s][a];
+            q[s][a] = old + alpha * (target - old);
+            if rule.exploration.is_vdbe() {
+                epsilon[s] = vdbe(&rule, &allowed[s], epsilon[s], alpha, target - old);
+            }
             if steps == exp.max_steps {
                 break Outcome::Truncated;
             }
             state = next;
             action = next_action;
         };
+        teaching.budget_left = budget;
+        let eval = exp
+            .evaluation
+            .filter(|e| (episode + 1) % e.every == 0)
+            .map(|e| evaluate(&q, exp, e.episodes));
+        run_total.reward_centi += outcome.reward_centi(steps);
+        if let Some(e) = &eval {
+            run_total.eval_reward_centi += e.reward_centi;
+        }
         sink.episode(
             run,
             episode,
@@ -120,7 +291,13 @@ pub fn run_observed(
                 steps,
                 outcome,
                 advised,
-                advice: AdviceCounts::builtin(advised),
+                teaching,
+                advice: match advice {
+                    Some(a) if a.strategy.advises() => AdviceCounts::builtin(teaching.given),
+                    _ => AdviceCounts::default(),
+                },
+                eval,
+                run_total: (episode + 1 == exp.episodes).then_some(run_total),
             },
         );
         if let Some(advice) = advice {
@@ -129,4 +306,38 @@ pub fn run_observed(
     }
     let flat: Vec<f32> = q.iter().flatten().copied().collect();
     sink.run_finished(run, &flat);
+}
+
+/// VDBE's update of ε(s) after an update of Q(s, ·) with TD error `delta`.
+fn vdbe(rule: &Rule, allowed: &[u8], epsilon: f32, alpha: f32, delta: f32) -> f32 {
+    let (d, omd) = explore::vdbe_weights(allowed.len());
+    explore::vdbe_update(epsilon, alpha, delta, rule.inv_sigma, d, omd)
+}
+
+/// `episodes` greedy episodes from the initial state with the table as it is: no exploration,
+/// no advice, no learning, truncated after `EVAL_MAX_STEPS` actions.
+fn evaluate(q: &[[f32; ACTIONS]], exp: &Experiment, episodes: u32) -> EvalResult {
+    let mut result = EvalResult::default();
+    for _ in 0..episodes {
+        let mut state = task::INITIAL;
+        let mut steps = 0;
+        let outcome = loop {
+            let allowed: Vec<u8> = (0..ACTIONS as u8)
+                .filter(|a| exp.choice_mask(state) >> a & 1 == 1)
+                .collect();
+            let Some(action) = greedy(&q[state as usize], &allowed) else {
+                break Outcome::Truncated;
+            };
+            let next = task::next_state(state, action);
+            steps += 1;
+            match next {
+                task::FINAL => break Outcome::Success,
+                task::FAILED => break Outcome::Failure,
+                _ if steps == EVAL_MAX_STEPS => break Outcome::Truncated,
+                _ => state = next,
+            }
+        };
+        result.add(steps, outcome);
+    }
+    result
 }

@@ -1085,6 +1085,14 @@ mod tests {
                 advice_answered: 0,
                 advice_timed_out: 0,
                 advice_rejected: 0,
+                advice_given: 0,
+                advice_followed: 0,
+                asks: 0,
+                attention: 0,
+                budget_left: None,
+                feedback_given: 0,
+                feedback_right: 0,
+                feedback_wrong: 0,
             })
             .collect()
     }

@@ -39,7 +39,15 @@ pub const POINTS: &str = "points.csv";
 pub const RESOLVED: &str = "sweep.toml";
 pub const MANIFEST: &str = "manifest.toml";
 const LOCK: &str = ".lock";
-const OUTPUTS: [&str; 5] = [JOURNAL, EPISODES, POINTS, RESOLVED, MANIFEST];
+const OUTPUTS: [&str; 7] = [
+    JOURNAL,
+    EPISODES,
+    POINTS,
+    RESOLVED,
+    MANIFEST,
+    crate::results::SUMMARY_CSV,
+    crate::results::EVALS_CSV,
+];
 
 /// How often the coordinator wakes without an event to check on its workers.
 const TICK: Duration = Duration::from_millis(100);
@@ -245,22 +253,21 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     let all = Tallies {
         episodes: vec![total],
     };
-    let rows: Vec<(u32, u32, &EpisodeTally)> = plan
+    let points: Vec<results::PointTallies> = plan
         .points
         .iter()
-        .flat_map(|point| {
-            let tallies = &results.tallies[point.id as usize];
-            (1..).zip(&tallies.episodes).map(|(e, t)| (point.id, e, t))
+        .map(|point| {
+            (
+                point.id,
+                &results.tallies[point.id as usize],
+                point
+                    .spec
+                    .threshold_steps
+                    .unwrap_or(crate::params::defaults::THRESHOLD_STEPS),
+            )
         })
         .collect();
-    let mut header = vec!["point"];
-    header.extend(results::EPISODE_COLUMNS);
-    output::write_csv_parallel(
-        &opts.out.join(EPISODES),
-        &header,
-        &rows,
-        |cells, &(id, episode, tally)| results::episode_cells(cells.int(id), &tally.row(episode)),
-    )?;
+    results::write_sweep(&opts.out, &points)?;
 
     let summary = SweepSummary {
         points: plan.points.len(),
