@@ -94,7 +94,8 @@ pub fn resolve_affordances(choice: &AffordanceChoice) -> Result<ResolvedAffordan
         AffordanceChoice::File(path) => {
             let model = Model::load(path)?;
             let detail = format!(
-                "model file trained on {} pairs, seed {}",
+                "model file ({} encoding) trained on {} pairs, seed {}",
+                model.encoding().name(),
                 model.data_len(),
                 model.config().seed
             );

@@ -204,6 +204,7 @@ pub fn accuracy(model: &Model, data: &DataSet) -> Accuracy {
         let (state, action) = ((i / ACTIONS) as u8, (i % ACTIONS) as u8);
         let truth = Sample::from_task(state, action).effect as i32;
         let predicted = model.network().predicted_effect(state, action);
+        let afforded = model.network().afforded(state, action);
         let right = predicted == truth;
         if was_trained {
             acc.training_total += 1;
@@ -212,8 +213,8 @@ pub fn accuracy(model: &Model, data: &DataSet) -> Accuracy {
             acc.unseen_total += 1;
             acc.unseen_correct += right as usize;
         }
-        acc.falsely_afforded += (truth < 0 && predicted >= 0) as usize;
-        acc.falsely_forbidden += (truth >= 0 && predicted < 0) as usize;
+        acc.falsely_afforded += (truth < 0 && afforded) as usize;
+        acc.falsely_forbidden += (truth >= 0 && !afforded) as usize;
     }
     acc
 }
@@ -249,16 +250,21 @@ pub struct DefaultModel {
 }
 
 /// The cache file of the default configuration; its name changes with everything that decides
-/// the model, so a stale model is never reused.
+/// the model (the collection, the training configuration with its encoding, the network that
+/// encoding feeds, the file version, irlab's version), so a stale model is never reused.
 fn default_cache_path() -> PathBuf {
     let c = Collection::default();
     let t = TrainConfig::default();
+    let layout = t.encoding.layout();
     let key = format!(
-        "{} {} {} | {:?} | model v{} | irlab {}",
+        "{} {} {} | {:?} | {} | {:?} {:?} | model v{} | irlab {}",
         c.runs,
         c.episodes,
         c.seed,
         t,
+        t.encoding.description(),
+        layout.units(),
+        layout.activations(),
         irlab_schemas::files::MODEL_VERSION,
         env!("CARGO_PKG_VERSION")
     );

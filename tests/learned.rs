@@ -2,11 +2,14 @@
 //! what a wrong model does shows in the results.
 
 use crate::common::{Everything, experiment_with, irlab, irlab_command, stderr};
+use irlab::affordances::Affordances;
 use irlab::engine::parallel::run_threads;
 use irlab::engine::{Method, Outcome};
 use irlab::learned::{self, Collection, DataSet};
-use irlab::mlp::TrainConfig;
+use irlab::mlp::lm::Stop;
+use irlab::mlp::{Encoding, Model, TrainConfig};
 use irlab::params::ExperimentSpec;
+use irlab::task::{NEXT, ORACLE_MASKS};
 use std::fs;
 
 #[test]
@@ -231,4 +234,187 @@ fn a_model_trained_on_too_little_data_makes_agents_fail_or_stall_visibly() {
         not_success > 0.0,
         "a wrong model left no trace in the results"
     );
+}
+
+/// A seed whose first restart starts from Nguyen–Widrow seed 6 (`attempt_seed(1)` = 6): its own
+/// first attempt ends with pairs wrong after 1000 iterations, and seed 6's fits the task in 972.
+/// A training that needs a restart, short enough for a test.
+const SCALED_RESTART_SEED: u64 = 16_464_970_787_909_914_343;
+
+#[test]
+fn a_scaled_model_trained_with_restarts_reproduces_the_task_on_every_observed_pair() {
+    let data = DataSet::collect(&Collection::default());
+    let config = TrainConfig {
+        seed: SCALED_RESTART_SEED,
+        max_iterations: 1000,
+        ..TrainConfig::for_encoding(Encoding::Scaled)
+    };
+    assert_eq!(config.attempt_seed(1), 6);
+    let (model, report) = learned::train(&data, &config).unwrap();
+    assert_eq!(
+        report.restarts(),
+        1,
+        "{:?}",
+        report
+            .attempts
+            .iter()
+            .map(|a| a.lm.stop)
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(report.attempts[0].lm.stop, Stop::IterationLimit);
+    assert!(report.attempts[0].wrong_pairs > 0);
+    assert_eq!(report.stop(), Stop::Solved);
+    assert!(report.final_mse() < config.target_mse);
+    assert_eq!(model.encoding(), Encoding::Scaled);
+
+    // Every observed pair, and the default data observes all 360: the task itself.
+    assert_eq!(data.coverage(), 360);
+    assert_eq!(model.network().wrong_pairs(&data.samples), 0);
+    let acc = learned::accuracy(&model, &data);
+    assert_eq!((acc.training_correct, acc.training_total), (360, 360));
+    assert_eq!((acc.falsely_afforded, acc.falsely_forbidden), (0, 0));
+    assert_eq!(model.affordances(), Affordances::from_masks(ORACLE_MASKS));
+    assert_eq!(model.network().next_states(), NEXT);
+}
+
+#[test]
+fn train_affordances_with_the_scaled_encoding_writes_a_model_runs_use() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("little.data");
+    let model = dir.path().join("scaled.model");
+    let o = irlab(&[
+        "collect-affordances",
+        "--runs",
+        "1",
+        "--episodes",
+        "100",
+        "--out",
+        data.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let observed = DataSet::load(&data).unwrap();
+    let o = irlab(&[
+        "train-affordances",
+        "--encoding",
+        "scaled",
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        model.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let report = String::from_utf8_lossy(&o.stdout).into_owned();
+    let n = observed.samples.len();
+    for line in [
+        "affordance model: scaled encoding: 2 inputs",
+        "46 and 8 tanh units",
+        &format!("accuracy on the training pairs: {n}/{n} (100.0 %)"),
+        "attempt  seed",
+        "mean squared error (states²)",
+    ] {
+        assert!(report.contains(line), "{line}: {report}");
+    }
+    let loaded = Model::load(&model).unwrap();
+    assert_eq!(loaded.encoding(), Encoding::Scaled);
+    assert_eq!(loaded.network().wrong_pairs(&observed.samples), 0);
+
+    let out = dir.path().join("run");
+    let o = irlab(&[
+        "run",
+        "--method",
+        "aff",
+        "--runs",
+        "2",
+        "--episodes",
+        "2",
+        "--max-steps",
+        "200",
+        "--affordances",
+        model.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let manifest: toml::Table = fs::read_to_string(out.join("run.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let detail = manifest["affordances"]["detail"].as_str().unwrap();
+    assert!(detail.contains("scaled encoding"), "{detail}");
+}
+
+#[test]
+fn train_affordances_refuses_bad_encodings_and_settings_before_any_work() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("m.model");
+    let out = out.to_str().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (
+            &["--encoding", "ternary"],
+            "invalid value 'ternary' for '--encoding <ENCODING>': unknown encoding 'ternary'; allowed: binary, scaled",
+        ),
+        (
+            &["--mu-max", "inf"],
+            "--mu-max inf: must be finite and at least the initial damping (0.001)",
+        ),
+        (&["--mu-max", "NaN"], "--mu-max NaN: must be finite"),
+        (
+            &["--mu-max", "1e-4"],
+            "--mu-max 0.0001: must be finite and at least the initial damping (0.001)",
+        ),
+        (
+            &["--encoding", "scaled", "--mu-initial", "inf"],
+            "--mu-initial inf: must be a finite number of at least 1e-20",
+        ),
+        (&["--mu-initial", "0"], "--mu-initial 0: must be"),
+        (
+            &["--mu-decrease", "1"],
+            "--mu-decrease 1: must be between 0 and 1",
+        ),
+        (
+            &["--mu-increase", "1"],
+            "--mu-increase 1: must be a finite number above 1",
+        ),
+        (
+            &["--mu-increase", "1.0001"],
+            "--mu-increase 1.0001: must be at least 1.9953 with a maximum damping of 1e10",
+        ),
+        (
+            &["--target-mse", "-1"],
+            "--target-mse -1: must be a finite number above 0",
+        ),
+        (
+            &["--target-mse", "inf"],
+            "--target-mse inf: must be a finite number above 0",
+        ),
+        (
+            &["--max-iterations", "0"],
+            "--max-iterations 0: must be between 1 and 100000",
+        ),
+        (
+            &["--max-iterations", "100001"],
+            "--max-iterations 100001: must be between 1 and 100000",
+        ),
+        (
+            &["--max-attempts", "0"],
+            "--max-attempts 0: must be between 1 and 1000",
+        ),
+        (
+            &["--encoding", "scaled", "--max-attempts", "5000"],
+            "--max-attempts 5000: must be between 1 and 1000",
+        ),
+    ];
+    for (extra, expected) in cases {
+        let mut args = vec!["train-affordances", "--out", out];
+        args.extend_from_slice(extra);
+        let o = irlab(&args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{extra:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{extra:?}: {err}");
+        assert!(err.contains(expected), "{extra:?}: {err}");
+        assert!(
+            !std::path::Path::new(out).exists(),
+            "{extra:?} wrote a model"
+        );
+    }
 }

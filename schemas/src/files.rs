@@ -59,11 +59,16 @@ pub const MODEL_VERSION: u32 = 1;
 /// A trained contextual-affordance network (SPEC.md §3) and how it was trained.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ModelFile {
-    /// Units per layer, inputs first: `[9, 46, 8, 1]`.
+    /// Units per layer, inputs first: `[9, 46, 8, 1]` (binary encoding) or `[2, 46, 8, 1]`
+    /// (scaled encoding).
     pub layers: Vec<u32>,
-    /// Activation of each layer after the inputs: `["logistic", "logistic", "linear"]`.
+    /// Activation of each layer after the inputs: `["logistic", "logistic", "linear"]`
+    /// (binary) or `["tanh", "tanh", "linear"]` (scaled).
     pub activations: Vec<String>,
-    /// How a (state, action) pair becomes the inputs, in words; a reader refuses any other.
+    /// How a (state, action) pair becomes the inputs and the output a next state, in words: the
+    /// description of the binary or the scaled encoding (`irlab::mlp::Encoding::description`).
+    /// A reader refuses any other, and a network whose layers or activations are not the
+    /// encoding's.
     pub encoding: String,
     pub training: ModelTraining,
     /// Number of (state, action, effect) samples trained on.
@@ -73,7 +78,8 @@ pub struct ModelFile {
     pub data_checksum: u32,
     /// All weights and biases, layer by layer and unit by unit; each unit's incoming weights in
     /// input order, then its bias. For `[9, 46, 8, 1]`: 46 × (9 + 1), then 8 × (46 + 1), then
-    /// 8 + 1 values, 845 in all.
+    /// 8 + 1 values, 845 in all; for `[2, 46, 8, 1]`, 46 × 3 + 8 × 47 + 9 = 523. Every value is
+    /// finite.
     pub weights: Vec<f64>,
 }
 
@@ -84,7 +90,8 @@ pub struct ModelTraining {
     pub seed: u64,
     /// Iteration limit of each attempt.
     pub max_iterations: u32,
-    /// Mean squared error an attempt had to go below (with every pair predicted exactly).
+    /// Mean squared error an attempt had to go below (with every pair predicted exactly), in
+    /// states² (the scaled network's output error times 23²).
     pub target_mse: f64,
     /// Initial damping μ.
     pub mu_initial: f64,
@@ -100,7 +107,7 @@ pub struct ModelTraining {
     pub attempts_used: u32,
     /// Iterations of the last attempt.
     pub iterations: u32,
-    /// Mean squared error on the training samples at the end.
+    /// Mean squared error on the training samples at the end, in states².
     pub final_mse: f64,
 }
 

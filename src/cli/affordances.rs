@@ -3,7 +3,7 @@
 
 use super::input_error;
 use crate::learned::{self, Collection, DataSet};
-use crate::mlp::TrainConfig;
+use crate::mlp::{Encoding, TrainConfig, TrainError};
 use std::path::PathBuf;
 
 #[derive(Debug, Clone, clap::Args)]
@@ -49,17 +49,48 @@ pub fn collect(args: CollectArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Parses an `--encoding` value.
+fn parse_encoding(s: &str) -> Result<Encoding, String> {
+    Encoding::from_name(s).ok_or_else(|| {
+        let names: Vec<&str> = Encoding::ALL.iter().map(|e| e.name()).collect();
+        format!("unknown encoding '{s}'; allowed: {}", names.join(", "))
+    })
+}
+
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
     /// Data set from `irlab collect-affordances` [default: collect the default one now].
     #[arg(long)]
     pub data: Option<PathBuf>,
-    /// Seed of the network's initial weights.
+    /// The network: `binary` (9 binary inputs, logistic units; SPEC.md §3) or `scaled` (the
+    /// authors': state and action code scaled to [−1, 1], tanh units, scaled output).
+    #[arg(long, default_value = "binary", value_parser = parse_encoding)]
+    pub encoding: Encoding,
+    /// Seed of the network's initial weights (restarts derive theirs from it).
     #[arg(long, default_value_t = TrainConfig::default().seed)]
     pub seed: u64,
-    /// Levenberg–Marquardt iterations per attempt.
-    #[arg(long, default_value_t = TrainConfig::default().max_iterations)]
-    pub max_iterations: u32,
+    /// Levenberg–Marquardt iterations per attempt [default: 2000 binary, 3000 scaled].
+    #[arg(long)]
+    pub max_iterations: Option<u32>,
+    /// Attempts (the first plus restarts from new weights) [default: 5 binary, 30 scaled].
+    #[arg(long)]
+    pub max_attempts: Option<u32>,
+    /// An attempt stops once every pair is right and the mean squared error (states²) is below
+    /// this; one that reaches a limit with every pair right is kept too [default: 0.001].
+    #[arg(long, allow_negative_numbers = true)]
+    pub target_mse: Option<f64>,
+    /// Damping μ of an attempt's first step [default: 0.001].
+    #[arg(long, allow_negative_numbers = true)]
+    pub mu_initial: Option<f64>,
+    /// Factor μ is multiplied by after an accepted step [default: 0.1].
+    #[arg(long, allow_negative_numbers = true)]
+    pub mu_decrease: Option<f64>,
+    /// Factor μ is multiplied by after a rejected step [default: 10].
+    #[arg(long, allow_negative_numbers = true)]
+    pub mu_increase: Option<f64>,
+    /// An attempt fails once μ exceeds this [default: 1e10].
+    #[arg(long, allow_negative_numbers = true)]
+    pub mu_max: Option<f64>,
     /// The model file to write.
     #[arg(long)]
     pub out: PathBuf,
@@ -68,18 +99,47 @@ pub struct TrainArgs {
     pub force: bool,
 }
 
+impl TrainArgs {
+    /// The training configuration: the encoding's, with every setting given overriding its own.
+    pub fn config(&self) -> TrainConfig {
+        let defaults = TrainConfig::for_encoding(self.encoding);
+        TrainConfig {
+            encoding: self.encoding,
+            seed: self.seed,
+            max_iterations: self.max_iterations.unwrap_or(defaults.max_iterations),
+            max_attempts: self.max_attempts.unwrap_or(defaults.max_attempts),
+            target_mse: self.target_mse.unwrap_or(defaults.target_mse),
+            mu_initial: self.mu_initial.unwrap_or(defaults.mu_initial),
+            mu_decrease: self.mu_decrease.unwrap_or(defaults.mu_decrease),
+            mu_increase: self.mu_increase.unwrap_or(defaults.mu_increase),
+            mu_max: self.mu_max.unwrap_or(defaults.mu_max),
+        }
+    }
+}
+
+/// What the network is, in a line.
+fn describe_network(encoding: Encoding) -> &'static str {
+    match encoding {
+        Encoding::Binary => {
+            "binary encoding: 9 binary inputs (state: 6 bits, action: 3-bit code), 46 and 8 logistic units, 1 linear output (the next state)"
+        }
+        Encoding::Scaled => {
+            "scaled encoding: 2 inputs (state s as 2s/45 - 1, action code a as 2a/7 - 1), 46 and 8 tanh units, 1 linear output (next state n as (n + 1)/23 - 1)"
+        }
+    }
+}
+
 pub fn train(args: TrainArgs) -> anyhow::Result<()> {
+    let config = args.config();
+    config.validate().map_err(|e| match e {
+        TrainError::InvalidConfig(setting) => input_error(setting.as_flag()),
+        other => input_error(other),
+    })?;
     refuse_existing(&args.out, args.force)?;
     let data = match &args.data {
         Some(path) => DataSet::load(path).map_err(input_error)?,
         None => DataSet::collect(&Collection::default()),
     };
-    let config = TrainConfig {
-        seed: args.seed,
-        max_iterations: args.max_iterations,
-        ..TrainConfig::default()
-    };
-    config.validate().map_err(input_error)?;
     let (model, report) = learned::train(&data, &config).map_err(input_error)?;
     model.save(&args.out)?;
 
@@ -91,9 +151,7 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
             100.0 * a as f64 / b as f64
         }
     };
-    println!(
-        "affordance model: 9 binary inputs (state: 6 bits, action: 3-bit code), 46 and 8 logistic units, 1 linear output"
-    );
+    println!("affordance model: {}", describe_network(config.encoding));
     println!(
         "data set:   {} triples from the {}",
         data.samples.len(),
@@ -105,19 +163,34 @@ pub fn train(args: TrainArgs) -> anyhow::Result<()> {
     );
     let last = report.last();
     println!(
-        "training:   Levenberg–Marquardt from Nguyen–Widrow weights, seed {}, {} attempt(s), {} iterations, {:.3} s",
+        "training:   Levenberg–Marquardt from Nguyen–Widrow weights, seed {}, {} attempt(s) ({} restart(s)), {} iterations, {:.3} s",
         last.seed,
         report.attempts.len(),
+        report.restarts(),
         report.iterations(),
         report.wall_time.as_secs_f64()
     );
-    println!("  iteration  mean squared error  damping μ");
-    let mse = last.lm.mse_per_iteration();
+    println!(
+        "  attempt  seed                  iterations  stopped                        wrong pairs  seconds"
+    );
+    for a in &report.attempts {
+        println!(
+            "  {:>7}  {:<20}  {:>10}  {:<29}  {:>11}  {:>7.3}",
+            a.attempt + 1,
+            a.seed,
+            a.lm.iterations(),
+            a.lm.stop.describe(),
+            a.wrong_pairs,
+            a.wall_time.as_secs_f64()
+        );
+    }
+    println!("  iteration  mean squared error (states²)  damping μ");
+    let mse = report.mse_per_iteration();
     let mu = last.lm.mu_per_iteration();
     let every = mse.len().div_ceil(40).max(1);
     for (i, (e, m)) in mse.iter().zip(&mu).enumerate() {
         if i % every == 0 || i + 1 == mse.len() {
-            println!("  {:>9}  {e:>18.6e}  {m:>9.1e}", i + 1);
+            println!("  {:>9}  {e:>28.6e}  {m:>9.1e}", i + 1);
         }
     }
     println!(

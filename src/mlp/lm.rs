@@ -91,6 +91,98 @@ pub struct Settings {
 /// step. It is far below any damping that changes a step of the problems solved here.
 pub const MU_FLOOR: f64 = 1e-20;
 
+/// Most accepted steps a run may be asked for: at a few milliseconds per step on the network's
+/// 360 pairs, about six minutes.
+pub const MAX_ITERATIONS: u32 = 100_000;
+
+/// Most steps a run may reject in a row before μ passes its maximum, from μ at `MU_FLOOR`: each
+/// costs a factorisation, and every trial is kept in the report.
+pub const MAX_REJECTIONS_IN_A_ROW: u32 = 100;
+
+/// A setting out of its range, named as `TrainConfig` names it (the command line's flag is the
+/// same name with dashes).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{setting} = {value}: must be {allowed}")]
+pub struct InvalidSetting {
+    pub setting: &'static str,
+    pub value: String,
+    pub allowed: String,
+}
+
+impl InvalidSetting {
+    /// The message for a command-line flag: `--mu-max inf: must be …`.
+    pub fn as_flag(&self) -> String {
+        format!(
+            "--{} {}: must be {}",
+            self.setting.replace('_', "-"),
+            self.value,
+            self.allowed
+        )
+    }
+}
+
+impl Settings {
+    /// Checks every setting, so that a run ends: finite damping within [`MU_FLOOR`, max],
+    /// factors that shrink and grow it, at most [`MAX_REJECTIONS_IN_A_ROW`] rejected steps
+    /// between `MU_FLOOR` and `max`, and 1..=[`MAX_ITERATIONS`] iterations. (With an infinite
+    /// maximum a run that cannot lower its error would grow μ forever.)
+    pub fn check(&self) -> Result<(), InvalidSetting> {
+        let invalid = |setting, value: f64, allowed: String| {
+            Err(InvalidSetting {
+                setting,
+                value: value.to_string(),
+                allowed,
+            })
+        };
+        if !(self.initial.is_finite() && self.initial >= MU_FLOOR) {
+            return invalid(
+                "mu_initial",
+                self.initial,
+                format!("a finite number of at least {MU_FLOOR:e}"),
+            );
+        }
+        if !(self.decrease > 0.0 && self.decrease < 1.0) {
+            return invalid("mu_decrease", self.decrease, "between 0 and 1".into());
+        }
+        if !(self.increase.is_finite() && self.increase > 1.0) {
+            return invalid(
+                "mu_increase",
+                self.increase,
+                "a finite number above 1".into(),
+            );
+        }
+        if !(self.max.is_finite() && self.max >= self.initial) {
+            return invalid(
+                "mu_max",
+                self.max,
+                format!("finite and at least the initial damping ({})", self.initial),
+            );
+        }
+        let decades = (self.max / MU_FLOOR).ln();
+        let rejections = (decades / self.increase.ln()).ceil();
+        if rejections > MAX_REJECTIONS_IN_A_ROW as f64 {
+            // Rounded up, so the value shown is allowed.
+            let least = ((decades / MAX_REJECTIONS_IN_A_ROW as f64).exp() * 1e4).ceil() / 1e4;
+            return invalid(
+                "mu_increase",
+                self.increase,
+                format!(
+                    "at least {least:.4} with a maximum damping of {:e}: growing μ from {MU_FLOOR:e} to it would take {rejections} rejected steps in a row, more than {MAX_REJECTIONS_IN_A_ROW}",
+                    self.max
+                ),
+            );
+        }
+        if !(1..=MAX_ITERATIONS).contains(&self.max_iterations) {
+            return invalid(
+                "max_iterations",
+                self.max_iterations as f64,
+                format!("between 1 and {MAX_ITERATIONS}"),
+            );
+        }
+        Ok(())
+    }
+}
+
 /// One damped step tried.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Trial {
@@ -160,7 +252,8 @@ impl LmReport {
 }
 
 /// Runs Levenberg–Marquardt from `params` (updated in place) until the problem is solved, μ
-/// exceeds `settings.max`, or `settings.max_iterations` steps were taken. A step is accepted iff
+/// exceeds `settings.max`, or `settings.max_iterations` steps were taken. The settings must pass
+/// `Settings::check` (callers check them where they come from, to refuse them there). A step is accepted iff
 /// it lowers the sum of squares; then μ ← μ·decrease. Otherwise it is rejected, μ ← μ·increase,
 /// and the step is recomputed from the same linearisation.
 pub fn minimise<P: LeastSquares>(
@@ -168,6 +261,9 @@ pub fn minimise<P: LeastSquares>(
     params: &mut DVector<f64>,
     settings: &Settings,
 ) -> LmReport {
+    if let Err(e) = settings.check() {
+        panic!("Levenberg–Marquardt run with unchecked settings: {e}");
+    }
     let m = problem.residual_count();
     let n = problem.parameter_count();
     assert_eq!(params.len(), n, "parameter vector of the wrong length");
@@ -394,6 +490,90 @@ mod tests {
         assert!(w[0].abs() < 1e-6, "{w}");
         assert_relative_eq!(report.final_mse(), 1.0, max_relative = 1e-12);
         assert!(report.trials.last().unwrap().mu * SETTINGS.increase > SETTINGS.max);
+    }
+
+    #[test]
+    fn settings_that_would_not_end_are_refused() {
+        SETTINGS.check().unwrap();
+        let refused = |settings: Settings, setting: &str, words: &str| {
+            let err = settings.check().unwrap_err();
+            assert_eq!(err.setting, setting, "{err}");
+            assert!(err.to_string().contains(words), "{err}");
+        };
+        for max in [f64::INFINITY, f64::NAN, 1e-4] {
+            refused(
+                Settings { max, ..SETTINGS },
+                "mu_max",
+                "finite and at least the initial damping",
+            );
+        }
+        for initial in [f64::INFINITY, f64::NAN, 0.0, -1.0, 1e-21] {
+            refused(
+                Settings {
+                    initial,
+                    ..SETTINGS
+                },
+                "mu_initial",
+                "at least 1e-20",
+            );
+        }
+        for decrease in [0.0, 1.0, f64::NAN, -0.1] {
+            refused(
+                Settings {
+                    decrease,
+                    ..SETTINGS
+                },
+                "mu_decrease",
+                "between 0 and 1",
+            );
+        }
+        for increase in [1.0, 0.5, f64::INFINITY, f64::NAN] {
+            refused(
+                Settings {
+                    increase,
+                    ..SETTINGS
+                },
+                "mu_increase",
+                "above 1",
+            );
+        }
+        // 1.5 would take 171 rejections from 1e-20 to 1e10; 2 takes 100.
+        refused(
+            Settings {
+                increase: 1.5,
+                ..SETTINGS
+            },
+            "mu_increase",
+            "171 rejected steps in a row",
+        );
+        Settings {
+            increase: 2.0,
+            ..SETTINGS
+        }
+        .check()
+        .unwrap();
+        for max_iterations in [0, MAX_ITERATIONS + 1] {
+            refused(
+                Settings {
+                    max_iterations,
+                    ..SETTINGS
+                },
+                "max_iterations",
+                "between 1 and 100000",
+            );
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "unchecked settings: mu_max = inf")]
+    fn minimise_refuses_unchecked_settings() {
+        let mut problem = ExplicitJacobian::new(Inconsistent);
+        let mut w = DVector::from_vec(vec![3.0]);
+        let endless = Settings {
+            max: f64::INFINITY,
+            ..SETTINGS
+        };
+        minimise(&mut problem, &mut w, &endless);
     }
 
     #[test]

@@ -2,8 +2,9 @@
 //! network `effect = f(state, action)`, its Levenberg–Marquardt training, and its model file.
 //!
 //! Code map:
-//! - `network`: the 9–46–8–1 network, its input encoding, Nguyen–Widrow initialisation and the
-//!   prediction rule, turned into the tables the engines read (masks, next states).
+//! - `network`: the network in its two encodings (`binary`: 9–46–8–1 logistic; `scaled`, the
+//!   authors': 2–46–8–1 tanh), Nguyen–Widrow initialisation and the prediction rule, turned into
+//!   the tables the engines read (masks, next states).
 //! - `lm`: a Levenberg–Marquardt solver in the dual form, generic over the problem, so the same
 //!   loop trains the network and solves the known test problems.
 //! - `fit`: the network's training pairs as a least-squares problem, with the Jacobian products
@@ -19,7 +20,7 @@ pub mod network;
 pub mod train;
 
 pub use model::{Model, ModelError};
-pub use network::{Network, encode_inputs};
+pub use network::{Activation, Encoding, Layout, Network};
 pub use train::{AttemptReport, TrainConfig, TrainError, TrainReport, train};
 
 use crate::task::{self, ACTING_STATES, ACTIONS, FAILED};

@@ -3,22 +3,26 @@
 
 use super::Sample;
 use super::fit::NetworkFit;
-use super::lm::{LmReport, Settings, Stop, minimise};
-use super::network::Network;
+use super::lm::{InvalidSetting, LmReport, Settings, Stop, minimise};
+use super::network::{Encoding, Network};
 use crate::rng::mix64;
 use crate::task::{ACTING_STATES, ACTIONS, FINAL};
 use nalgebra::DVector;
 use std::time::{Duration, Instant};
 
-/// How to train. `Default` is the configuration of SPEC.md §3 as irlab uses it.
+/// How to train. `Default` is the configuration of SPEC.md §3 as irlab uses it (the binary
+/// encoding); `for_encoding` gives each encoding's.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TrainConfig {
+    /// The network's encoding: which inputs, units and output it has.
+    pub encoding: Encoding,
     /// Seed of the first attempt's Nguyen–Widrow weights; later attempts derive theirs from it.
     pub seed: u64,
     /// Accepted Levenberg–Marquardt steps an attempt may take before it counts as failed.
     pub max_iterations: u32,
-    /// An attempt succeeds once every pair is predicted exactly and the mean squared error is
-    /// below this.
+    /// An attempt stops once every pair is predicted exactly and the mean squared error,
+    /// measured in states² (for `scaled`, the output's error times 23²), is below this. One that
+    /// reaches a limit with every pair exact is kept all the same (see `train`).
     pub target_mse: f64,
     /// Damping μ of an attempt's first step.
     pub mu_initial: f64,
@@ -35,24 +39,39 @@ pub struct TrainConfig {
 /// The default seed of the affordance network.
 pub const DEFAULT_SEED: u64 = 20_170_101;
 
+/// Most attempts a training may be asked for.
+pub const MAX_ATTEMPTS: u32 = 1000;
+
 impl Default for TrainConfig {
     fn default() -> TrainConfig {
+        TrainConfig::for_encoding(Encoding::Binary)
+    }
+}
+
+impl TrainConfig {
+    /// The configuration irlab trains `encoding`'s network with. Both take the damping schedule
+    /// of MATLAB's `trainlm`; the scaled network needs longer attempts and many restarts
+    /// (BENCHMARKS.md, "The affordance network").
+    pub const fn for_encoding(encoding: Encoding) -> TrainConfig {
+        let (max_iterations, max_attempts) = match encoding {
+            Encoding::Binary => (2000, 5),
+            Encoding::Scaled => (3000, 30),
+        };
         TrainConfig {
+            encoding,
             seed: DEFAULT_SEED,
-            max_iterations: 2000,
+            max_iterations,
             target_mse: 1e-3,
             mu_initial: 1e-3,
             mu_decrease: 0.1,
             mu_increase: 10.0,
             mu_max: 1e10,
-            max_attempts: 5,
+            max_attempts,
         }
     }
-}
 
-impl TrainConfig {
     /// The seed of attempt `attempt` (0-based): the configured seed itself for the first, so a
-    /// one-attempt model is reproduced by `Network::nguyen_widrow(seed)`; for restarts
+    /// one-attempt model is reproduced by `Network::nguyen_widrow(encoding, seed)`; for restarts
     /// `mix64(seed + mix64(attempt))`, distinct for distinct attempts.
     pub fn attempt_seed(&self, attempt: u32) -> u64 {
         if attempt == 0 {
@@ -72,33 +91,31 @@ impl TrainConfig {
         }
     }
 
-    /// Checks every field; training calls this first.
+    /// Checks every field, so that training ends; training calls this first.
     pub fn validate(&self) -> Result<(), TrainError> {
-        let invalid = |field, value: f64, requirement| TrainError::InvalidConfig {
-            field,
-            value: value.to_string(),
-            requirement,
+        let invalid = |setting, value: String, allowed: String| {
+            Err(TrainError::InvalidConfig(InvalidSetting {
+                setting,
+                value,
+                allowed,
+            }))
         };
         if !(self.target_mse > 0.0 && self.target_mse.is_finite()) {
-            return Err(invalid("target_mse", self.target_mse, "a positive number"));
+            return invalid(
+                "target_mse",
+                self.target_mse.to_string(),
+                "a finite number above 0".into(),
+            );
         }
-        if !(self.mu_initial > 0.0 && self.mu_initial.is_finite()) {
-            return Err(invalid("mu_initial", self.mu_initial, "a positive number"));
-        }
-        if !(self.mu_decrease > 0.0 && self.mu_decrease < 1.0) {
-            return Err(invalid("mu_decrease", self.mu_decrease, "between 0 and 1"));
-        }
-        if !(self.mu_increase > 1.0 && self.mu_increase.is_finite()) {
-            return Err(invalid("mu_increase", self.mu_increase, "greater than 1"));
-        }
-        if self.mu_max.is_nan() || self.mu_max < self.mu_initial {
-            return Err(invalid("mu_max", self.mu_max, "at least mu_initial"));
-        }
-        if self.max_iterations == 0 {
-            return Err(invalid("max_iterations", 0.0, "at least 1"));
-        }
-        if self.max_attempts == 0 {
-            return Err(invalid("max_attempts", 0.0, "at least 1"));
+        self.lm_settings()
+            .check()
+            .map_err(TrainError::InvalidConfig)?;
+        if !(1..=MAX_ATTEMPTS).contains(&self.max_attempts) {
+            return invalid(
+                "max_attempts",
+                self.max_attempts.to_string(),
+                format!("between 1 and {MAX_ATTEMPTS}"),
+            );
         }
         Ok(())
     }
@@ -111,16 +128,36 @@ pub struct AttemptReport {
     pub attempt: u32,
     /// The seed of its initial weights.
     pub seed: u64,
-    /// Every Levenberg–Marquardt step it tried and why it stopped.
+    /// Every Levenberg–Marquardt step it tried and why it stopped, with errors in the
+    /// network's output units.
     pub lm: LmReport,
     /// Training pairs predicted wrong at its end.
     pub wrong_pairs: usize,
     pub wall_time: Duration,
 }
 
+impl AttemptReport {
+    /// Mean squared error after each iteration, in states².
+    pub fn mse_per_iteration(&self, encoding: Encoding) -> Vec<f64> {
+        let per_state = encoding.output_per_state().powi(2);
+        self.lm
+            .mse_per_iteration()
+            .into_iter()
+            .map(|e| e / per_state)
+            .collect()
+    }
+
+    /// Mean squared error at the end, in states².
+    pub fn final_mse(&self, encoding: Encoding) -> f64 {
+        self.lm.final_mse() / encoding.output_per_state().powi(2)
+    }
+}
+
 /// What a training did: its attempts in order (the last one is the result) and the total time.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TrainReport {
+    /// The encoding of the network trained.
+    pub encoding: Encoding,
     pub attempts: Vec<AttemptReport>,
     pub wall_time: Duration,
 }
@@ -143,14 +180,20 @@ impl TrainReport {
         self.last().lm.iterations()
     }
 
-    /// Why the returned attempt stopped.
+    /// Why the returned attempt stopped: `Stop::Solved`, or a limit reached with every pair
+    /// already exact.
     pub fn stop(&self) -> Stop {
         self.last().lm.stop
     }
 
-    /// Mean squared error of the returned network on the training pairs.
+    /// Mean squared error of the returned network on the training pairs, in states².
     pub fn final_mse(&self) -> f64 {
-        self.last().lm.final_mse()
+        self.last().final_mse(self.encoding)
+    }
+
+    /// Mean squared error after each iteration of the returned attempt, in states².
+    pub fn mse_per_iteration(&self) -> Vec<f64> {
+        self.last().mse_per_iteration(self.encoding)
     }
 }
 
@@ -178,16 +221,13 @@ pub enum TrainError {
         first: usize,
         second: usize,
     },
-    #[error("invalid training configuration: {field} = {value}, must be {requirement}")]
-    InvalidConfig {
-        field: &'static str,
-        value: String,
-        requirement: &'static str,
-    },
+    #[error("invalid training configuration: {0}")]
+    InvalidConfig(InvalidSetting),
     #[error(
-        "the affordance network did not fit the {samples} training pairs in {attempts} attempts from seed {seed}: the best attempt ended ({stop}) with mean squared error {best_mse:.3e} and {wrong_pairs} pairs predicted wrong; try another seed, more attempts or a higher iteration limit"
+        "the {} affordance network did not fit the {samples} training pairs in {attempts} attempt{} from seed {seed}: the best attempt ended ({stop}) with mean squared error {best_mse:.3e} states² and {wrong_pairs} pairs predicted wrong; try another seed, more attempts or a higher iteration limit", encoding.name(), if *attempts == 1 { "" } else { "s" }
     )]
     NotFitted {
+        encoding: Encoding,
         samples: usize,
         attempts: u32,
         seed: u64,
@@ -230,8 +270,11 @@ pub fn check_samples(samples: &[Sample]) -> Result<(), TrainError> {
 }
 
 /// Trains the network on `samples` (distinct pairs) by Levenberg–Marquardt from Nguyen–Widrow
-/// weights, restarting from new weights until an attempt predicts every pair exactly with a mean
-/// squared error below the target, or `max_attempts` attempts failed.
+/// weights, restarting from new weights until an attempt predicts every pair exactly, or
+/// `max_attempts` attempts failed. An attempt runs until every pair is exact with a mean squared
+/// error below the target; one that reaches its iteration or damping limit with every pair exact
+/// but the error above the target is kept too: an exact fit, with less margin. (The scaled
+/// network often gets there: a state is 1/23 of its output range.)
 ///
 /// Single-threaded and deterministic: the same samples and configuration give bit-identical
 /// weights on one machine. The matrix products pick their kernel (with or without FMA) from the
@@ -244,25 +287,29 @@ pub fn train(
     let start = Instant::now();
     config.validate()?;
     check_samples(samples)?;
-    let mut problem = NetworkFit::new(samples, config.target_mse);
+    let encoding = config.encoding;
+    let mut problem = NetworkFit::new(encoding, samples, config.target_mse);
     let mut attempts = Vec::new();
     for attempt in 0..config.max_attempts {
         let attempt_start = Instant::now();
         let seed = config.attempt_seed(attempt);
-        let mut params = DVector::from_column_slice(Network::nguyen_widrow(seed).weights());
+        let initial = Network::nguyen_widrow(encoding, seed);
+        let mut params = DVector::from_column_slice(initial.weights());
         let lm = minimise(&mut problem, &mut params, &config.lm_settings());
-        let network = Network::from_weights(params.as_slice().to_vec())
+        let network = Network::from_weights(encoding, params.as_slice().to_vec())
             .expect("the solver keeps the parameter count");
-        let solved = lm.stop == Stop::Solved;
+        let wrong_pairs = network.wrong_pairs(samples);
+        let exact = lm.stop == Stop::Solved || wrong_pairs == 0;
         attempts.push(AttemptReport {
             attempt,
             seed,
-            wrong_pairs: network.wrong_pairs(samples),
+            wrong_pairs,
             lm,
             wall_time: attempt_start.elapsed(),
         });
-        if solved {
+        if exact {
             let report = TrainReport {
+                encoding,
                 attempts,
                 wall_time: start.elapsed(),
             };
@@ -278,10 +325,11 @@ pub fn train(
         })
         .expect("at least one attempt");
     Err(TrainError::NotFitted {
+        encoding,
         samples: samples.len(),
         attempts: config.max_attempts,
         seed: config.seed,
-        best_mse: best.lm.final_mse(),
+        best_mse: best.final_mse(encoding),
         wrong_pairs: best.wrong_pairs,
         stop: best.lm.stop.describe(),
     })
@@ -405,6 +453,18 @@ mod tests {
             TrainConfig {
                 max_attempts: 0,
                 ..TrainConfig::default()
+            },
+            TrainConfig {
+                max_attempts: MAX_ATTEMPTS + 1,
+                ..TrainConfig::default()
+            },
+            TrainConfig {
+                mu_max: f64::INFINITY,
+                ..TrainConfig::default()
+            },
+            TrainConfig {
+                target_mse: f64::NAN,
+                ..TrainConfig::for_encoding(Encoding::Scaled)
             },
         ] {
             let err = train(&[ok], &config).unwrap_err();
