@@ -236,35 +236,34 @@ fn a_model_trained_on_too_little_data_makes_agents_fail_or_stall_visibly() {
     );
 }
 
-/// A seed whose first restart starts from Nguyen–Widrow seed 6 (`attempt_seed(1)` = 6): its own
-/// first attempt ends with pairs wrong after 1000 iterations, and seed 6's fits the task in 972.
-/// A training that needs a restart, short enough for a test.
-const SCALED_RESTART_SEED: u64 = 16_464_970_787_909_914_343;
+/// A seed whose first restart starts from Nguyen–Widrow seed 39 (`attempt_seed(1)` = 39): its
+/// own first attempt ends with pairs wrong after 600 iterations, and seed 39's ends them with every
+/// pair exact (its error still above the target). A training that needs a restart and keeps an
+/// attempt that is exact at its limit, short enough for a test.
+const SCALED_RESTART_SEED: u64 = 14_091_150_898_229_973_804;
 
 #[test]
 fn a_scaled_model_trained_with_restarts_reproduces_the_task_on_every_observed_pair() {
     let data = DataSet::collect(&Collection::default());
     let config = TrainConfig {
         seed: SCALED_RESTART_SEED,
-        max_iterations: 1000,
+        max_iterations: 600,
         ..TrainConfig::for_encoding(Encoding::Scaled)
     };
-    assert_eq!(config.attempt_seed(1), 6);
+    assert_eq!(config.attempt_seed(1), 39);
     let (model, report) = learned::train(&data, &config).unwrap();
-    assert_eq!(
-        report.restarts(),
-        1,
-        "{:?}",
-        report
-            .attempts
-            .iter()
-            .map(|a| a.lm.stop)
-            .collect::<Vec<_>>()
-    );
+    let stops: Vec<_> = report
+        .attempts
+        .iter()
+        .map(|a| (a.lm.stop, a.wrong_pairs))
+        .collect();
+    assert_eq!(report.restarts(), 1, "{stops:?}");
     assert_eq!(report.attempts[0].lm.stop, Stop::IterationLimit);
-    assert!(report.attempts[0].wrong_pairs > 0);
-    assert_eq!(report.stop(), Stop::Solved);
-    assert!(report.final_mse() < config.target_mse);
+    assert!(report.attempts[0].wrong_pairs > 0, "{stops:?}");
+    // Kept although its error is above the target: every pair is exact.
+    assert_eq!(report.stop(), Stop::IterationLimit);
+    assert_eq!(report.last().wrong_pairs, 0);
+    assert!(report.final_mse() >= config.target_mse);
     assert_eq!(model.encoding(), Encoding::Scaled);
 
     // Every observed pair, and the default data observes all 360: the task itself.

@@ -57,6 +57,28 @@ fn parse_encoding(s: &str) -> Result<Encoding, String> {
     })
 }
 
+/// The help of a setting whose default comes from the encoding's configuration: one default when
+/// the encodings agree, else each encoding's.
+fn with_defaults<T: PartialEq + std::fmt::Display>(
+    text: &str,
+    setting: impl Fn(&TrainConfig) -> T,
+) -> String {
+    let values: Vec<(Encoding, T)> = Encoding::ALL
+        .iter()
+        .map(|&e| (e, setting(&TrainConfig::for_encoding(e))))
+        .collect();
+    let defaults = if values.iter().all(|(_, v)| *v == values[0].1) {
+        values[0].1.to_string()
+    } else {
+        let each: Vec<String> = values
+            .iter()
+            .map(|(e, v)| format!("{v} {}", e.name()))
+            .collect();
+        each.join(", ")
+    };
+    format!("{text} [default: {defaults}]")
+}
+
 #[derive(Debug, Clone, clap::Args)]
 pub struct TrainArgs {
     /// Data set from `irlab collect-affordances` [default: collect the default one now].
@@ -69,27 +91,22 @@ pub struct TrainArgs {
     /// Seed of the network's initial weights (restarts derive theirs from it).
     #[arg(long, default_value_t = TrainConfig::default().seed)]
     pub seed: u64,
-    /// Levenberg–Marquardt iterations per attempt [default: 2000 binary, 3000 scaled].
-    #[arg(long)]
+    #[arg(long, help = with_defaults("Levenberg–Marquardt iterations per attempt", |c| c.max_iterations))]
     pub max_iterations: Option<u32>,
-    /// Attempts (the first plus restarts from new weights) [default: 5 binary, 30 scaled].
-    #[arg(long)]
+    #[arg(long, help = with_defaults("Attempts (the first plus restarts from new weights)", |c| c.max_attempts))]
     pub max_attempts: Option<u32>,
-    /// An attempt stops once every pair is right and the mean squared error (states²) is below
-    /// this; one that reaches a limit with every pair right is kept too [default: 0.001].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, help = with_defaults(
+        "An attempt stops once every pair is right and the mean squared error (states²) is below this; one that reaches a limit with every pair right is kept too",
+        |c| c.target_mse,
+    ))]
     pub target_mse: Option<f64>,
-    /// Damping μ of an attempt's first step [default: 0.001].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, help = with_defaults("Damping μ of an attempt's first step", |c| c.mu_initial))]
     pub mu_initial: Option<f64>,
-    /// Factor μ is multiplied by after an accepted step [default: 0.1].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, help = with_defaults("Factor μ is multiplied by after an accepted step", |c| c.mu_decrease))]
     pub mu_decrease: Option<f64>,
-    /// Factor μ is multiplied by after a rejected step [default: 10].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, help = with_defaults("Factor μ is multiplied by after a rejected step", |c| c.mu_increase))]
     pub mu_increase: Option<f64>,
-    /// An attempt fails once μ exceeds this [default: 1e10].
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_negative_numbers = true, help = with_defaults("An attempt fails once μ exceeds this", |c| c.mu_max))]
     pub mu_max: Option<f64>,
     /// The model file to write.
     #[arg(long)]

@@ -103,10 +103,10 @@ pub fn logistic(a: f64) -> f64 {
 }
 
 /// How a (state, action) pair becomes the network's inputs, and its output the next state.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Encoding {
-    /// SPEC.md §3: 9 binary inputs, logistic units, the next state's number as the output.
-    #[default]
+    /// SPEC.md §3: 9 binary inputs, logistic units, the next state's number as the output. The
+    /// default (`TrainConfig::default`).
     Binary,
     /// SPEC.md §2b: 2 inputs scaled to [−1, 1], tanh units, the output scaled to [−1, 1].
     Scaled,

@@ -50,12 +50,14 @@ impl Default for TrainConfig {
 
 impl TrainConfig {
     /// The configuration irlab trains `encoding`'s network with. Both take the damping schedule
-    /// of MATLAB's `trainlm`; the scaled network needs longer attempts and many restarts
-    /// (BENCHMARKS.md, "The affordance network").
+    /// of MATLAB's `trainlm`. The scaled network needs longer attempts and restarts: from seeds
+    /// 1–10, 7 first attempts fit within 3000 iterations and no training needed more than 3
+    /// attempts; at that rate all of 10 fail with a chance of about 6·10⁻⁶ (BENCHMARKS.md, "The
+    /// affordance network in both encodings").
     pub const fn for_encoding(encoding: Encoding) -> TrainConfig {
         let (max_iterations, max_attempts) = match encoding {
             Encoding::Binary => (2000, 5),
-            Encoding::Scaled => (3000, 30),
+            Encoding::Scaled => (3000, 10),
         };
         TrainConfig {
             encoding,
