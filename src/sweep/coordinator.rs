@@ -60,14 +60,22 @@ pub struct SweepOptions {
     pub job_runs: Option<u64>,
     /// Environments per worker batch.
     pub batch: usize,
-    /// The executable to start workers with (default: this one, `irlab worker`).
-    pub worker_exe: Option<PathBuf>,
+    /// The program to start workers with (default: this executable, as `irlab worker`).
+    pub worker_exe: Option<WorkerCommand>,
     /// With external advisors: wait for one to attach instead of refusing to start.
     pub wait_for_advisor: bool,
     /// A worker with a job out whose CPU time does not move for this long is presumed hung:
     /// it is stopped (if this coordinator started it) and its jobs go back to the queue. Not for
     /// sweeps with external advisors, whose workers wait for them.
     pub stall_timeout: Duration,
+}
+
+/// A program that works for a sweep when run as `PROGRAM ARGS… worker --attach DIR`: an
+/// interpreter with the arguments that make it an irlab front end (`python -m irlab._worker`).
+#[derive(Debug, Clone)]
+pub struct WorkerCommand {
+    pub program: PathBuf,
+    pub args: Vec<std::ffi::OsString>,
 }
 
 /// The default of `SweepOptions::stall_timeout`.
@@ -674,11 +682,15 @@ impl<'a> Coordinator<'a> {
     }
 
     fn spawn(&mut self) -> anyhow::Result<()> {
-        let exe = match &self.setup.opts.worker_exe {
-            Some(p) => p.clone(),
-            None => std::env::current_exe().context("finding the irlab executable")?,
+        let (exe, args) = match &self.setup.opts.worker_exe {
+            Some(w) => (w.program.clone(), w.args.as_slice()),
+            None => (
+                std::env::current_exe().context("finding the irlab executable")?,
+                &[][..],
+            ),
         };
         let child = Command::new(&exe)
+            .args(args)
             .arg("worker")
             .arg("--attach")
             .arg(&self.scope.dir)

@@ -272,6 +272,68 @@ pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanE
     })
 }
 
+/// One experiment from parameters given as (key, value) pairs — a sweep file's `[params]` table
+/// in another form (the Python package's keywords) — checked exactly as a sweep point is, with
+/// the same messages (without a location: the key names the value). Relative paths are relative
+/// to `base_dir`. `seed` is the experiment's; `episodes` is one of the keys.
+pub fn experiment(params: &[(String, Value)], seed: u64, base_dir: &Path) -> Result<Point, String> {
+    let loc = Locator {
+        file: String::new(),
+        text: "",
+    };
+    let mut draft = Draft {
+        spec: ExperimentSpec {
+            seed,
+            ..ExperimentSpec::default()
+        },
+        ..Draft::default()
+    };
+    for (key, value) in params {
+        let key = Spanned::new(0..0, key.clone());
+        draft
+            .set(&loc, &key, &Spanned::new(0..0, value.clone()), base_dir)
+            .map_err(|e| e.message)?;
+    }
+    draft.finish(&loc, 0, 0).map_err(|e| {
+        // Every message of a point starts with where it is; here there is one point.
+        let message = e.message.strip_prefix("point 0: ").unwrap_or(&e.message);
+        message.to_string()
+    })
+}
+
+/// A sweep table to be read from elsewhere than the directory its paths are relative to (the
+/// Python package writes a plan given as a dict to a temporary file): its `trainer` and
+/// `affordances` paths made absolute against `base_dir`, as `parse` would resolve them.
+pub fn absolute_paths(sweep: &mut toml::Table, base_dir: &Path) {
+    let fix = |key: &str, value: &mut Value| match (key, value) {
+        ("trainer", Value::String(s)) if s != "default" => {
+            *s = base_dir.join(&*s).display().to_string()
+        }
+        ("affordances", Value::String(s)) => *s = AffordanceChoice::parse(s, base_dir).describe(),
+        _ => {}
+    };
+    let fix_table = |table: &mut toml::Table| {
+        for (key, value) in table.iter_mut() {
+            match value {
+                Value::Array(items) => items.iter_mut().for_each(|v| fix(key, v)),
+                value => fix(key, value),
+            }
+        }
+    };
+    for section in ["params", "grid"] {
+        if let Some(Value::Table(table)) = sweep.get_mut(section) {
+            fix_table(table);
+        }
+    }
+    if let Some(Value::Array(points)) = sweep.get_mut("points") {
+        for point in points {
+            if let Value::Table(table) = point {
+                fix_table(table);
+            }
+        }
+    }
+}
+
 fn top_integer(
     loc: &Locator,
     value: Option<&Spanned<i64>>,
@@ -728,6 +790,36 @@ mod tests {
 
         let e = err("runs = 3\n");
         assert!(e.message.contains("name"), "{e}");
+    }
+
+    #[test]
+    fn key_value_pairs_are_checked_as_a_sweep_point_is() {
+        let pairs = |kv: &[(&str, Value)]| -> Vec<(String, Value)> {
+            kv.iter().map(|(k, v)| (k.to_string(), v.clone())).collect()
+        };
+        let base = Path::new("/base");
+        let p = experiment(
+            &pairs(&[("method", "irl".into()), ("feedback", 0.3.into())]),
+            7,
+            base,
+        )
+        .unwrap();
+        assert_eq!((p.spec.seed, p.spec.feedback), (7, Some(0.3)));
+        assert_eq!(p.trainer, Some(TrainerChoice::Default));
+        let e = experiment(&pairs(&[("alpah", 0.1.into())]), 1, base).unwrap_err();
+        assert!(
+            e.starts_with("unknown parameter alpah; did you mean alpha?"),
+            "{e}"
+        );
+        let e = experiment(&pairs(&[("alpha", 2.into())]), 1, base).unwrap_err();
+        assert_eq!(e, "alpha = 2: the learning rate α must be in (0, 1]");
+        let e = experiment(
+            &pairs(&[("method", "rl".into()), ("decay", 0.5.into())]),
+            1,
+            base,
+        )
+        .unwrap_err();
+        assert!(e.contains("only to method irl"), "{e}");
     }
 
     #[test]
