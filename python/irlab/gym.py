@@ -5,8 +5,8 @@
 ``Discrete(8)``. Reward +1 on entering the final state 45, -1 on entering the failed state,
 -0.01 on every other step; success and failure terminate, the step cap (``max_episode_steps``,
 default 10 000 as in irlab) truncates. ``info`` has the state in words (``description``) and
-its variables (``variables``), and with ``affordances`` (``"oracle"``, ``"learned"`` or a model
-file) ``action_mask``, the afforded actions as ``np.int8`` (Gymnasium's masking convention:
+its variables (``variables``), and with ``affordances`` (``"oracle"``, ``"learned"``, a model
+file, or 0/1 masks of shape (45, 8)) ``action_mask``, the afforded actions as ``np.int8`` (Gymnasium's masking convention:
 ``env.action_space.sample(mask=info["action_mask"])``). As in irlab, a state with no afforded
 action (a dead end of a learned model) ends the episode as truncated.
 
@@ -37,18 +37,40 @@ DEFAULT_MAX_EPISODE_STEPS = _native.DEFAULT_MAX_STEPS
 _INFO = [_native.state_info(s) for s in range(OBSERVATIONS)]
 
 
-def _affordance_name(affordances):
-    if affordances is None:
+def _named(affordances):
+    """A name of affordances for irlab (``oracle``, ``learned``, a model file), or None when
+    they are given as masks (or not at all)."""
+    if affordances is None or not isinstance(affordances, (str, os.PathLike)):
         return None
     return os.fspath(affordances)
 
 
+def _given_masks(affordances):
+    """Affordances given as an array of 0/1, (45, 8) for the acting states or (47, 8), as
+    (47, 8) int8; None when they are named."""
+    if affordances is None or _named(affordances) is not None:
+        return None
+    mask = np.asarray(affordances)
+    if mask.shape not in ((45, ACTIONS), (OBSERVATIONS, ACTIONS)) or not np.isin(mask, (0, 1)).all():
+        raise ValueError(
+            f"affordances: an array of shape {mask.shape}; give 0/1 of shape (45, 8) or (47, 8), "
+            'or "oracle", "learned" or a model file'
+        )
+    full = np.zeros((OBSERVATIONS, ACTIONS), dtype=np.int8)
+    full[:45] = mask[:45]
+    return full
+
+
 def tables(affordances=None):
     """irlab's tables: ``(next, reward, masks)`` — next states as an int64 array (47, 8), the
-    reward of entering each state (47,), and the masks as int8 (47, 8), or None."""
-    next_bytes, rewards, masks = _native.tables(_affordance_name(affordances))
+    reward of entering each state (47,), and the masks as int8 (47, 8), or None.
+    ``affordances``: None, ``"oracle"``, ``"learned"``, a model file, or 0/1 masks (45, 8)."""
+    next_bytes, rewards, masks = _native.tables(_named(affordances))
     next_state = np.frombuffer(next_bytes, dtype=np.uint8).reshape(OBSERVATIONS, ACTIONS)
     reward = np.array(rewards, dtype=np.float64)
+    given = _given_masks(affordances)
+    if given is not None:
+        return next_state.astype(np.int64), reward, given
     if masks is None:
         return next_state.astype(np.int64), reward, None
     bits = np.frombuffer(masks, dtype=np.uint8)
@@ -113,8 +135,10 @@ class TableCleaningVector(VectorEnv):
 
     def __init__(self, num_envs, affordances=None, max_episode_steps=DEFAULT_MAX_EPISODE_STEPS):
         self.num_envs = int(num_envs)
+        given = _given_masks(affordances)
+        bits = None if given is None else list((given << np.arange(ACTIONS)).sum(axis=1))
         self._core = _native.VectorCore(
-            self.num_envs, _affordance_name(affordances), max_episode_steps
+            self.num_envs, _named(affordances), max_episode_steps, bits
         )
         self.affordances = affordances
         self.single_observation_space = spaces.Discrete(OBSERVATIONS)

@@ -29,6 +29,15 @@ fn next_table() -> Vec<u8> {
     next
 }
 
+/// The reward of entering `state` as the decimal SPEC §1 gives (−0.01, not the f32 nearest to
+/// it widened: the engines learn in f32, a Python agent in f64).
+fn reward(state: u8) -> f64 {
+    task::reward(state)
+        .to_string()
+        .parse()
+        .expect("a float's text reads back")
+}
+
 /// Affordance masks for states 0..=46 (none in the final and failed states), by name:
 /// `oracle`, `learned` or a model file (relative to the current directory).
 fn masks_of(py: Python<'_>, affordances: &str) -> PyResult<[u8; OBSERVATIONS]> {
@@ -49,9 +58,7 @@ type Tables<'py> = (Bound<'py, PyBytes>, Vec<f64>, Option<Bound<'py, PyBytes>>);
 #[pyfunction]
 #[pyo3(signature = (affordances=None))]
 fn tables<'py>(py: Python<'py>, affordances: Option<&str>) -> PyResult<Tables<'py>> {
-    let rewards = (0..OBSERVATIONS as u8)
-        .map(|s| task::reward(s) as f64)
-        .collect();
+    let rewards = (0..OBSERVATIONS as u8).map(reward).collect();
     let masks = match affordances {
         Some(name) => Some(PyBytes::new(py, &masks_of(py, name)?)),
         None => None,
@@ -124,13 +131,16 @@ struct VectorCore {
 
 #[pymethods]
 impl VectorCore {
+    /// `affordances` names them (`oracle`, `learned`, a model file); `masks` gives them
+    /// instead, one bit mask per state (47 bytes).
     #[new]
-    #[pyo3(signature = (num_envs, affordances=None, max_episode_steps=None))]
+    #[pyo3(signature = (num_envs, affordances=None, max_episode_steps=None, masks=None))]
     fn new(
         py: Python<'_>,
         num_envs: usize,
         affordances: Option<&str>,
         max_episode_steps: Option<u32>,
+        masks: Option<Vec<u8>>,
     ) -> PyResult<VectorCore> {
         if num_envs == 0 {
             return Err(PyValueError::new_err("num_envs = 0: must be at least 1"));
@@ -142,7 +152,21 @@ impl VectorCore {
         }
         Ok(VectorCore {
             next: next_table(),
-            masks: affordances.map(|a| masks_of(py, a)).transpose()?,
+            masks: match (affordances, masks) {
+                (Some(name), None) => Some(masks_of(py, name)?),
+                (None, Some(given)) => Some(given.try_into().map_err(|given: Vec<u8>| {
+                    PyValueError::new_err(format!(
+                        "masks: {} bytes, expected one per state ({OBSERVATIONS})",
+                        given.len()
+                    ))
+                })?),
+                (None, None) => None,
+                (Some(_), Some(_)) => {
+                    return Err(PyValueError::new_err(
+                        "give affordances or masks, not both",
+                    ));
+                }
+            },
             max_steps: max_episode_steps,
             states: vec![INITIAL; num_envs],
             steps: vec![0; num_envs],
@@ -198,7 +222,7 @@ impl VectorCore {
             let next = self.next[self.states[i] as usize * ACTIONS + action as usize];
             self.states[i] = next;
             self.steps[i] += 1;
-            rewards[i] = task::reward(next) as f64;
+            rewards[i] = reward(next);
             let end = next == FINAL || next == FAILED;
             // A state with no afforded action ends the episode as irlab ends it: truncated.
             let dead_end = !end && self.masks.is_some_and(|m| m[next as usize] == 0);
