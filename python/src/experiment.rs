@@ -486,7 +486,7 @@ fn run<'py>(
         .map_err(PyValueError::new_err)?;
     let trainer = match &point.trainer {
         Some(choice) => Some(
-            py.detach(|| inputs::resolve_trainer(choice, &affordances))
+            py.detach(|| inputs::resolve_trainer(choice, &affordances, point.spec.reading))
                 .map_err(|e| PyValueError::new_err(e.to_string()))?,
         ),
         None => None,

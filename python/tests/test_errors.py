@@ -6,23 +6,41 @@ import irlab
 from conftest import cli
 
 
+def sweep_message(irlab_bin, tmp_path, kwargs):
+    """What `irlab sweep` says of the same keys in a point of a sweep file, without the
+    location (file:line:column, point 0)."""
+    import json
+
+    lines = ['name = "x"', "runs = 2", "episodes = 2", "[[points]]", 'method = "aff"']
+    lines += [f"{k} = {json.dumps(v)}" for k, v in kwargs.items()]
+    plan = tmp_path / "p.toml"
+    plan.write_text("\n".join(lines) + "\n")
+    done = cli(irlab_bin, "sweep", str(plan), "--out", str(tmp_path / "o"), check=False)
+    assert done.returncode == 2, done.stderr
+    message = done.stderr.strip().splitlines()[-1]
+    message = message.removeprefix("irlab: ").split(": ", 1)[1]  # file:line:column
+    return message.removeprefix("point 0: ")
+
+
 @pytest.mark.parametrize(
-    "kwargs,message",
+    "kwargs,hint",
     [
-        ({"alpah": 0.3}, "unknown parameter alpah; did you mean alpha?"),
-        ({"alpha": 1.5}, "alpha = 1.5: the learning rate α must be in (0, 1]"),
-        ({"gamma": -0.1}, "gamma = -0.1: the discount factor γ must be in [0, 1]"),
-        ({"episodes": 0}, "episodes = 0: must be between 1 and 4294967295"),
-        ({"alpha": "fast"}, 'alpha = "fast": expected a number'),
-        ({"max_steps": 2.5}, "max_steps = 2.5: expected an integer"),
-        ({"feedback": 0.5}, "feedback = 0.5: applies only to method irl (this experiment is aff)"),
+        ({"alpah": 0.3}, "did you mean alpha?"),
+        ({"alpha": 1.5}, "alpha = 1.5"),
+        ({"gamma": -0.1}, "gamma = -0.1"),
+        ({"episodes": 0}, "episodes = 0"),
+        ({"alpha": "fast"}, "alpha"),
+        ({"max_steps": 2.5}, "max_steps = 2.5"),
+        ({"feedback": 0.5}, "irl"),
         ({"affordances": "no-such-model.bin"}, "no-such-model.bin"),
     ],
 )
-def test_bad_values_raise_value_error_with_the_library_message(kwargs, message):
+def test_bad_values_raise_value_error_with_the_library_message(irlab_bin, tmp_path, kwargs, hint):
     with pytest.raises(ValueError) as raised:
         irlab.run("aff", **{"runs": 2, "episodes": 2, **kwargs})
-    assert message in str(raised.value)
+    assert hint in str(raised.value)
+    if "affordances" not in kwargs:  # a missing file is found by the coordinator, with its point
+        assert str(raised.value) == sweep_message(irlab_bin, tmp_path, kwargs)
 
 
 def test_messages_are_the_cli_s(irlab_bin, tmp_path):
@@ -41,7 +59,7 @@ def test_messages_are_the_cli_s(irlab_bin, tmp_path):
 
 
 def test_other_mistakes():
-    with pytest.raises(ValueError, match="method = \"sarsa\": allowed: rl, aff, irl"):
+    with pytest.raises(ValueError, match="sarsa: allowed: rl, aff, irl"):
         irlab.run("sarsa")
     with pytest.raises(ValueError, match="runs = 0: must be at least 1"):
         irlab.run("rl", runs=0)

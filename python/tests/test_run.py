@@ -13,6 +13,10 @@ CASES = [
     ("aff", {}),
     ("irl", {"feedback": 0.3, "consistency": 0.8}),
     ("irl", {"feedback": 0.6, "decay": 0.9, "alpha": 0.2, "epsilon": 0.2}),
+    # The readings of the paper and their parameters.
+    ("rl", {"reading": "authors"}),
+    ("aff", {"q_init_max": 0.05, "failure_q": -0.2, "update": "q-learning", "affordances": "oracle"}),
+    ("irl", {"reading": "authors", "feedback": 0.2}),
 ]
 
 

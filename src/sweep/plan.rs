@@ -319,14 +319,16 @@ pub fn experiment(params: &[(String, Value)], seed: u64, base_dir: &Path) -> Res
     for (key, value) in params {
         let key = Spanned::new(0..0, key.clone());
         draft
-            .set(&loc, &key, &Spanned::new(0..0, value.clone()), base_dir)
+            .set(&loc, &key, &Spanned::new(0..0, value.clone()), base_dir, false)
             .map_err(|e| e.message)?;
     }
-    draft.finish(&loc, 0, 0).map_err(|e| {
+    // Keys are the point's own: each must apply to it.
+    let (point, _) = draft.finish(&loc, 0, 0).map_err(|e| {
         // Every message of a point starts with where it is; here there is one point.
         let message = e.message.strip_prefix("point 0: ").unwrap_or(&e.message);
         message.to_string()
-    })
+    })?;
+    Ok(point)
 }
 
 /// A sweep table to be read from elsewhere than the directory its paths are relative to (the
