@@ -91,10 +91,15 @@ impl RunQueue for StopQueue<'_> {
     }
 }
 
-/// Questions of one engine thread for the Python advisor on the calling thread.
-struct Asked {
-    thread: usize,
-    queries: Vec<AdviceQuery>,
+/// What engine threads tell the calling thread.
+enum Message {
+    /// Questions of one engine thread for the Python advisor.
+    Asked {
+        thread: usize,
+        queries: Vec<AdviceQuery>,
+    },
+    /// An engine thread has finished.
+    Done,
 }
 
 /// The advice channel to a Python callable: questions go to the calling thread, which holds
@@ -102,7 +107,7 @@ struct Asked {
 /// and rejections are those of any external advisor.
 struct PythonChannel<'a> {
     thread: usize,
-    to_caller: Sender<Asked>,
+    to_caller: Sender<Message>,
     answers: Receiver<AdviceAnswer>,
     arrived: Vec<AdviceAnswer>,
     stop: &'a AtomicBool,
@@ -113,7 +118,7 @@ impl AdviceChannel for PythonChannel<'_> {
         // Once stopped, questions are accepted and never answered: every environment ends up
         // waiting, and `wait` ends the run.
         if !self.stop.load(Ordering::Relaxed) {
-            let _ = self.to_caller.send(Asked {
+            let _ = self.to_caller.send(Message::Asked {
                 thread: self.thread,
                 queries: queries.to_vec(),
             });
@@ -171,6 +176,15 @@ impl<C: AdviceChannel> AdviceChannel for Stoppable<'_, C> {
     }
 }
 
+/// Tells the calling thread that an engine thread has finished, however it ends.
+struct Finished(Sender<Message>);
+
+impl Drop for Finished {
+    fn drop(&mut self) {
+        let _ = self.0.send(Message::Done);
+    }
+}
+
 /// Who answers an `irl` experiment's questions.
 enum Answerer<'py> {
     Builtin,
@@ -209,7 +223,7 @@ fn step_all(
         inner: RangeQueue::new(0..work.runs),
         stop: &stop,
     };
-    let (to_caller, asked) = mpsc::channel::<Asked>();
+    let (to_caller, asked) = mpsc::channel::<Message>();
     let mut answer_senders = Vec::new();
     let mut answer_receivers = Vec::new();
     for _ in 0..work.threads {
@@ -238,6 +252,8 @@ fn step_all(
                         Tallies::new(work.exp.episodes),
                         work.per_run.then(RunRecords::default),
                     );
+                    let done = to_caller.clone();
+                    let _done = Finished(done);
                     let traffic = if python {
                         let mut channel = PythonChannel {
                             thread,
@@ -287,10 +303,10 @@ fn step_all(
                 })
             })
             .collect();
-        drop(to_caller);
-        // Serve until every engine thread has finished (and dropped its sender).
+        // Serve until every engine thread has said it finished.
         let mut asked = asked;
-        loop {
+        let mut finished = 0;
+        while finished < work.threads {
             // The receiver goes with the closure that waits without the GIL, and comes back.
             let (back, message) = py.detach(move || {
                 let message = asked.recv_timeout(TICK);
@@ -298,7 +314,8 @@ fn step_all(
             });
             asked = back;
             match message {
-                Ok(Asked { thread, queries }) => {
+                Ok(Message::Done) => finished += 1,
+                Ok(Message::Asked { thread, queries }) => {
                     if let Answerer::Python(callable) = answerer {
                         for query in &queries {
                             if stop.load(Ordering::Relaxed) {
@@ -318,12 +335,7 @@ fn step_all(
                     }
                 }
                 Err(RecvTimeoutError::Timeout) => {}
-                Err(RecvTimeoutError::Disconnected) => {
-                    if handles.iter().all(|h| h.is_finished()) {
-                        break;
-                    }
-                    py.detach(|| std::thread::sleep(TICK));
-                }
+                Err(RecvTimeoutError::Disconnected) => unreachable!("the caller holds a sender"),
             }
             if let Err(e) = py.check_signals() {
                 failure.get_or_insert(e);
