@@ -38,7 +38,8 @@ const TICK: Duration = Duration::from_millis(20);
 #[pyclass(frozen, get_all, module = "irlab")]
 struct Question {
     state: u8,
-    afforded: Vec<u8>,
+    /// The afforded action codes (a list: `u8`s would reach Python as bytes).
+    afforded: Vec<u32>,
     proposed: u8,
     run: u64,
     episode: u32,
@@ -65,7 +66,7 @@ impl Question {
     fn of(q: &AdviceQuery) -> Question {
         Question {
             state: q.state,
-            afforded: (0..ACTIONS as u8)
+            afforded: (0..ACTIONS as u32)
                 .filter(|a| q.afforded >> a & 1 == 1)
                 .collect(),
             proposed: q.proposed,

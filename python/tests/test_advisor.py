@@ -39,7 +39,8 @@ def test_a_callable_like_the_trainer_gives_the_builtin_advisor_s_results(tmp_pat
     assert advice["timed_out"] == advice["rejected"] == 0
     assert result.episodes["advice_asked"].sum() == len(seen)
     q0 = seen[0]
-    assert q0.proposed in range(8) and q0.state in range(45) and set(q0.afforded) <= set(range(8))
+    assert q0.proposed in range(8) and q0.state in range(45)
+    assert isinstance(q0.afforded, list) and set(q0.afforded) <= set(range(8)) and q0.afforded
     assert isinstance(q0.description, str)
 
 
