@@ -162,9 +162,7 @@ impl VectorCore {
                 })?),
                 (None, None) => None,
                 (Some(_), Some(_)) => {
-                    return Err(PyValueError::new_err(
-                        "give affordances or masks, not both",
-                    ));
+                    return Err(PyValueError::new_err("give affordances or masks, not both"));
                 }
             },
             max_steps: max_episode_steps,

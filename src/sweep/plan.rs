@@ -319,7 +319,13 @@ pub fn experiment(params: &[(String, Value)], seed: u64, base_dir: &Path) -> Res
     for (key, value) in params {
         let key = Spanned::new(0..0, key.clone());
         draft
-            .set(&loc, &key, &Spanned::new(0..0, value.clone()), base_dir, false)
+            .set(
+                &loc,
+                &key,
+                &Spanned::new(0..0, value.clone()),
+                base_dir,
+                false,
+            )
             .map_err(|e| e.message)?;
     }
     // Keys are the point's own: each must apply to it.
