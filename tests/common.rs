@@ -72,13 +72,32 @@ pub fn trainer() -> &'static Trainer {
     })
 }
 
+/// The default trainer of the authors reading, trained once per test process.
+pub fn authors_trainer() -> &'static Trainer {
+    static TRAINER: OnceLock<Trainer> = OnceLock::new();
+    TRAINER.get_or_init(|| {
+        Trainer::default_for(
+            Affordances::oracle(),
+            "oracle",
+            irlab::params::Reading::Authors,
+        )
+        .unwrap()
+    })
+}
+
 /// Builds an experiment with oracle affordances (and the default trainer for irl).
 pub fn experiment(spec: ExperimentSpec) -> Experiment {
     experiment_with(spec, Affordances::oracle())
 }
 
+/// Builds an experiment with the given affordances; `irl` gets the default trainer of the
+/// experiment's reading.
 pub fn experiment_with(spec: ExperimentSpec, affordances: Affordances) -> Experiment {
-    let q = (spec.method == Method::Irl).then(|| trainer().q());
+    let teacher = match spec.reading {
+        irlab::params::Reading::Text => trainer(),
+        irlab::params::Reading::Authors => authors_trainer(),
+    };
+    let q = (spec.method == Method::Irl).then(|| teacher.q());
     spec.build(affordances, q).unwrap()
 }
 

@@ -327,8 +327,12 @@ mod external {
 
     impl Local {
         fn new(delay: usize) -> Local {
+            Local::of(trainer(), delay)
+        }
+
+        fn of(teacher: &irlab::trainer::Trainer, delay: usize) -> Local {
             Local {
-                advisor: TrainerAdvisor::new(trainer().q(), 1.0, 0),
+                advisor: TrainerAdvisor::new(teacher.q(), 1.0, 0),
                 delay,
                 held: Vec::new(),
                 wrong_first: false,
@@ -428,7 +432,7 @@ mod external {
         for (delay, batch) in [(0, 3), (2, 64)] {
             let got = run_external_of(
                 irl_authors(),
-                &mut Local::new(delay),
+                &mut Local::of(crate::common::authors_trainer(), delay),
                 batch,
                 Duration::from_secs(3600),
             );

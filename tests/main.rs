@@ -9,3 +9,4 @@ mod learning;
 mod python;
 mod reproduce;
 mod sweep;
+mod teaching;

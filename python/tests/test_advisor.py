@@ -56,8 +56,9 @@ def test_no_advice_and_refused_answers_are_counted():
     refused = irlab.run("irl", runs=4, episodes=3, advisor=not_afforded, advice_timeout_ms=5,
                         affordances="oracle")
     r = refused.summary["advice"]
-    # Rejected, never executed; the question then times out.
-    assert r["rejected"] == r["asked"] == r["timed_out"] > 0 and r["answered"] == 0
+    # Rejected, never executed; the question then times out (a question whose deadline passes
+    # before its answer arrives times out without a rejection).
+    assert r["asked"] == r["timed_out"] >= r["rejected"] > 0 and r["answered"] == 0
     assert refused.episodes["advice_rate"].max() == 0.0
 
 

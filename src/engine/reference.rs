@@ -5,7 +5,7 @@
 //! spelled out here.
 
 use super::explore::{self, Row, Rule};
-use super::teach::gap;
+use super::teach::{Situation, gap};
 use super::{
     AdviceCounts, EVAL_MAX_STEPS, EpisodeRecord, EvalResult, Experiment, Outcome, RunTotal, Sink,
     Strategy, TeachingCounts, Update, initial_q,
@@ -52,6 +52,25 @@ pub fn run_observed(
     sink: &mut impl Sink,
     observe: &mut impl FnMut(u8, u8, u8),
 ) {
+    run_traced(exp, run, sink, &mut |step: Step| {
+        observe(step.state, step.action, step.next)
+    });
+}
+
+/// One step of a run as the reference took it, for tests and diagnostics.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Step {
+    /// 0-based.
+    pub episode: u32,
+    pub state: u8,
+    pub action: u8,
+    pub next: u8,
+    /// VDBE's ε(state) after this step's update (0 for the other rules).
+    pub epsilon: f32,
+}
+
+/// `run`, telling `trace` every step.
+pub fn run_traced(exp: &Experiment, run: u64, sink: &mut impl Sink, trace: &mut impl FnMut(Step)) {
     let mut rng: Xoshiro256PlusPlus = rng::run_stream(exp.seed, run);
     let alpha = exp.learning.alpha;
     let gamma = exp.learning.gamma;
@@ -123,7 +142,6 @@ pub fn run_observed(
         let mut teaching = TeachingCounts::default();
         let outcome = loop {
             let next = task::next_state(state, action);
-            observe(state, action, next);
             let r = task::reward(next);
             steps += 1;
             let (s, a) = (state as usize, action as usize);
@@ -136,6 +154,13 @@ pub fn run_observed(
                 if rule.exploration.is_vdbe() {
                     epsilon[s] = vdbe(&rule, &allowed[s], epsilon[s], alpha, r - old);
                 }
+                trace(Step {
+                    episode,
+                    state,
+                    action,
+                    next,
+                    epsilon: epsilon[s],
+                });
                 break match next {
                     task::FINAL => Outcome::Success,
                     task::FAILED => Outcome::Failure,
@@ -170,64 +195,19 @@ pub fn run_observed(
                         }
                     }
                 } else {
-                    let left = budget.is_none_or(|b| b > 0);
-                    let student_gap = gap(&q[n], exp.choice_mask(next));
-                    let t_ask = advice.ask_threshold as f32;
-                    let mut watch = || {
-                        teaching.attention += 1;
-                    };
-                    let give = match advice.strategy {
-                        Strategy::Random => {
-                            let give = coin && left;
-                            if give {
-                                watch();
-                            }
-                            give
-                        }
-                        Strategy::Early => {
-                            if left {
-                                watch();
-                            }
-                            left
-                        }
-                        Strategy::Importance => {
-                            if left {
-                                watch();
-                            }
-                            left && important
-                        }
-                        Strategy::Mistake => {
-                            if left {
-                                watch();
-                            }
-                            left && important && own != best
-                        }
-                        Strategy::Predictive => {
-                            if left {
-                                watch();
-                            }
-                            // The teacher cannot see the student's action: it predicts the one
-                            // it last saw executed here (never seen: predicted wrong).
-                            left && important && last_seen[n] != Some(best)
-                        }
-                        Strategy::AskUncertain | Strategy::AskImportant | Strategy::Joint => {
-                            let asks = match advice.strategy {
-                                Strategy::AskImportant => student_gap > t_ask,
-                                _ => student_gap < t_ask,
-                            };
-                            if left && asks {
-                                teaching.asks += 1;
-                                watch();
-                                match advice.strategy {
-                                    Strategy::Joint => important && own != best,
-                                    _ => true,
-                                }
-                            } else {
-                                false
-                            }
-                        }
-                        Strategy::Advise => unreachable!("handled above"),
-                    };
+                    let decision = advice.strategy.decide(Situation {
+                        budget_left: budget.is_none_or(|b| b > 0),
+                        coin,
+                        important,
+                        own,
+                        best,
+                        last_seen: last_seen[n],
+                        gap: gap(&q[n], exp.choice_mask(next)),
+                        ask_threshold: advice.ask_threshold as f32,
+                    });
+                    teaching.attention += decision.attention as u32;
+                    teaching.asks += decision.ask as u32;
+                    let give = decision.give;
                     if give {
                         if let Some(b) = budget.as_mut() {
                             *b -= 1;
@@ -269,6 +249,13 @@ pub fn run_observed(
             if rule.exploration.is_vdbe() {
                 epsilon[s] = vdbe(&rule, &allowed[s], epsilon[s], alpha, target - old);
             }
+            trace(Step {
+                episode,
+                state,
+                action,
+                next,
+                epsilon: epsilon[s],
+            });
             if steps == exp.max_steps {
                 break Outcome::Truncated;
             }

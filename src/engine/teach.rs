@@ -118,6 +118,92 @@ impl std::fmt::Display for Strategy {
     }
 }
 
+/// What the strategy sees at a step where the student has chosen `own` in a state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Situation {
+    /// Budget is left (or unlimited).
+    pub budget_left: bool,
+    /// `random`: the feedback coin came up (probability L).
+    pub coin: bool,
+    /// I_T(s) ≥ t.
+    pub important: bool,
+    /// The student's own action, and the teacher's best.
+    pub own: u8,
+    pub best: u8,
+    /// `predictive`: the action the teacher last saw executed in this state.
+    pub last_seen: Option<u8>,
+    /// The student's gap Δ_S(s) and its threshold t_ask.
+    pub gap: f32,
+    pub ask_threshold: f32,
+}
+
+/// What happens at that step: the teacher attends, the student asks, advice is given.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Decision {
+    pub attention: bool,
+    pub ask: bool,
+    pub give: bool,
+}
+
+impl Strategy {
+    /// The table of the teaching strategies (nothing once the budget is spent).
+    pub fn decide(self, at: Situation) -> Decision {
+        if !at.budget_left {
+            return Decision::default();
+        }
+        let mistake = at.important && at.own != at.best;
+        let uncertain = at.gap < at.ask_threshold;
+        match self {
+            Strategy::Random => Decision {
+                attention: at.coin,
+                ask: false,
+                give: at.coin,
+            },
+            Strategy::Early => Decision {
+                attention: true,
+                ask: false,
+                give: true,
+            },
+            Strategy::Importance => Decision {
+                attention: true,
+                ask: false,
+                give: at.important,
+            },
+            Strategy::Mistake => Decision {
+                attention: true,
+                ask: false,
+                give: mistake,
+            },
+            // The teacher cannot see the student's action: it predicts the one it last saw
+            // executed here, and a state never seen is predicted wrong.
+            Strategy::Predictive => Decision {
+                attention: true,
+                ask: false,
+                give: at.important && at.last_seen != Some(at.best),
+            },
+            Strategy::AskUncertain => Decision {
+                attention: uncertain,
+                ask: uncertain,
+                give: uncertain,
+            },
+            Strategy::AskImportant => {
+                let asks = at.gap > at.ask_threshold;
+                Decision {
+                    attention: asks,
+                    ask: asks,
+                    give: asks,
+                }
+            }
+            Strategy::Joint => Decision {
+                attention: uncertain,
+                ask: uncertain,
+                give: uncertain && mistake,
+            },
+            Strategy::Advise => Decision::default(),
+        }
+    }
+}
+
 /// The strategy names, as parameters spell them.
 pub const STRATEGIES: &[&str] = &[
     "random",
@@ -273,6 +359,85 @@ mod tests {
         assert_eq!(gap(&row, 0b0000_1001), 3.0);
         assert_eq!(gap(&row, 0b0000_0010), 0.0);
         assert_eq!(gap(&row, 0), 0.0);
+    }
+
+    /// Every situation a strategy can meet, small values enough to cover each branch.
+    fn situations() -> Vec<Situation> {
+        let mut all = Vec::new();
+        for budget_left in [false, true] {
+            for coin in [false, true] {
+                for important in [false, true] {
+                    for own in 0..3u8 {
+                        for last_seen in [None, Some(0), Some(1)] {
+                            for gap in [0.0f32, 0.05, 0.5] {
+                                all.push(Situation {
+                                    budget_left,
+                                    coin,
+                                    important,
+                                    own,
+                                    best: 1,
+                                    last_seen,
+                                    gap,
+                                    ask_threshold: 0.05,
+                                });
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        all
+    }
+
+    #[test]
+    fn the_strategies_follow_their_table() {
+        for at in situations() {
+            for s in Strategy::ALL {
+                let d = s.decide(at);
+                // Nothing at all once the budget is spent.
+                if !at.budget_left {
+                    assert_eq!(d, Decision::default(), "{s} {at:?}");
+                    continue;
+                }
+                // Advice is only given where attention is paid; only asking strategies ask.
+                assert!(!d.give || d.attention, "{s} {at:?}");
+                assert_eq!(d.ask, s.student_asks() && d.attention, "{s} {at:?}");
+                // Teacher-initiated strategies watch every step while budget remains.
+                if s.teacher_watches() {
+                    assert!(d.attention, "{s} {at:?}");
+                }
+                match s {
+                    Strategy::Random => assert_eq!(d.give, at.coin),
+                    Strategy::Early => assert!(d.give),
+                    Strategy::Importance => assert_eq!(d.give, at.important),
+                    // Mistake correcting never advises the teacher's own action.
+                    Strategy::Mistake => {
+                        assert_eq!(d.give, at.important && at.own != at.best);
+                        if at.own == at.best {
+                            assert!(!d.give);
+                        }
+                    }
+                    // Predictive does not look at the student's action, only at what it saw.
+                    Strategy::Predictive => {
+                        assert_eq!(d.give, at.important && at.last_seen != Some(at.best));
+                        let other = Situation { own: 2, ..at };
+                        assert_eq!(Strategy::Predictive.decide(other), d);
+                    }
+                    // The student-initiated ones never advise without a question.
+                    Strategy::AskUncertain => {
+                        assert_eq!((d.ask, d.give), (at.gap < 0.05, at.gap < 0.05))
+                    }
+                    Strategy::AskImportant => {
+                        assert_eq!((d.ask, d.give), (at.gap > 0.05, at.gap > 0.05))
+                    }
+                    Strategy::Joint => {
+                        assert_eq!(d.ask, at.gap < 0.05);
+                        assert_eq!(d.give, d.ask && at.important && at.own != at.best);
+                    }
+                    Strategy::Advise => assert_eq!(d, Decision::default()),
+                }
+            }
+        }
     }
 
     #[test]
