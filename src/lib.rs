@@ -25,6 +25,7 @@ pub mod params;
 pub mod reproduce;
 pub mod results;
 pub mod rng;
+pub mod study;
 pub mod sweep;
 pub mod task;
 pub mod trainer;

@@ -7,6 +7,7 @@ mod env;
 mod human_proxy;
 mod reproduce;
 mod run;
+mod study;
 pub use crate::results::advice_summary;
 pub mod sweep;
 mod train_trainer;
@@ -57,6 +58,8 @@ pub enum Command {
     HumanProxy(human_proxy::HumanProxyArgs),
     /// Reproduce the paper's experiments, figures and a report.
     Reproduce(reproduce::ReproduceArgs),
+    /// Studies of teaching strategies on a budget, and of exploration rules and critique.
+    Study(study::StudyArgs),
 }
 
 /// Runs the parsed command line.
@@ -75,6 +78,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Advisor(args) => sweep::advisor(args),
         Command::HumanProxy(args) => human_proxy::run(args),
         Command::Reproduce(args) => reproduce::run(args),
+        Command::Study(args) => study::run(args),
     }
 }
 

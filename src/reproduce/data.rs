@@ -77,6 +77,14 @@ impl ExperimentData {
 
 /// `episodes.csv` of a sweep: a `point` column, then the columns of `EpisodeRow`.
 fn read_episodes(path: &Path) -> anyhow::Result<BTreeMap<u32, Vec<EpisodeRow>>> {
+    read_by_point(path)
+}
+
+/// A CSV file of a sweep (`episodes.csv`, `summary.csv`, `evals.csv`): a `point` column, then
+/// the columns of `T`; its rows by point, in file order.
+pub fn read_by_point<T: serde::de::DeserializeOwned>(
+    path: &Path,
+) -> anyhow::Result<BTreeMap<u32, Vec<T>>> {
     let mut reader =
         csv::Reader::from_path(path).with_context(|| format!("reading {}", path.display()))?;
     let headers = reader.headers()?.clone();
@@ -86,14 +94,14 @@ fn read_episodes(path: &Path) -> anyhow::Result<BTreeMap<u32, Vec<EpisodeRow>>> 
         path.display()
     );
     let row_headers: csv::StringRecord = headers.iter().skip(1).collect();
-    let mut by_point: BTreeMap<u32, Vec<EpisodeRow>> = BTreeMap::new();
+    let mut by_point: BTreeMap<u32, Vec<T>> = BTreeMap::new();
     for (line, record) in reader.records().enumerate() {
         let record = record.with_context(|| format!("reading {}", path.display()))?;
         let point: u32 = record[0]
             .parse()
             .with_context(|| format!("{} row {}: point", path.display(), line + 1))?;
         let rest: csv::StringRecord = record.iter().skip(1).collect();
-        let row: EpisodeRow = rest
+        let row: T = rest
             .deserialize(Some(&row_headers))
             .with_context(|| format!("{} row {}", path.display(), line + 1))?;
         by_point.entry(point).or_default().push(row);

@@ -44,6 +44,8 @@ pub enum Mark {
     Faint,
     Dashed,
     Crosses,
+    /// A line with a dot at every point (values at a few positions, e.g. budgets).
+    LineDots,
 }
 
 #[derive(Debug, Clone)]
@@ -65,6 +67,26 @@ pub struct Secondary {
     pub series: Vec<Series>,
 }
 
+/// The horizontal axis of a figure.
+#[derive(Debug, Clone)]
+pub struct XAxis {
+    pub label: String,
+    pub range: Range<f64>,
+    /// Names for the ticks at these positions (a categorical axis); empty: numbers.
+    pub names: Vec<(f64, String)>,
+}
+
+impl XAxis {
+    /// Episodes 0 to `episodes`.
+    pub fn episodes(episodes: u32) -> XAxis {
+        XAxis {
+            label: "episode".into(),
+            range: 0.0..episodes as f64,
+            names: Vec::new(),
+        }
+    }
+}
+
 #[derive(Debug, Clone)]
 pub struct Figure {
     /// `fig10` … `fig17`: the file name.
@@ -73,7 +95,8 @@ pub struct Figure {
     /// A line under the caption: what is averaged, what the shading is.
     pub subtitle: String,
     pub y_label: String,
-    pub episodes: u32,
+    /// The x axis: episodes 0..E for the paper's figures.
+    pub x: XAxis,
     pub log_y: bool,
     /// The lowest y shown: reward figures cut their first episodes off (a reward of −10 in
     /// episode 1 would squash the range near 0.8 where the curves differ); the subtitle says so.
@@ -135,6 +158,27 @@ fn level_line(label: &str, level: f64, episodes: u32) -> Series {
     }
 }
 
+/// The 50-episode moving average of a per-episode mean, as a line (the paper's smoothing).
+pub fn moving_average_series(
+    label: &str,
+    color: RGBColor,
+    rows: &[EpisodeRow],
+    value: impl Fn(&EpisodeRow) -> f64,
+) -> Series {
+    let values: Vec<f64> = rows.iter().map(value).collect();
+    Series {
+        label: label.into(),
+        color,
+        mark: Mark::Line { width: 2 },
+        points: moving_average(&values, SMOOTHING)
+            .into_iter()
+            .enumerate()
+            .map(|(i, v)| ((i + 1) as f64, v))
+            .collect(),
+        band: Vec::new(),
+    }
+}
+
 fn subtitle(runs: u64) -> String {
     format!("mean over {runs} runs per episode; shaded: 95 % confidence interval of the mean")
 }
@@ -175,7 +219,7 @@ pub fn paper_figures(data: &[ExperimentData]) -> Vec<Figure> {
             base.runs()
         ),
         y_label: "actions per episode (log scale)".into(),
-        episodes: e,
+        x: XAxis::episodes(e),
         log_y: true,
         y_floor: None,
         series: vec![
@@ -220,7 +264,7 @@ pub fn paper_figures(data: &[ExperimentData]) -> Vec<Figure> {
         caption: "Fig. 11 — collected reward per episode: classic RL".into(),
         subtitle: subtitle(base.runs()),
         y_label: "reward".into(),
-        episodes: e,
+        x: XAxis::episodes(e),
         log_y: false,
         y_floor: None,
         series: vec![
@@ -252,7 +296,7 @@ pub fn paper_figures(data: &[ExperimentData]) -> Vec<Figure> {
         ),
         subtitle: subtitle(base.runs()),
         y_label: "reward".into(),
-        episodes: first as u32,
+        x: XAxis::episodes(first as u32),
         log_y: false,
         y_floor: Some(REWARD_FLOOR),
         series: vec![
@@ -301,7 +345,7 @@ pub fn paper_figures(data: &[ExperimentData]) -> Vec<Figure> {
             ),
             subtitle: subtitle(d.runs()),
             y_label: "actions per episode (log scale)".into(),
-            episodes: d.experiment.episodes,
+            x: XAxis::episodes(d.experiment.episodes),
             log_y: true,
             y_floor: None,
             series: curves(actions_series),
@@ -319,7 +363,7 @@ pub fn paper_figures(data: &[ExperimentData]) -> Vec<Figure> {
                 ),
                 subtitle: subtitle(d.runs()),
                 y_label: "reward".into(),
-                episodes: d.experiment.episodes,
+                x: XAxis::episodes(d.experiment.episodes),
                 log_y: false,
                 y_floor: Some(REWARD_FLOOR),
                 series,
@@ -469,7 +513,18 @@ impl Figure {
         Y: AsRangedCoord<Value = f64>,
         Y::CoordDescType: ValueFormatter<f64>,
     {
-        let x = 0.0..self.episodes as f64;
+        let x = self.x.range.clone();
+        let names = self.x.names.clone();
+        let x_labels = move |v: &f64| {
+            if names.is_empty() {
+                axis_number(*v)
+            } else {
+                names
+                    .iter()
+                    .find(|(at, _)| (at - v).abs() < 1e-9)
+                    .map_or(String::new(), |(_, n)| n.clone())
+            }
+        };
         let secondary_range = self
             .secondary
             .as_ref()
@@ -490,15 +545,19 @@ impl Figure {
             .set_secondary_coord(x, secondary_range);
         chart
             .configure_mesh()
-            .x_desc("episode")
+            .x_desc(self.x.label.as_str())
             .y_desc(self.y_label.as_str())
             .axis_desc_style((FONT, 17))
             .label_style((FONT, 14))
             .light_line_style(RGBColor(235, 235, 235))
             .bold_line_style(RGBColor(215, 215, 215))
-            .x_label_formatter(&|v| axis_number(*v))
+            .x_label_formatter(&x_labels)
             .y_label_formatter(&|v| axis_number(*v))
-            .x_max_light_lines(if self.episodes > 200 { 1 } else { 4 })
+            .x_max_light_lines(if self.x.range.end > 200.0 || !self.x.names.is_empty() {
+                1
+            } else {
+                4
+            })
             .y_max_light_lines(4)
             .draw()
             .map_err(draw_error)?;
@@ -624,6 +683,15 @@ where
                     + PathElement::new(vec![(14, 0), (24, 0)], color.stroke_width(2))
             });
         }
+        Mark::LineDots => {
+            draw!(LineSeries::new(
+                s.points.iter().copied(),
+                color.stroke_width(2)
+            ))
+            .label(s.label.as_str())
+            .legend(legend_line(2));
+            draw!(s.points.iter().map(|&p| Circle::new(p, 4, color.filled())));
+        }
         Mark::Crosses => {
             draw!(
                 s.points
@@ -688,7 +756,7 @@ mod tests {
             caption: "Fig. 99 — a test".into(),
             subtitle: subtitle(3),
             y_label: "reward".into(),
-            episodes: 3,
+            x: XAxis::episodes(3),
             log_y: false,
             y_floor: Some(REWARD_FLOOR),
             series: vec![Series {

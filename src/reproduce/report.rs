@@ -103,7 +103,7 @@ impl Report {
 
 /// A piece of the document; inline text uses Markdown's `**bold**`, `` `code` `` and
 /// `[text](link)`, which the HTML rendering translates.
-enum Block {
+pub enum Block {
     Heading(u8, String),
     Paragraph(String),
     List(Vec<String>),
@@ -126,7 +126,7 @@ fn seconds(s: f64) -> String {
     }
 }
 
-fn cell(text: &str) -> String {
+pub fn cell(text: &str) -> String {
     text.replace('|', "\\|")
 }
 
@@ -491,8 +491,13 @@ fn ordering_table(readings: &[ReadingReport]) -> Block {
 
 /// `report.md`.
 pub fn markdown(report: &Report) -> String {
+    markdown_of(blocks(report))
+}
+
+/// A document as Markdown.
+pub fn markdown_of(blocks: Vec<Block>) -> String {
     let mut out = String::new();
-    for block in blocks(report) {
+    for block in blocks {
         match block {
             Block::Heading(level, text) => {
                 out.push_str(&format!("{} {text}\n\n", "#".repeat(level as usize)))
@@ -576,10 +581,16 @@ pre{padding:0.6em;overflow-x:auto}figure{margin:1em 0}figure svg{max-width:100%;
 
 /// `report.html`: one file, the figures inline. `svg(id)` gives a figure's SVG text.
 pub fn html(report: &Report, svg: impl Fn(&str) -> String) -> String {
+    html_of("irlab reproduction report", blocks(report), svg)
+}
+
+/// A document as one HTML page titled `title`, the figures inline.
+pub fn html_of(title: &str, blocks: Vec<Block>, svg: impl Fn(&str) -> String) -> String {
     let mut out = format!(
-        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>irlab reproduction report</title>\n<style>{STYLE}</style>\n</head>\n<body>\n"
+        "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>{}</title>\n<style>{STYLE}</style>\n</head>\n<body>\n",
+        escape(title)
     );
-    for block in blocks(report) {
+    for block in blocks {
         match block {
             Block::Heading(level, text) => {
                 out.push_str(&format!("<h{level}>{}</h{level}>\n", inline_html(&text)))
