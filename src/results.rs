@@ -7,67 +7,69 @@
 
 use crate::engine::{EpisodeRecord, Outcome, Sink};
 use crate::output::Cells;
+use irlab_schemas::ipc::EpisodeSums;
 use irlab_schemas::rows::{EpisodeRow, RunRow};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 
-/// Integer sums over the runs of one episode.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
-pub struct EpisodeTally {
-    pub runs: u64,
-    pub successes: u64,
-    pub failures: u64,
-    pub truncations: u64,
-    pub steps: u64,
-    pub steps_sq: u128,
-    pub success_steps: u64,
-    pub reward_centi: i64,
-    pub reward_centi_sq: u128,
-    pub advised: u64,
-    pub asked: u64,
-    pub answered: u64,
-    pub timed_out: u64,
-    pub rejected: u64,
+macro_rules! define_tally {
+    ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
+        /// Integer sums over the runs of one episode; its fields are those of
+        /// `irlab_schemas::episode_sum_fields!`.
+        #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+        pub struct EpisodeTally {
+            $($(#[doc = $doc])* pub $name: $aggregate,)*
+        }
+
+        impl EpisodeTally {
+            pub fn merge(&mut self, other: &EpisodeTally) {
+                $(self.$name += other.$name;)*
+            }
+
+            /// The message and journal form of this tally.
+            pub fn to_sums(&self) -> EpisodeSums {
+                EpisodeSums {
+                    $($name: self.$name.into(),)*
+                }
+            }
+
+            pub fn from_sums(sums: &EpisodeSums) -> EpisodeTally {
+                EpisodeTally {
+                    $($name: sums.$name.into(),)*
+                }
+            }
+        }
+    };
 }
 
+irlab_schemas::episode_sum_fields!(define_tally);
+
 impl EpisodeTally {
-    pub fn add(&mut self, record: &EpisodeRecord) {
+    /// The tally of one episode of one run. Every field is named (no `..` rest), so a field
+    /// added to the list does not compile until it says where its value comes from.
+    pub fn of(record: &EpisodeRecord) -> EpisodeTally {
         let steps = record.steps as u64;
         let reward = record.outcome.reward_centi(record.steps);
-        self.runs += 1;
-        match record.outcome {
-            Outcome::Success => {
-                self.successes += 1;
-                self.success_steps += steps;
-            }
-            Outcome::Failure => self.failures += 1,
-            Outcome::Truncated => self.truncations += 1,
+        let success = record.outcome == Outcome::Success;
+        EpisodeTally {
+            runs: 1,
+            successes: success as u64,
+            failures: (record.outcome == Outcome::Failure) as u64,
+            truncations: (record.outcome == Outcome::Truncated) as u64,
+            steps,
+            steps_sq: (steps as u128).pow(2),
+            success_steps: if success { steps } else { 0 },
+            reward_centi: reward,
+            reward_centi_sq: (reward.unsigned_abs() as u128).pow(2),
+            advised: record.advised as u64,
+            asked: record.advice.asked as u64,
+            answered: record.advice.answered as u64,
+            timed_out: record.advice.timed_out as u64,
+            rejected: record.advice.rejected as u64,
         }
-        self.steps += steps;
-        self.steps_sq += (steps as u128) * (steps as u128);
-        self.reward_centi += reward;
-        self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
-        self.advised += record.advised as u64;
-        self.asked += record.advice.asked as u64;
-        self.answered += record.advice.answered as u64;
-        self.timed_out += record.advice.timed_out as u64;
-        self.rejected += record.advice.rejected as u64;
     }
 
-    pub fn merge(&mut self, other: &EpisodeTally) {
-        self.runs += other.runs;
-        self.successes += other.successes;
-        self.failures += other.failures;
-        self.truncations += other.truncations;
-        self.steps += other.steps;
-        self.steps_sq += other.steps_sq;
-        self.success_steps += other.success_steps;
-        self.reward_centi += other.reward_centi;
-        self.reward_centi_sq += other.reward_centi_sq;
-        self.advised += other.advised;
-        self.asked += other.asked;
-        self.answered += other.answered;
-        self.timed_out += other.timed_out;
-        self.rejected += other.rejected;
+    pub fn add(&mut self, record: &EpisodeRecord) {
+        self.merge(&EpisodeTally::of(record));
     }
 
     /// The `episodes.csv` row of this tally; `episode` is 1-based.

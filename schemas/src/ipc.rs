@@ -137,38 +137,89 @@ impl WorkerReport {
     }
 }
 
-/// Exact integer sums over the runs of a job for one episode. 128-bit sums of squares are split
-/// into low and high 64-bit halves. The journal stores the same values.
+/// The per-episode sums, said once. `EpisodeSums` below (the worker's message and the journal
+/// record) and irlab's `EpisodeTally` (the aggregate) are both made from this list:
+/// `episode_sum_fields!(m)` calls `m! { … }` with one `name: aggregate type => wire type` per
+/// field, so a field added here reaches all of them, and every conversion between them, at once.
+/// Counts are `u64`, signed sums `i64`; sums of squares are `u128` in the aggregate and
+/// `Wide` (two halves) on the wire.
+#[macro_export]
+macro_rules! episode_sum_fields {
+    ($m:ident) => {
+        $m! {
+            /// Runs summed.
+            runs: u64 => u64,
+            successes: u64 => u64,
+            failures: u64 => u64,
+            truncations: u64 => u64,
+            /// Σ actions.
+            steps: u64 => u64,
+            /// Σ actions².
+            steps_sq: u128 => $crate::ipc::Wide,
+            /// Σ actions over successful runs.
+            success_steps: u64 => u64,
+            /// Σ reward in hundredths.
+            reward_centi: i64 => i64,
+            /// Σ (reward in hundredths)².
+            reward_centi_sq: u128 => $crate::ipc::Wide,
+            /// Σ advised actions.
+            advised: u64 => u64,
+            /// Σ advice asked.
+            asked: u64 => u64,
+            /// Σ questions answered in time (with an action or with "no advice").
+            answered: u64 => u64,
+            /// Σ questions timed out.
+            timed_out: u64 => u64,
+            /// Σ answers rejected.
+            rejected: u64 => u64,
+        }
+    };
+}
+
+/// A 128-bit sum as two 64-bit halves, low first (a `u128` field would make the record 16-byte
+/// aligned).
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize, serde::Deserialize,
 )]
-#[type_name("IrlabEpisodeSums")]
+#[type_name("IrlabWide")]
 #[repr(C)]
-pub struct EpisodeSums {
-    pub runs: u64,
-    pub successes: u64,
-    pub failures: u64,
-    pub truncations: u64,
-    /// Σ actions.
-    pub steps: u64,
-    /// Σ actions², low and high halves.
-    pub steps_sq_lo: u64,
-    pub steps_sq_hi: u64,
-    /// Σ actions over successful runs.
-    pub success_steps: u64,
-    /// Σ reward in hundredths.
-    pub reward_centi: i64,
-    /// Σ (reward in hundredths)², low and high halves.
-    pub reward_centi_sq_lo: u64,
-    pub reward_centi_sq_hi: u64,
-    /// Σ advised actions.
-    pub advised: u64,
-    /// Σ advice asked, answered in time (with an action or "no advice"), timed out, rejected.
-    pub asked: u64,
-    pub answered: u64,
-    pub timed_out: u64,
-    pub rejected: u64,
+pub struct Wide {
+    pub lo: u64,
+    pub hi: u64,
 }
+
+impl From<u128> for Wide {
+    fn from(v: u128) -> Wide {
+        Wide {
+            lo: v as u64,
+            hi: (v >> 64) as u64,
+        }
+    }
+}
+
+impl From<Wide> for u128 {
+    fn from(w: Wide) -> u128 {
+        (w.hi as u128) << 64 | w.lo as u128
+    }
+}
+
+macro_rules! define_episode_sums {
+    ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
+        /// Exact integer sums over the runs of a job for one episode, in the order of
+        /// `episode_sum_fields!`. The journal stores the same values.
+        #[derive(
+            Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend, serde::Serialize,
+            serde::Deserialize,
+        )]
+        #[type_name("IrlabEpisodeSums")]
+        #[repr(C)]
+        pub struct EpisodeSums {
+            $($(#[doc = $doc])* pub $name: $wire,)*
+        }
+    };
+}
+
+episode_sum_fields!(define_episode_sums);
 
 /// Header of the published trainer table.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
@@ -182,4 +233,19 @@ pub struct TrainerHeader {
     pub actions: u32,
     /// Process id of the publisher.
     pub publisher: u32,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn episode_sums_keep_their_layout_of_eight_byte_words() {
+        // Wide halves, not u128: the record stays 8-byte aligned with no padding.
+        assert_eq!(std::mem::align_of::<EpisodeSums>(), 8);
+        assert_eq!(std::mem::size_of::<EpisodeSums>() % 8, 0);
+        let w = Wide::from((7u128 << 64) + 5);
+        assert_eq!((w.lo, w.hi), (5, 7));
+        assert_eq!(u128::from(w), (7u128 << 64) + 5);
+    }
 }

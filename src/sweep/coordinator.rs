@@ -5,7 +5,7 @@
 
 use super::journal::Journal;
 use super::plan::{self, SweepPlan};
-use super::{JobKey, job_spec, remaining_jobs, tally_of, worker};
+use super::{JobKey, job_spec, remaining_jobs, worker};
 use crate::advisor::{Publication, TrainerPublisher};
 use crate::cli::{Interrupted, input_error};
 use crate::engine::external::AdviceTraffic;
@@ -505,7 +505,7 @@ impl Results {
             bail!("results for {key} overlap results already recorded");
         }
         let tallies = Tallies {
-            episodes: entry.episodes.iter().map(tally_of).collect(),
+            episodes: entry.episodes.iter().map(EpisodeTally::from_sums).collect(),
         };
         self.tallies[point].merge(&tallies);
         self.done[point].push(key.runs.clone());

@@ -210,7 +210,7 @@ mod tests {
                     successes: 2,
                     steps: 40,
                     reward_centi: -100,
-                    reward_centi_sq_hi: 1,
+                    reward_centi_sq: irlab_schemas::ipc::Wide { lo: 0, hi: 1 },
                     ..EpisodeSums::default()
                 };
                 3

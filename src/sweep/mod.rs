@@ -15,9 +15,9 @@ use crate::affordances::Affordances;
 use crate::engine::external::{self, AdviceChannel, AdviceTraffic, ExternalAdvice, Stopped};
 use crate::engine::{Method, parallel::RangeQueue};
 use crate::params::ExperimentSpec;
-use crate::results::{EpisodeTally, Tallies};
+use crate::results::Tallies;
 use crate::task::ACTING_STATES;
-use irlab_schemas::ipc::{EpisodeSums, JobSpec};
+use irlab_schemas::ipc::JobSpec;
 use std::ops::Range;
 
 /// A job: runs `runs` of point `point`.
@@ -193,46 +193,6 @@ impl crate::engine::batch::RunQueue for StoppableQueue<'_> {
     }
 }
 
-pub fn sums_of(t: &EpisodeTally) -> EpisodeSums {
-    EpisodeSums {
-        runs: t.runs,
-        successes: t.successes,
-        failures: t.failures,
-        truncations: t.truncations,
-        steps: t.steps,
-        steps_sq_lo: t.steps_sq as u64,
-        steps_sq_hi: (t.steps_sq >> 64) as u64,
-        success_steps: t.success_steps,
-        reward_centi: t.reward_centi,
-        reward_centi_sq_lo: t.reward_centi_sq as u64,
-        reward_centi_sq_hi: (t.reward_centi_sq >> 64) as u64,
-        advised: t.advised,
-        asked: t.asked,
-        answered: t.answered,
-        timed_out: t.timed_out,
-        rejected: t.rejected,
-    }
-}
-
-pub fn tally_of(s: &EpisodeSums) -> EpisodeTally {
-    EpisodeTally {
-        runs: s.runs,
-        successes: s.successes,
-        failures: s.failures,
-        truncations: s.truncations,
-        steps: s.steps,
-        steps_sq: (s.steps_sq_hi as u128) << 64 | s.steps_sq_lo as u128,
-        success_steps: s.success_steps,
-        reward_centi: s.reward_centi,
-        reward_centi_sq: (s.reward_centi_sq_hi as u128) << 64 | s.reward_centi_sq_lo as u128,
-        advised: s.advised,
-        asked: s.asked,
-        answered: s.answered,
-        timed_out: s.timed_out,
-        rejected: s.rejected,
-    }
-}
-
 /// Splits what is left of `0..runs` after `done` (disjoint ranges) into jobs of `job_runs`.
 pub fn remaining_jobs(point: u32, runs: u64, done: &[Range<u64>], job_runs: u64) -> Vec<JobKey> {
     let mut done: Vec<Range<u64>> = done.to_vec();
@@ -278,6 +238,7 @@ pub fn cpu_seconds() -> (f64, f64) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::results::EpisodeTally;
 
     #[test]
     fn sums_round_trip_with_wide_squares() {
@@ -288,7 +249,7 @@ mod tests {
             reward_centi_sq: u128::MAX / 3,
             ..EpisodeTally::default()
         };
-        assert_eq!(tally_of(&sums_of(&t)), t);
+        assert_eq!(EpisodeTally::from_sums(&t.to_sums()), t);
     }
 
     #[test]

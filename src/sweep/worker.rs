@@ -212,7 +212,7 @@ fn run_one(
             }
             Some((
                 report,
-                tallies.episodes.iter().map(super::sums_of).collect(),
+                tallies.episodes.iter().map(|t| t.to_sums()).collect(),
             ))
         }
         Ok(None) => None,
