@@ -20,7 +20,6 @@ import glob
 import os
 import signal
 import sys
-import zlib
 
 import iceoryx2 as iox2
 
@@ -59,10 +58,19 @@ class AdviceAnswer(ctypes.Structure):
     type_name = staticmethod(lambda: "IrlabAdviceAnswer")
 
 
+def fnv1a_64(data: bytes) -> int:
+    """FNV-1a, 64-bit."""
+    h = 0xCBF29CE484222325
+    for b in data:
+        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
 def scope_config(directory: str):
     """The iceoryx2 domain of the experiment writing to `directory`, as irlab's `Scope::for_dir`:
-    id = CRC-32 of the canonical path, prefix `irlab_<id>_`, root `<temp dir>/irlab-<id>/`."""
-    scope = f"{zlib.crc32(os.fsencode(os.path.realpath(directory))):08x}"
+    id = FNV-1a (64-bit) of the canonical path in 16 hex digits, prefix `irlab_<id>_`, root
+    `<temp dir>/irlab-<id>/`."""
+    scope = f"{fnv1a_64(os.fsencode(os.path.realpath(directory))):016x}"
     temp = os.environ.get("TMPDIR", "/tmp")  # as Rust's std::env::temp_dir()
     config = iox2.config.default()
     config.global_cfg.prefix = iox2.FileName.new(f"irlab_{scope}_")

@@ -238,7 +238,7 @@ impl AdviceChannel for AdviceClient<'_> {
             .saturating_duration_since(Instant::now())
             .min(CLEANUP_EVERY);
         let _ = self.answered.timed_wait(|_| {}, timeout);
-        if self.node.wait(Duration::ZERO).is_err() {
+        if !crate::ipc::wait(self.node, Duration::ZERO) {
             return Err(Stopped);
         }
         Ok(())
@@ -285,7 +285,7 @@ impl AdviceServer {
     /// Waits up to `timeout` for questions; false once the process is asked to stop.
     pub fn wait(&self, timeout: Duration) -> bool {
         let _ = self.requests.timed_wait(|_| {}, timeout);
-        self.node.wait(Duration::ZERO).is_ok()
+        crate::ipc::wait(&self.node, Duration::ZERO)
     }
 
     /// The next request that arrived, if any.
@@ -351,15 +351,22 @@ impl TrainerAdvisor {
 /// Waits until an advisor is attached to the experiment of `scope` (with `wait`), or says
 /// clearly that none is.
 pub fn require_advisor(scope: &Scope, wait: bool) -> anyhow::Result<()> {
+    let none_attached = || {
+        crate::error::input_error(format!(
+            "no external advisor is attached to {dir}: start `irlab advisor --trainer FILE --attach {dir}` or `irlab human-proxy --attach {dir}` first, or pass --wait-for-advisor",
+            dir = scope.dir.display()
+        ))
+    };
+    // An advisor makes the directory before it attaches: with none, there is none to ask.
+    if !wait && !scope.dir.exists() {
+        return Err(none_attached());
+    }
     let node = scope.node(&format!("irlab-check-{}", std::process::id()))?;
     let service = advice_service(&node)?;
     let mut told = false;
     while advisors_attached(&service) == 0 {
         if !wait {
-            return Err(crate::cli::input_error(format!(
-                "no external advisor is attached to {dir}: start `irlab advisor --trainer FILE --attach {dir}` or `irlab human-proxy --attach {dir}` first, or pass --wait-for-advisor",
-                dir = scope.dir.display()
-            )));
+            return Err(none_attached());
         }
         if !told {
             eprintln!(
@@ -368,10 +375,11 @@ pub fn require_advisor(scope: &Scope, wait: bool) -> anyhow::Result<()> {
             );
             told = true;
         }
-        if node.wait(Duration::from_millis(50)).is_err() {
-            return Err(
-                crate::cli::Interrupted("interrupted while waiting for an advisor".into()).into(),
-            );
+        if !crate::ipc::wait(&node, Duration::from_millis(50)) {
+            return Err(crate::error::Interrupted(
+                "interrupted while waiting for an advisor".into(),
+            )
+            .into());
         }
         scope.clean_dead_nodes();
     }
@@ -391,7 +399,7 @@ pub fn run_threads<S: crate::engine::Sink + Send>(
     wait_when_alone: bool,
     make_sink: impl Fn() -> S + Sync,
 ) -> anyhow::Result<(Vec<S>, crate::engine::external::AdviceTraffic)> {
-    let queue = crate::engine::parallel::RangeQueue::new(runs);
+    let queue = UntilStopped(crate::engine::parallel::RangeQueue::new(runs));
     let results: Vec<anyhow::Result<(S, crate::engine::external::AdviceTraffic)>> =
         std::thread::scope(|s| {
             let handles: Vec<_> = (0..threads.max(1))
@@ -411,7 +419,7 @@ pub fn run_threads<S: crate::engine::Sink + Send>(
                             external,
                         )
                         .map_err(|Stopped| {
-                            anyhow::Error::new(crate::cli::Interrupted(
+                            anyhow::Error::new(crate::error::Interrupted(
                                 "interrupted while waiting for advice; nothing was written".into(),
                             ))
                         })?;
@@ -424,8 +432,16 @@ pub fn run_threads<S: crate::engine::Sink + Send>(
                 .map(|h| h.join().expect("an apprentice thread panicked"))
                 .collect()
         });
+    let interrupted = || {
+        anyhow::Error::new(crate::error::Interrupted(
+            "interrupted while waiting for advice; nothing was written".into(),
+        ))
+    };
     let mut sinks = Vec::new();
     let mut traffic = crate::engine::external::AdviceTraffic::default();
+    if crate::ipc::stop_requested() {
+        return Err(interrupted());
+    }
     for r in results {
         let (sink, t) = r?;
         sinks.push(sink);
@@ -433,4 +449,17 @@ pub fn run_threads<S: crate::engine::Sink + Send>(
         traffic.late_or_duplicate += t.late_or_duplicate;
     }
     Ok((sinks, traffic))
+}
+
+/// Hands out runs until this process is asked to stop: every apprentice thread then leaves,
+/// whether or not it was the one whose wait saw the signal.
+struct UntilStopped(crate::engine::parallel::RangeQueue);
+
+impl crate::engine::batch::RunQueue for UntilStopped {
+    fn next_run(&self) -> Option<u64> {
+        if crate::ipc::stop_requested() {
+            return None;
+        }
+        self.0.next_run()
+    }
 }

@@ -13,7 +13,7 @@ use irlab_schemas::ipc::TrainerHeader;
 /// A published trainer table. The publisher owns the shared memory: keep this alive while
 /// workers read the table.
 pub struct TrainerPublisher {
-    service: TrainerService,
+    _service: TrainerService,
     publisher: Publisher<Ipc, [f32], TrainerHeader>,
     pub checksum: u32,
 }
@@ -57,7 +57,7 @@ impl TrainerPublisher {
             .send()
             .map_err(|e| anyhow!("cannot send the trainer table: {e:?}"))?;
         Ok(Publication::Own(TrainerPublisher {
-            service,
+            _service: service,
             publisher,
             checksum,
         }))
@@ -66,10 +66,5 @@ impl TrainerPublisher {
     /// Delivers the table to subscribers that arrived since the last call.
     pub fn update_connections(&self) {
         let _ = self.publisher.update_connections();
-    }
-
-    /// Processes currently reading the table.
-    pub fn readers(&self) -> usize {
-        self.service.dynamic_config().number_of_subscribers()
     }
 }

@@ -47,11 +47,6 @@ impl Affordances {
             .collect()
     }
 
-    /// Number of afforded (state, action) pairs.
-    pub fn afforded_pairs(&self) -> u32 {
-        self.masks.iter().map(|m| m.count_ones()).sum()
-    }
-
     /// Where these affordances and the task's rules disagree: the pairs afforded here that
     /// fail in the task, and the pairs forbidden here that work.
     pub fn disagreement_with_task(&self) -> (u32, u32) {

@@ -339,7 +339,7 @@ pub fn advice(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()?;
-    let scope = crate::ipc::Scope::for_dir(&out)?;
+    let scope = crate::ipc::Scope::enter(&out)?;
     let result = (|| {
         crate::advice::require_advisor(&scope, true)?;
         let builtin = experiment(Method::Irl, 100, Some(0.5))?;
@@ -399,7 +399,6 @@ pub fn advice(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
         libc::kill(proxy.id() as libc::pid_t, libc::SIGTERM);
     }
     let _ = proxy.wait();
-    scope.tidy();
     result
 }
 

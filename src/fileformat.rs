@@ -14,21 +14,20 @@ use std::path::Path;
 const HEAD: usize = 8 + 4 + 8;
 const TAIL: usize = 4;
 
-/// One kind of file: its magic bytes, current version and a name for messages.
+/// One kind of file: its magic bytes, current version, a name for messages, and the most bytes
+/// a file of the kind may have (a reader reads no more, however long the file).
 #[derive(Debug, Clone, Copy)]
 pub struct Kind {
     pub magic: [u8; 8],
     pub version: u32,
     pub name: &'static str,
+    pub max_bytes: u64,
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum FileError {
-    #[error("cannot read {path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error(transparent)]
+    Read(#[from] crate::limits::ReadError),
     #[error("{path} is not an irlab {kind} file (its first bytes are not the {kind} magic)")]
     WrongKind { path: String, kind: &'static str },
     #[error(
@@ -78,6 +77,17 @@ pub fn encode<T: Serialize>(kind: Kind, body: &T) -> Vec<u8> {
 /// The CRC-32 of the body of a file image made by `encode`: the file's checksum.
 pub fn checksum_of_image(image: &[u8]) -> u32 {
     u32::from_le_bytes(image[image.len() - TAIL..].try_into().unwrap())
+}
+
+/// FNV-1a, 64-bit: an identity of bytes that are not a file body (a plan, a path), where a
+/// CRC-32's 32 bits are too few to tell many apart.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut hash: u64 = 0xcbf2_9ce4_8422_2325;
+    for &b in bytes {
+        hash ^= b as u64;
+        hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    hash
 }
 
 /// Decodes a file image; `path` is only used in messages. Returns the body and its checksum.
@@ -156,14 +166,11 @@ pub fn decode<T: DeserializeOwned>(
     Ok((value, computed))
 }
 
-/// Reads and decodes a file.
+/// Reads and decodes a file: a regular file of at most `kind.max_bytes`.
 pub fn read<T: DeserializeOwned>(kind: Kind, path: &Path) -> Result<(T, u32), FileError> {
-    let shown = path.display().to_string();
-    let bytes = std::fs::read(path).map_err(|source| FileError::Io {
-        path: shown.clone(),
-        source,
-    })?;
-    decode(kind, &bytes, &shown)
+    let what = format!("an irlab {} file", kind.name);
+    let bytes = crate::limits::read_input(path, &what, kind.max_bytes)?;
+    decode(kind, &bytes, &path.display().to_string())
 }
 
 #[cfg(test)]
@@ -174,6 +181,7 @@ mod tests {
         magic: *b"IRLTEST\0",
         version: 3,
         name: "test",
+        max_bytes: 1 << 16,
     };
 
     #[test]

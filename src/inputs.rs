@@ -139,7 +139,18 @@ pub fn resolve_trainer(
             Trainer::default_for(affordances.affordances, &affordances.name)?,
             "default".to_string(),
         ),
-        TrainerChoice::File(path) => (Trainer::load(path)?, path.display().to_string()),
+        TrainerChoice::File(path) => {
+            let trainer = Trainer::load(path)?;
+            // It solves the task by the task's rules (checked on load); it must with the
+            // affordances it advises over too.
+            trainer
+                .check_solves(&affordances.affordances)
+                .map_err(|problem| TrainerError::Unusable {
+                    path: path.display().to_string(),
+                    problem: format!("with the affordances {}, {problem}", affordances.name),
+                })?;
+            (trainer, path.display().to_string())
+        }
     };
     let t = trainer.training();
     let detail = format!(

@@ -5,6 +5,11 @@
 //! Every process that names the same output directory (`--out DIR`, `--attach DIR`) derives the
 //! same iceoryx2 prefix and root path from the directory's canonical path, and no other
 //! experiment uses them: two sweeps on one machine never see each other's services.
+//!
+//! SIGINT and SIGTERM reach a process through iceoryx2's handler, which keeps the signal until
+//! the first wait of any node reads it. `wait` and `request_stop` turn that into one flag for
+//! the whole process (`stop_requested`), so every thread and every loop sees the signal, however
+//! many nodes the process has.
 
 use anyhow::{Context, anyhow};
 use iceoryx2::node::NodeView;
@@ -17,6 +22,8 @@ use iceoryx2::service::port_factory::{
 };
 use irlab_schemas::ipc::{Assignment, EpisodeSums, TrainerHeader, WorkerReport};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::Duration;
 
 /// The most worker processes (spawned and attached together) one experiment's services admit.
 pub const MAX_WORKERS: usize = 64;
@@ -35,11 +42,27 @@ pub type WorkService = RequestResponseFactory<Ipc, [EpisodeSums], WorkerReport, 
 pub type TrainerService = PubSubFactory<Ipc, [f32], TrainerHeader>;
 pub type WakeService = EventFactory<Ipc>;
 
-/// Whether process `pid` exists (a process of any user; zombies count as existing).
-pub fn process_exists(pid: u64) -> bool {
-    // SAFETY: signal 0 only checks for existence and permission.
-    let r = unsafe { libc::kill(pid as libc::pid_t, 0) };
-    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+static STOP: AtomicBool = AtomicBool::new(false);
+
+/// Whether SIGINT or SIGTERM asked this process to stop (seen by any wait of any thread).
+pub fn stop_requested() -> bool {
+    STOP.load(Ordering::SeqCst)
+}
+
+/// Records that this process was asked to stop: a WaitSet reported a termination request.
+pub fn request_stop() {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+/// Waits on `node` up to `timeout`; false once this process was asked to stop (then at once).
+pub fn wait(node: &Node<Ipc>, timeout: Duration) -> bool {
+    if stop_requested() {
+        return false;
+    }
+    if node.wait(timeout).is_err() {
+        request_stop();
+    }
+    !stop_requested()
 }
 
 /// CPU time a process has used so far, in clock ticks (user + system, from `/proc/PID/stat`);
@@ -60,9 +83,9 @@ pub fn process_cpu_ticks(pid: u64) -> Option<u64> {
 pub const COORDINATOR_NODE: &str = "irlab-coordinator";
 
 /// Where one experiment's shared-memory files live.
-#[derive(Debug, Clone)]
+#[derive(Debug)]
 pub struct Scope {
-    /// Short id derived from the output directory.
+    /// 16 hex digits: FNV-1a (64-bit) of the output directory's canonical path.
     pub id: String,
     pub dir: PathBuf,
     pub config: Config,
@@ -70,15 +93,11 @@ pub struct Scope {
 }
 
 impl Scope {
-    /// The scope of the experiment writing to `dir` (which must exist).
+    /// The scope of the experiment writing to `dir`. A directory that does not exist yet has
+    /// the scope it will have once made, so that a command can look before it creates anything.
     pub fn for_dir(dir: &Path) -> anyhow::Result<Scope> {
-        let canonical = dir
-            .canonicalize()
-            .with_context(|| format!("cannot resolve {}", dir.display()))?;
-        let id = format!(
-            "{:08x}",
-            crc32fast::hash(canonical.as_os_str().as_encoded_bytes())
-        );
+        let canonical = canonical_path(dir)?;
+        let id = scope_id(canonical.as_os_str().as_encoded_bytes());
         let root = std::env::temp_dir().join(format!("irlab-{id}"));
         let mut config = Config::default();
         config.global.prefix = FileName::new(format!("irlab_{id}_").as_bytes())
@@ -112,9 +131,15 @@ impl Scope {
             .create::<Ipc>()
             .map_err(|e| anyhow!("cannot create the iceoryx2 node {name}: {e:?}"))?;
         // iceoryx2 installs its handlers at the first wait, not with the node: wait once now,
-        // while the signals are still held back.
-        let _ = node.wait(std::time::Duration::ZERO);
+        // while the signals are still held back (a signal it reads is this process's to keep).
+        wait(&node, Duration::ZERO);
         Ok(node)
+    }
+
+    /// This process's use of the scope: it is tidied when the guard is dropped, on every way
+    /// out (an error, a refusal, a signal). Make it before the nodes, so that it outlives them.
+    pub fn enter(dir: &Path) -> anyhow::Result<Entered> {
+        Ok(Entered(Scope::for_dir(dir)?))
     }
 
     /// Removes what dead processes of this scope left behind; returns the names of the nodes
@@ -205,6 +230,50 @@ impl Scope {
         }
         remove_empty_dirs(&self.root);
     }
+}
+
+/// A scope this process uses, tidied when dropped (see `Scope::enter`).
+#[derive(Debug)]
+pub struct Entered(Scope);
+
+impl std::ops::Deref for Entered {
+    type Target = Scope;
+    fn deref(&self) -> &Scope {
+        &self.0
+    }
+}
+
+impl Drop for Entered {
+    fn drop(&mut self) {
+        self.0.tidy();
+    }
+}
+
+/// FNV-1a, 64-bit, as 16 hex digits: the scope id of a canonical path. (64 bits, so that two
+/// directories of one machine do not share a scope; `scripts/advisor.py` computes the same.)
+pub fn scope_id(bytes: &[u8]) -> String {
+    format!("{:016x}", crate::fileformat::fnv1a(bytes))
+}
+
+/// The canonical path `dir` has, or will have once it is made: the canonical path of its
+/// nearest existing ancestor, then the rest (which holds no symbolic links, not existing yet).
+fn canonical_path(dir: &Path) -> anyhow::Result<PathBuf> {
+    let absolute =
+        std::path::absolute(dir).with_context(|| format!("cannot resolve {}", dir.display()))?;
+    let mut existing = absolute.as_path();
+    let mut rest = Vec::new();
+    while !existing.exists() {
+        let (Some(parent), Some(name)) = (existing.parent(), existing.file_name()) else {
+            break;
+        };
+        rest.push(name.to_owned());
+        existing = parent;
+    }
+    let mut path = existing
+        .canonicalize()
+        .with_context(|| format!("cannot resolve {}", dir.display()))?;
+    path.extend(rest.iter().rev());
+    Ok(path)
 }
 
 /// SIGINT and SIGTERM blocked on this thread until dropped.

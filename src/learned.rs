@@ -16,6 +16,8 @@ const DATA_KIND: Kind = Kind {
     magic: DATA_MAGIC,
     version: DATA_VERSION,
     name: "affordance data",
+    // At most 360 triples and a description: a few KB.
+    max_bytes: 1 << 16,
 };
 
 /// Which classic-RL experiment the triples come from.
@@ -249,23 +251,73 @@ pub struct DefaultModel {
 }
 
 /// The cache file of the default configuration; its name changes with everything that decides
-/// the model, so a stale model is never reused.
+/// the model, so a stale model is never reused: the data collection, the training
+/// configuration, the file format, the code that trains (the sources of `mlp` and this module,
+/// and the locked versions of the crates they use), and the vector instructions of this
+/// processor (`matrixmultiply`, under nalgebra's products, picks its kernel at run time, and
+/// the kernels round differently).
 fn default_cache_path() -> PathBuf {
     let c = Collection::default();
     let t = TrainConfig::default();
     let key = format!(
-        "{} {} {} | {:?} | model v{} | irlab {}",
+        "{} {} {} | {:?} | model v{} | irlab {} | code {:08x} | cpu {}",
         c.runs,
         c.episodes,
         c.seed,
         t,
         irlab_schemas::files::MODEL_VERSION,
-        env!("CARGO_PKG_VERSION")
+        env!("CARGO_PKG_VERSION"),
+        training_code_checksum(),
+        cpu_features()
     );
     cache_dir().join(format!(
-        "affordances-{:08x}.model",
-        crc32fast::hash(key.as_bytes())
+        "affordances-{:016x}.model",
+        crate::fileformat::fnv1a(key.as_bytes())
     ))
+}
+
+/// CRC-32 of the code that trains the model, as compiled into this binary.
+fn training_code_checksum() -> u32 {
+    const SOURCES: [&str; 9] = [
+        include_str!("mlp/mod.rs"),
+        include_str!("mlp/network.rs"),
+        include_str!("mlp/lm.rs"),
+        include_str!("mlp/fit.rs"),
+        include_str!("mlp/cholesky.rs"),
+        include_str!("mlp/train.rs"),
+        include_str!("mlp/model.rs"),
+        include_str!("learned.rs"),
+        include_str!("../Cargo.lock"),
+    ];
+    let mut h = crc32fast::Hasher::new();
+    for source in SOURCES {
+        h.update(source.as_bytes());
+    }
+    h.finalize()
+}
+
+/// The vector instructions this processor has that the numeric crates choose kernels by.
+fn cpu_features() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let features = [
+            ("sse2", std::arch::is_x86_feature_detected!("sse2")),
+            ("avx", std::arch::is_x86_feature_detected!("avx")),
+            ("avx2", std::arch::is_x86_feature_detected!("avx2")),
+            ("fma", std::arch::is_x86_feature_detected!("fma")),
+            ("avx512f", std::arch::is_x86_feature_detected!("avx512f")),
+        ];
+        features
+            .iter()
+            .filter(|(_, has)| *has)
+            .map(|(name, _)| *name)
+            .collect::<Vec<_>>()
+            .join("+")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        std::env::consts::ARCH.to_string()
+    }
 }
 
 /// The model `--affordances learned` means: trained from the default collection with the default

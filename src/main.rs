@@ -5,9 +5,16 @@ fn main() -> ExitCode {
     let cli = match irlab::cli::Cli::try_parse() {
         Ok(cli) => cli,
         Err(err) if !err.use_stderr() => {
-            // --help and --version
-            let _ = err.print();
-            return ExitCode::SUCCESS;
+            // --help and --version go to stdout, which can fail like any output (a full disk).
+            use std::io::Write;
+            return match err.print().and_then(|()| std::io::stdout().flush()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("irlab: cannot print to stdout: {e}");
+                    ExitCode::from(1)
+                }
+            };
         }
         Err(err) => {
             // One line: clap's message up to its first blank line, without the usage block.
@@ -25,8 +32,8 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) if is_broken_pipe(&err) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("irlab: {err:#}");
-            ExitCode::from(irlab::cli::exit_code(&err))
+            eprintln!("irlab: {}", irlab::error::one_line(&err));
+            ExitCode::from(irlab::error::exit_code(&err))
         }
     }
 }

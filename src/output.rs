@@ -1,6 +1,11 @@
 //! Writing results safely: an output directory that already holds results is refused unless the
 //! user forces it, and every file is written under a temporary name and renamed into place, so
 //! an interrupted command never leaves a half-written file under a final name.
+//!
+//! `OutputDir` is how a command takes a directory, in two steps: `check` finds everything that
+//! can refuse (not a directory, results there, another irlab command writing there) and changes
+//! nothing; `claim`, once every other check of the command has passed too, makes the directory,
+//! takes its lock and removes what `--force` or `--resume` says to.
 
 use std::fs;
 use std::io::{self, Write};
@@ -8,14 +13,213 @@ use std::path::{Path, PathBuf};
 
 #[derive(Debug, thiserror::Error)]
 pub enum OutputError {
-    #[error(
-        "output directory {path} already holds results ({entry}); use --force to overwrite, or another --out"
-    )]
-    NotEmpty { path: String, entry: String },
+    #[error("output directory {path} already holds results ({entry}); {hint}")]
+    NotEmpty {
+        path: String,
+        entry: String,
+        hint: String,
+    },
     #[error("{path} exists and is not a directory; --out needs a directory")]
     NotADirectory { path: String },
+    #[error(
+        "another irlab command ({holder}) is writing to {path}; wait for it to finish, or use another --out"
+    )]
+    Busy { path: String, holder: String },
     #[error("cannot write {path}: {source}")]
     Io { path: String, source: io::Error },
+}
+
+/// The names irlab writes into an output directory: `irlab run`'s and a sweep's.
+pub mod names {
+    pub const EPISODES: &str = "episodes.csv";
+    pub const RUNS: &str = "runs.csv";
+    pub const RUN_MANIFEST: &str = "run.toml";
+    pub const JOURNAL: &str = "journal.bin";
+    pub const POINTS: &str = "points.csv";
+    pub const RESOLVED: &str = "sweep.toml";
+    pub const MANIFEST: &str = "manifest.toml";
+    /// Every one of them: `--force` removes them all (a run forced into a sweep's directory,
+    /// or a run without `--per-run` forced over one with it, leaves nothing stale).
+    pub const ALL: [&str; 7] = [
+        EPISODES,
+        RUNS,
+        RUN_MANIFEST,
+        JOURNAL,
+        POINTS,
+        RESOLVED,
+        MANIFEST,
+    ];
+    /// The lock whoever writes into the directory holds; it is not a result.
+    pub const LOCK: &str = ".lock";
+}
+
+/// What a command means to do with its output directory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Intent {
+    /// Write into a new or empty directory.
+    New,
+    /// Start over: remove every earlier result first.
+    Force,
+    /// Carry on with what is there (a sweep's `--resume`).
+    Resume,
+}
+
+/// An output directory checked for a command (`check`), then taken (`claim`).
+#[derive(Debug)]
+pub struct OutputDir {
+    path: PathBuf,
+    intent: Intent,
+    /// Whether the directory was there when checked.
+    existed: bool,
+    lock: Option<fs::File>,
+}
+
+impl OutputDir {
+    /// Checks that `dir` can take the outputs of a command, without changing anything. `hint`
+    /// ends the message for a directory that already holds results (what to do instead). A
+    /// lock file that exists is taken already, so that a command writing there is refused now.
+    pub fn check(dir: &Path, intent: Intent, hint: &str) -> Result<OutputDir, OutputError> {
+        let shown = dir.display().to_string();
+        let existed = dir.exists();
+        if existed && !dir.is_dir() {
+            return Err(OutputError::NotADirectory { path: shown });
+        }
+        let mut lock = None;
+        if existed {
+            let mut entries = Vec::new();
+            for entry in fs::read_dir(dir).map_err(|e| OutputError::io(dir, e))? {
+                let name = entry.map_err(|e| OutputError::io(dir, e))?.file_name();
+                if name != names::LOCK {
+                    entries.push(name.to_string_lossy().into_owned());
+                }
+            }
+            entries.sort();
+            if let (Some(entry), Intent::New) = (entries.first(), intent) {
+                return Err(OutputError::NotEmpty {
+                    path: shown,
+                    entry: entry.clone(),
+                    hint: hint.to_string(),
+                });
+            }
+            let path = dir.join(names::LOCK);
+            if path.exists() {
+                lock = Some(take_lock(&path, dir)?);
+            }
+        }
+        Ok(OutputDir {
+            path: dir.to_path_buf(),
+            intent,
+            existed,
+            lock,
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Whether the directory existed when checked.
+    pub fn existed(&self) -> bool {
+        self.existed
+    }
+
+    /// Takes the directory: makes it, takes its lock (recording `holder`, say `irlab sweep`),
+    /// and removes every known result (`Force`) or the temporary files a killed command left
+    /// (`Force`, `Resume`). Run it once every check of the command has passed.
+    pub fn claim(&mut self, holder: &str) -> Result<(), OutputError> {
+        fs::create_dir_all(&self.path).map_err(|e| OutputError::io(&self.path, e))?;
+        if self.lock.is_none() {
+            self.lock = Some(take_lock(&self.path.join(names::LOCK), &self.path)?);
+        }
+        let lock = self.lock.as_mut().expect("taken above");
+        let record = format!("{holder}, process {}\n", std::process::id());
+        lock.set_len(0)
+            .and_then(|()| lock.write_all(record.as_bytes()))
+            .map_err(|e| OutputError::io(&self.path.join(names::LOCK), e))?;
+        if self.intent == Intent::Force {
+            for name in names::ALL {
+                remove_if_there(&self.path.join(name))?;
+            }
+        }
+        if self.intent != Intent::New {
+            for entry in fs::read_dir(&self.path).map_err(|e| OutputError::io(&self.path, e))? {
+                let path = entry.map_err(|e| OutputError::io(&self.path, e))?.path();
+                if is_temporary(&path) {
+                    remove_if_there(&path)?;
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Opens (or makes) a lock file and takes it; refuses if another process holds it. The file
+/// taken must still be the one at `path` (its holder removes it when done, and a process that
+/// opened it just before would otherwise hold a lock no one else sees).
+fn take_lock(path: &Path, dir: &Path) -> Result<fs::File, OutputError> {
+    use std::os::unix::fs::MetadataExt;
+    loop {
+        let mut file = fs::OpenOptions::new()
+            .create(true)
+            .truncate(false)
+            .read(true)
+            .write(true)
+            .open(path)
+            .map_err(|e| OutputError::io(path, e))?;
+        match file.try_lock() {
+            Ok(()) => {
+                let held = file.metadata().map_err(|e| OutputError::io(path, e))?;
+                let named = fs::metadata(path).ok();
+                if named.is_some_and(|n| (n.dev(), n.ino()) == (held.dev(), held.ino())) {
+                    return Ok(file);
+                }
+            }
+            Err(fs::TryLockError::WouldBlock) => {
+                let mut holder = String::new();
+                let _ = io::Read::read_to_string(&mut file, &mut holder);
+                let holder = holder.trim();
+                return Err(OutputError::Busy {
+                    path: dir.display().to_string(),
+                    holder: if holder.is_empty() {
+                        "it holds the lock".into()
+                    } else {
+                        holder.to_string()
+                    },
+                });
+            }
+            Err(fs::TryLockError::Error(e)) => return Err(OutputError::io(path, e)),
+        }
+    }
+}
+
+impl Drop for OutputDir {
+    /// A command done with its directory removes the lock file it holds (while it still holds
+    /// it), so a finished directory holds only results.
+    fn drop(&mut self) {
+        if let Some(lock) = self.lock.take() {
+            let _ = fs::remove_file(self.path.join(names::LOCK));
+            drop(lock);
+        }
+    }
+}
+
+fn remove_if_there(path: &Path) -> Result<(), OutputError> {
+    match fs::remove_file(path) {
+        Err(e) if e.kind() != io::ErrorKind::NotFound => Err(OutputError::io(path, e)),
+        _ => Ok(()),
+    }
+}
+
+/// Whether `path` is a temporary file of `AtomicFile` for one of the known output names.
+fn is_temporary(path: &Path) -> bool {
+    let Some(name) = path.file_name().and_then(|n| n.to_str()) else {
+        return false;
+    };
+    names::ALL.iter().any(|known| {
+        name.strip_prefix(known)
+            .and_then(|rest| rest.strip_prefix(".tmp"))
+            .is_some_and(|pid| !pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+    })
 }
 
 impl OutputError {
@@ -44,6 +248,7 @@ pub fn prepare_dir(dir: &Path, force: bool) -> Result<(), OutputError> {
             return Err(OutputError::NotEmpty {
                 path: dir.display().to_string(),
                 entry: entry.file_name().to_string_lossy().into_owned(),
+                hint: "use --force to overwrite, or another --out".into(),
             });
         }
     }
@@ -270,6 +475,60 @@ mod tests {
         let err = prepare_dir(dir.path(), false).unwrap_err();
         assert!(err.to_string().contains("--force"), "{err}");
         prepare_dir(dir.path(), true).unwrap();
+    }
+
+    fn names_in(dir: &Path) -> Vec<String> {
+        let mut names: Vec<String> = fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        names.sort();
+        names
+    }
+
+    #[test]
+    fn a_directory_another_command_writes_to_is_refused_before_anything_changes() {
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("o");
+        let mut first = OutputDir::check(&out, Intent::New, "h").unwrap();
+        assert!(!out.exists(), "checking changes nothing");
+        first.claim("irlab sweep").unwrap();
+        fs::write(out.join(names::JOURNAL), "j").unwrap();
+        for intent in [Intent::Force, Intent::Resume] {
+            let err = OutputDir::check(&out, intent, "h").unwrap_err();
+            assert!(matches!(err, OutputError::Busy { .. }), "{err}");
+            assert!(err.to_string().contains("irlab sweep, process"), "{err}");
+        }
+        assert_eq!(names_in(&out), [names::LOCK, names::JOURNAL]);
+        drop(first);
+        assert_eq!(
+            names_in(&out),
+            [names::JOURNAL],
+            "the lock goes with its holder"
+        );
+
+        // Forced: every known output and the temporaries of one go; nothing else does.
+        fs::write(out.join(names::RUNS), "r").unwrap();
+        fs::write(out.join("episodes.csv.tmp123"), "t").unwrap();
+        fs::write(out.join("notes.txt"), "n").unwrap();
+        let err = OutputDir::check(&out, Intent::New, "use --force").unwrap_err();
+        assert!(err.to_string().contains("use --force"), "{err}");
+        let mut forced = OutputDir::check(&out, Intent::Force, "h").unwrap();
+        assert_eq!(names_in(&out).len(), 4, "checking changes nothing");
+        forced.claim("irlab run").unwrap();
+        assert_eq!(names_in(&out), [names::LOCK, "notes.txt"]);
+    }
+
+    #[test]
+    fn a_resumed_directory_loses_only_temporary_files() {
+        let dir = tempfile::tempdir().unwrap();
+        fs::write(dir.path().join(names::JOURNAL), "j").unwrap();
+        fs::write(dir.path().join("manifest.toml.tmp99"), "t").unwrap();
+        fs::write(dir.path().join("manifest.toml.tmpx"), "not ours").unwrap();
+        let mut resumed = OutputDir::check(dir.path(), Intent::Resume, "h").unwrap();
+        resumed.claim("irlab sweep").unwrap();
+        drop(resumed);
+        assert_eq!(names_in(dir.path()), [names::JOURNAL, "manifest.toml.tmpx"]);
     }
 
     #[test]

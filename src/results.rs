@@ -72,6 +72,73 @@ impl EpisodeTally {
         self.merge(&EpisodeTally::of(record));
     }
 
+    /// Whether these sums are what `runs` runs of at most `max_steps` actions can give: the
+    /// outcomes add up to the runs, the steps fit, the reward is the one the outcomes and
+    /// steps decide, and the sums of squares lie between what the sums allow (Cauchy–Schwarz:
+    /// so the statistics' `n Σx² − (Σx)²` is never negative). Sums read from a file or another
+    /// process are checked with it before they are aggregated.
+    pub fn check(&self, runs: u64, max_steps: u32) -> Result<(), String> {
+        let wide = |v: u64| v as u128;
+        if self.runs != runs {
+            return Err(format!("sums of {} runs, not {runs}", self.runs));
+        }
+        let outcomes = wide(self.successes) + wide(self.failures) + wide(self.truncations);
+        if outcomes != wide(runs) {
+            return Err(format!(
+                "{} successes, {} failures and {} truncations in {runs} runs",
+                self.successes, self.failures, self.truncations
+            ));
+        }
+        let most = wide(runs) * max_steps as u128;
+        if wide(self.steps) < wide(runs) || wide(self.steps) > most {
+            return Err(format!(
+                "{} actions in {runs} runs of 1 to {max_steps} actions",
+                self.steps
+            ));
+        }
+        if self.success_steps > self.steps || self.advised > self.steps {
+            return Err(format!(
+                "{} actions, of them {} in successful runs and {} advised",
+                self.steps, self.success_steps, self.advised
+            ));
+        }
+        let reward = 101 * self.successes as i128 - 99 * self.failures as i128 - self.steps as i128;
+        if self.reward_centi as i128 != reward {
+            return Err(format!(
+                "a reward of {} hundredths where the outcomes and actions give {reward}",
+                self.reward_centi
+            ));
+        }
+        let squares = [
+            (
+                "actions",
+                wide(self.steps),
+                self.steps_sq,
+                max_steps as u128,
+            ),
+            (
+                "rewards",
+                self.reward_centi.unsigned_abs() as u128,
+                self.reward_centi_sq,
+                max_steps as u128 + 100,
+            ),
+        ];
+        for (what, sum, sum_sq, largest) in squares {
+            // (Σx)² ≤ n Σx² and Σx² ≤ max |x| Σ|x| ≤ n max² (all within u128 for bounded runs).
+            let at_least = wide(runs)
+                .checked_mul(sum_sq)
+                .is_none_or(|n_sq| n_sq >= sum * sum);
+            let at_most = sum_sq <= wide(runs).saturating_mul(largest * largest);
+            let fits = at_least && at_most;
+            if !fits {
+                return Err(format!(
+                    "a sum of squared {what} {sum_sq} that no {runs} runs with a sum of {sum} give"
+                ));
+            }
+        }
+        Ok(())
+    }
+
     /// The `episodes.csv` row of this tally; `episode` is 1-based.
     pub fn row(&self, episode: u32) -> EpisodeRow {
         let n = self.runs;

@@ -14,6 +14,8 @@ const KIND: Kind = Kind {
     magic: TRAINER_MAGIC,
     version: TRAINER_VERSION,
     name: "trainer",
+    // 368 values and a few names: about 1.6 KB.
+    max_bytes: 1 << 16,
 };
 
 /// The seed of the embedded default trainer (used when an `irl` experiment names none).
@@ -44,13 +46,17 @@ pub enum TrainerError {
     #[error("{0}")]
     Params(#[from] ParamError),
     #[error(
-        "the trained agent (seed {seed}, {episodes} episodes) is not a usable trainer: its greedy policy {problem}; train longer (--episodes) or with another --seed"
+        "the trained agent (seed {seed}, {episodes} episodes) is not a usable trainer: {problem}; train longer (--episodes) or with another --seed"
     )]
     NotSolved {
         seed: u64,
         episodes: u32,
         problem: String,
     },
+    #[error(
+        "{path} holds no usable trainer: {problem}; a trainer's greedy policy over the afforded actions completes the task in the shortest {SHORTEST_SOLUTION} actions"
+    )]
+    Unusable { path: String, problem: String },
     #[error("cannot write {path}: {source}")]
     Write {
         path: String,
@@ -140,34 +146,10 @@ impl Trainer {
         self.checksum
     }
 
-    /// Follows the greedy policy over A_s from the initial state; `Ok` iff it reaches the final
-    /// state in exactly the shortest number of actions.
+    /// Follows the greedy policy over A_s from the initial state; `Ok` iff every value is
+    /// finite and the policy reaches the final state in exactly the shortest number of actions.
     pub fn check_solves(&self, affordances: &Affordances) -> Result<(), String> {
-        let mut state = task::INITIAL;
-        let mut path = Vec::new();
-        while state != FINAL {
-            if path.len() as u32 >= SHORTEST_SOLUTION {
-                return Err(format!(
-                    "does not reach the final state within {SHORTEST_SOLUTION} actions ({})",
-                    names(&path)
-                ));
-            }
-            let s = state as usize;
-            let action = greedy(
-                &self.q[s * ACTIONS..(s + 1) * ACTIONS],
-                affordances.mask(state),
-            );
-            path.push(action);
-            state = task::next_state(state, action);
-            if state == task::FAILED {
-                return Err(format!(
-                    "fails after {} actions ({})",
-                    path.len(),
-                    names(&path)
-                ));
-            }
-        }
-        Ok(())
+        check_table(&self.q, affordances)
     }
 
     fn encode(&self) -> Vec<u8> {
@@ -190,6 +172,9 @@ impl Trainer {
         })
     }
 
+    /// Reads a trainer file and checks what it holds: the shape, and a table that solves the
+    /// task by its own rules (`check_table` with the task's affordances). Every command that
+    /// takes a trainer file loads it here.
     pub fn load(path: &Path) -> Result<Trainer, TrainerError> {
         let (file, checksum): (TrainerFile, u32) = fileformat::read(KIND, path)?;
         if file.states != REGULAR_STATES as u32
@@ -202,12 +187,58 @@ impl Trainer {
                 actions: file.actions,
             });
         }
+        check_table(&file.q, &Affordances::oracle()).map_err(|problem| TrainerError::Unusable {
+            path: path.display().to_string(),
+            problem,
+        })?;
         Ok(Trainer {
             q: file.q,
             training: file.training,
             checksum,
         })
     }
+}
+
+/// Checks a trainer table (46 × 8, row-major) for use with `affordances`: every value finite,
+/// and the greedy policy over A_s goes from the initial state to the final one in exactly the
+/// shortest number of actions. The error completes "the trainer is not usable: …".
+pub fn check_table(q: &[f32], affordances: &Affordances) -> Result<(), String> {
+    if q.len() != REGULAR_STATES * ACTIONS {
+        return Err(format!(
+            "its table has {} values, not {REGULAR_STATES} × {ACTIONS}",
+            q.len()
+        ));
+    }
+    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+        return Err(format!(
+            "its table holds Q(state {}, action {}) = {}, not a finite number",
+            i / ACTIONS,
+            i % ACTIONS,
+            q[i]
+        ));
+    }
+    let mut state = task::INITIAL;
+    let mut path = Vec::new();
+    while state != FINAL {
+        if path.len() as u32 >= SHORTEST_SOLUTION {
+            return Err(format!(
+                "its greedy policy does not reach the final state within {SHORTEST_SOLUTION} actions ({})",
+                names(&path)
+            ));
+        }
+        let s = state as usize;
+        let action = greedy(&q[s * ACTIONS..(s + 1) * ACTIONS], affordances.mask(state));
+        path.push(action);
+        state = task::next_state(state, action);
+        if state == task::FAILED {
+            return Err(format!(
+                "its greedy policy fails after {} actions ({})",
+                path.len(),
+                names(&path)
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn names(actions: &[u8]) -> String {

@@ -133,6 +133,7 @@ pub fn finish(child: std::process::Child, secs: u64) -> Output {
 }
 
 pub fn signal(pid: u32, sig: i32) {
+    // SAFETY: plain signal delivery; no memory is involved.
     unsafe {
         libc::kill(pid as libc::pid_t, sig);
     }

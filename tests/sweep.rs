@@ -70,6 +70,11 @@ fn assert_clean(out: &Path) {
     assert!(workers.is_empty(), "workers left running: {workers:?}");
 }
 
+/// Whether the sweep in `out` journaled a job (the journal holds more than its header).
+fn journaled(out: &Path) -> bool {
+    fs::metadata(out.join("journal.bin")).is_ok_and(|m| m.len() > 24)
+}
+
 fn episodes(out: &Path) -> Vec<u8> {
     fs::read(out.join("episodes.csv")).unwrap()
 }
@@ -169,9 +174,7 @@ fn a_worker_gets_a_signal_mid_sweep(sig: i32, extra: &[&str], noticed: &str) {
     ];
     args.extend(extra);
     let child = spawn_irlab(&args);
-    wait_until(60, "the first journaled job", || {
-        fs::metadata(out.join("journal.bin")).is_ok_and(|m| m.len() > 20)
-    });
+    wait_until(60, "the first journaled job", || journaled(&out));
     let canonical = out.canonicalize().unwrap();
     let workers = processes_with_args(&["worker", "--attach", canonical.to_str().unwrap()]);
     assert!(!workers.is_empty(), "no worker found");
@@ -253,9 +256,7 @@ fn sigterm_stops_coordinator_and_workers_cleanly_and_the_sweep_resumes() {
         "--job-runs",
         "1",
     ]);
-    wait_until(60, "the first journaled job", || {
-        fs::metadata(out.join("journal.bin")).is_ok_and(|m| m.len() > 20)
-    });
+    wait_until(60, "the first journaled job", || journaled(&out));
     signal(child.id(), libc::SIGTERM);
     let o = finish(child, 60);
     assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
@@ -391,9 +392,7 @@ fn a_standalone_advisor_serves_the_trainer_table_and_attached_workers_help() {
         "--job-runs",
         "2",
     ]);
-    wait_until(60, "the first journaled job", || {
-        fs::metadata(out.join("journal.bin")).is_ok_and(|m| m.len() > 20)
-    });
+    wait_until(60, "the first journaled job", || journaled(&out));
     let helper = spawn_irlab(&["worker", "--attach", out.to_str().unwrap()]);
     let o = finish(coordinator, 120);
     assert!(o.status.success(), "{}", stderr(&o));

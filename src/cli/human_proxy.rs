@@ -206,18 +206,24 @@ pub fn run(args: HumanProxyArgs) -> anyhow::Result<()> {
             return Err(input_error(format!("--{name} {v}: must be at least 0")));
         }
     }
+    // A person answers within a day; longer cannot be waited for (nor held as a deadline).
+    const DAY_MS: f64 = 86_400_000.0;
+    if args.latency_ms > DAY_MS {
+        return Err(input_error(format!(
+            "--latency-ms {}: at most {DAY_MS} (a day)",
+            args.latency_ms
+        )));
+    }
     std::fs::create_dir_all(&args.attach)?;
-    let scope = Scope::for_dir(&args.attach)?;
+    // Tidied on every way out; made before the node so that it outlives it.
+    let scope = Scope::enter(&args.attach)?;
     let mut log = Log::open(&args.log)?;
     let server = AdviceServer::attach(&scope, &format!("irlab-human-{}", std::process::id()))?;
-    let result = if args.simulate {
+    if args.simulate {
         simulate(&args, &server, &mut log)
     } else {
         interact(&args, &server, &mut log)
-    };
-    drop(server);
-    scope.tidy();
-    result
+    }
 }
 
 /// A stand-in for a person: answers each question after a latency, like the trainer with

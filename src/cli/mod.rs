@@ -14,47 +14,8 @@ mod trainer_table;
 
 use crate::engine::Method;
 use clap::{Parser, Subcommand};
-use std::fmt;
 
-/// An error the user fixes by changing the input (a value, a file, a directory): exit code 2.
-#[derive(Debug)]
-pub struct InputError(pub String);
-
-impl fmt::Display for InputError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for InputError {}
-
-/// Wraps a message as an input error.
-pub fn input_error(message: impl fmt::Display) -> anyhow::Error {
-    InputError(message.to_string()).into()
-}
-
-/// A command stopped by SIGINT or SIGTERM: exit code 130. The message says what was kept.
-#[derive(Debug)]
-pub struct Interrupted(pub String);
-
-impl fmt::Display for Interrupted {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for Interrupted {}
-
-/// Exit code for an error: 2 for bad input, 130 for an interruption, 1 for anything else.
-pub fn exit_code(err: &anyhow::Error) -> u8 {
-    if err.downcast_ref::<InputError>().is_some() {
-        2
-    } else if err.downcast_ref::<Interrupted>().is_some() {
-        130
-    } else {
-        1
-    }
-}
+pub use crate::error::{InputError, Interrupted, exit_code, input_error};
 
 /// Writes a TOML file atomically.
 pub fn write_toml(path: &std::path::Path, value: &impl serde::Serialize) -> anyhow::Result<()> {

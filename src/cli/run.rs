@@ -8,8 +8,9 @@ use crate::engine::parallel::{DEFAULT_BATCH, run_threads};
 use crate::engine::{Experiment, Method};
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, TrainerChoice};
 use crate::ipc::Scope;
-use crate::output;
+use crate::output::{self, Intent, OutputDir};
 use crate::params::{ExperimentSpec, check_runs, defaults};
+use crate::progress;
 use crate::results::{self, RunRecords, Tallies};
 use irlab_schemas::files::TRAINER_VERSION;
 use irlab_schemas::manifest::{AdviceSummary, Execution, ExperimentParams, RunManifest, Versions};
@@ -143,7 +144,29 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if args.batch == 0 {
         return Err(input_error("--batch 0: must be at least 1"));
     }
-    output::prepare_dir(&args.out, args.force).map_err(input_error)?;
+    crate::limits::check_run(&crate::limits::RunSize {
+        runs: args.runs,
+        episodes: spec.episodes,
+        max_steps: spec.max_steps,
+        threads,
+        batch: args.batch,
+        per_run: args.per_run,
+        external,
+        advice_timeout_ms: args.advice_timeout_ms,
+    })
+    .map_err(|e| input_error(e.as_flags()))?;
+    // Check, then act: nothing is written or removed until every check below has passed.
+    let intent = if args.force {
+        Intent::Force
+    } else {
+        Intent::New
+    };
+    let mut out = OutputDir::check(
+        &args.out,
+        intent,
+        "use --force to overwrite, or another --out",
+    )
+    .map_err(input_error)?;
 
     let affordances = affordances_for(spec.method, args.affordances.as_deref())?;
     let trainer = match spec.method {
@@ -163,42 +186,58 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         )
         .map_err(|e| input_error(e.as_flag()))?;
     warn_dead_ends(&exp);
+    // Tidied on every way out (a refusal, an error, a signal).
+    let scope = external.then(|| Scope::enter(&args.out)).transpose()?;
+    if let Some(scope) = &scope {
+        advice::require_advisor(scope, args.wait_for_advisor)?;
+    }
+    if let Some(estimate) = crate::estimate::of(&[(&exp, args.runs)], threads) {
+        eprintln!(
+            "{}: a long experiment: {}",
+            spec.method,
+            estimate.describe()
+        );
+    }
+    out.claim("irlab run").map_err(input_error)?;
 
+    let counter = progress::Counter::default();
     let make_sink = || {
-        (
-            Tallies::new(exp.episodes),
-            args.per_run.then(RunRecords::default),
+        progress::Counting::new(
+            (
+                Tallies::new(exp.episodes),
+                args.per_run.then(RunRecords::default),
+            ),
+            &counter,
         )
     };
     let start = Instant::now();
-    let (parts, traffic) = if external {
-        let scope = Scope::for_dir(&args.out)?;
-        advice::require_advisor(&scope, args.wait_for_advisor)?;
-        let timeout = Duration::from_millis(args.advice_timeout_ms);
-        let settings = ExternalAdvice { timeout, point: 0 };
-        let result = advice::run_threads(
-            &scope,
-            &exp,
-            0..args.runs,
-            threads,
-            args.batch,
-            &settings,
-            args.wait_for_advisor,
-            make_sink,
-        );
-        scope.tidy();
-        let (parts, traffic) = result?;
-        (parts, Some(traffic))
-    } else {
-        (
+    let episodes = args.runs.saturating_mul(exp.episodes as u64);
+    let (parts, traffic) = progress::show_while(episodes, &counter, || match &scope {
+        Some(scope) => {
+            let timeout = Duration::from_millis(args.advice_timeout_ms);
+            let settings = ExternalAdvice { timeout, point: 0 };
+            advice::run_threads(
+                scope,
+                &exp,
+                0..args.runs,
+                threads,
+                args.batch,
+                &settings,
+                args.wait_for_advisor,
+                make_sink,
+            )
+            .map(|(parts, traffic)| (parts, Some(traffic)))
+        }
+        None => Ok((
             run_threads(&exp, 0..args.runs, threads, args.batch, make_sink),
             None,
-        )
-    };
+        )),
+    })?;
+    drop(scope);
     let wall_seconds = start.elapsed().as_secs_f64();
     let mut tallies = Tallies::new(exp.episodes);
     let mut records = RunRecords::default();
-    for (t, r) in parts {
+    for (t, r) in parts.into_iter().map(|p| p.inner) {
         tallies.merge(&t);
         if let Some(r) = r {
             records.records.extend(r.records);
@@ -206,10 +245,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let env_steps: u64 = tallies.episodes.iter().map(|t| t.steps).sum();
 
-    write_episodes(&args.out.join("episodes.csv"), &tallies)?;
+    write_episodes(&args.out.join(output::names::EPISODES), &tallies)?;
     if args.per_run {
         output::write_csv(
-            &args.out.join("runs.csv"),
+            &args.out.join(output::names::RUNS),
             &results::RUN_COLUMNS,
             records.into_rows(),
             |cells, r| results::run_cells(cells, &r),
@@ -258,7 +297,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             trainer_format: TRAINER_VERSION,
         },
     };
-    write_toml(&args.out.join("run.toml"), &manifest)?;
+    write_toml(&args.out.join(output::names::RUN_MANIFEST), &manifest)?;
     eprintln!(
         "{}: {} runs × {} episodes, {} env-steps in {:.3} s ({:.1} M steps/s); results in {}",
         spec.method,

@@ -43,12 +43,7 @@ pub struct SweepArgs {
 
 pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     let workers = args.workers.unwrap_or_else(super::run::default_threads);
-    if !(args.stall_timeout_s.is_finite() && args.stall_timeout_s > 0.0) {
-        return Err(super::input_error(format!(
-            "--stall-timeout-s {}: must be a positive number of seconds",
-            args.stall_timeout_s
-        )));
-    }
+    let stall_timeout = seconds("--stall-timeout-s", args.stall_timeout_s)?;
     let summary = coordinator::run(&SweepOptions {
         file: args.file.clone(),
         out: args.out.clone(),
@@ -59,22 +54,26 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         batch: args.batch,
         worker_exe: None,
         wait_for_advisor: args.wait_for_advisor,
-        stall_timeout: std::time::Duration::from_secs_f64(args.stall_timeout_s),
+        stall_timeout,
     })?;
+    // The rate is that of the work done now: jobs from the journal cost nothing.
+    let journaled = if summary.jobs_from_journal > 0 {
+        format!(
+            ", {} of {} jobs from the journal",
+            summary.jobs_from_journal, summary.jobs
+        )
+    } else {
+        String::new()
+    };
     eprintln!(
-        "sweep {}: {} points, {} runs, {} env-steps in {:.2} s ({:.1} M env-steps/s, {} workers{}); results in {}",
+        "sweep {}: {} points, {} runs; {} env-steps run now in {:.2} s ({:.1} M env-steps/s, {} workers{journaled}); results in {}",
         args.file.display(),
         summary.points,
         summary.runs,
-        summary.env_steps,
+        summary.env_steps_now,
         summary.wall_seconds,
-        summary.env_steps as f64 / summary.wall_seconds.max(1e-9) / 1e6,
+        summary.env_steps_now as f64 / summary.wall_seconds.max(1e-9) / 1e6,
         workers,
-        if summary.jobs_from_journal > 0 {
-            format!(", {} jobs from the journal", summary.jobs_from_journal)
-        } else {
-            String::new()
-        },
         args.out.display()
     );
     Ok(())
@@ -85,10 +84,26 @@ pub struct WorkerArgs {
     /// The output directory of the running sweep to work for.
     #[arg(long)]
     pub attach: PathBuf,
+    /// Seconds to wait for a sweep to serve jobs in --attach before giving up [default: wait
+    /// until one does, or Ctrl-C].
+    #[arg(long)]
+    pub timeout: Option<f64>,
 }
 
 pub fn worker(args: WorkerArgs) -> anyhow::Result<()> {
-    crate::sweep::worker::run(&args.attach)
+    let timeout = args.timeout.map(|t| seconds("--timeout", t)).transpose()?;
+    crate::sweep::worker::run(&args.attach, timeout)
+}
+
+/// A duration given in seconds on the command line: positive, and at most a year.
+fn seconds(flag: &str, value: f64) -> anyhow::Result<Duration> {
+    const YEAR: f64 = 365.0 * 86_400.0;
+    if !(value.is_finite() && value > 0.0 && value <= YEAR) {
+        return Err(input_error(format!(
+            "{flag} {value}: must be a positive number of seconds, at most {YEAR} (a year)"
+        )));
+    }
+    Ok(Duration::from_secs_f64(value))
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -118,7 +133,8 @@ pub fn advisor(args: AdvisorArgs) -> anyhow::Result<()> {
     }
     let trainer = Trainer::load(&args.trainer).map_err(input_error)?;
     std::fs::create_dir_all(&args.attach)?;
-    let scope = Scope::for_dir(&args.attach)?;
+    // Tidied on every way out; made before the node so that it outlives it.
+    let scope = Scope::enter(&args.attach)?;
     let server = AdviceServer::attach(&scope, &format!("irlab-advisor-{}", std::process::id()))?;
     let publication = TrainerPublisher::publish(server.node(), &trainer)?;
     let mut policy = TrainerAdvisor::new(trainer.q(), args.consistency, args.seed);
@@ -140,8 +156,7 @@ pub fn advisor(args: AdvisorArgs) -> anyhow::Result<()> {
             publisher.update_connections();
         }
     }
-    drop((publication, server));
-    scope.tidy();
+    drop((publication, server, scope));
     eprintln!("advisor: answered {answered} questions");
     Ok(())
 }

@@ -252,7 +252,7 @@ impl Batch<'_> {
         let action = self
             .t
             .choose(&chunk.q[k][INITIAL as usize].0, INITIAL as usize, x);
-        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
+        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + (action & 7) as u16;
     }
 
     unsafe fn pass_portable<const IRL: bool>(
@@ -373,7 +373,7 @@ impl Batch<'_> {
             t.actions[INITIAL as usize][pick_index(low(x), t.count[INITIAL as usize]) as usize];
         // SAFETY: the batch runs this kernel only where its instructions exist.
         let greedy = unsafe { K::greedy(row, t.mask[INITIAL as usize]) };
-        let action = select(t.explore.hits(high(x)), random, greedy);
+        let action = select(t.explore.hits(high(x)), random, greedy) & 7;
         chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
     }
 

@@ -215,6 +215,7 @@ mod x86 {
     /// The maximum of the 8 lanes, in every lane.
     #[inline(always)]
     unsafe fn max_all(v: __m256) -> __m256 {
+        // SAFETY: register-only AVX instructions; callers run only where AVX2 exists.
         unsafe {
             let v = _mm256_max_ps(v, _mm256_permute2f128_ps(v, v, 1));
             let v = _mm256_max_ps(v, _mm256_permute_ps(v, 0b01_00_11_10));
@@ -224,6 +225,7 @@ mod x86 {
 
     #[inline(always)]
     unsafe fn rotl_256<const L: i32, const R: i32>(v: __m256i) -> __m256i {
+        // SAFETY: register-only AVX2 instructions; callers run only where AVX2 exists.
         unsafe { _mm256_or_si256(_mm256_slli_epi64::<L>(v), _mm256_srli_epi64::<R>(v)) }
     }
 
@@ -232,6 +234,8 @@ mod x86 {
     impl KernelOps for Avx2 {
         #[inline(always)]
         unsafe fn greedy(row: &QRow, _mask: u8) -> u8 {
+            // SAFETY: a `QRow` is 8 f32 aligned to 32 bytes, one aligned 256-bit load; the
+            // caller guarantees AVX2 (the trait's contract).
             unsafe {
                 let q = _mm256_load_ps(row.0.as_ptr());
                 let hits = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(q, max_all(q))) as u32;
@@ -299,6 +303,7 @@ mod x86 {
     /// `bits < threshold` in 64-bit lanes, both halves of a chunk: a 16-lane mask.
     #[inline(always)]
     unsafe fn below(lo: __m512i, hi: __m512i, thr_lo: __m512i, thr_hi: __m512i) -> __mmask16 {
+        // SAFETY: register-only AVX-512 instructions; callers run only where they exist.
         unsafe {
             let a = _mm512_cmplt_epu64_mask(lo, thr_lo) as u16;
             let b = _mm512_cmplt_epu64_mask(hi, thr_hi) as u16;
@@ -309,6 +314,7 @@ mod x86 {
     /// The 32-bit lanes holding the low halves of two vectors of 64-bit lanes.
     #[inline(always)]
     unsafe fn low_halves(lo: __m512i, hi: __m512i) -> __m512i {
+        // SAFETY: register-only AVX-512 instructions; callers run only where they exist.
         unsafe {
             let order =
                 _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
@@ -319,6 +325,7 @@ mod x86 {
     /// 16 lanes of 32 bits widened to two vectors of 64-bit lanes.
     #[inline(always)]
     unsafe fn widen(v: __m512i) -> (__m512i, __m512i) {
+        // SAFETY: register-only AVX-512 instructions; callers run only where they exist.
         unsafe {
             (
                 _mm512_cvtepu32_epi64(_mm512_castsi512_si256(v)),
@@ -345,6 +352,8 @@ mod x86 {
         /// The entries of `states` (each below `Q_ROWS`).
         #[inline(always)]
         unsafe fn get(self, states: __m512i) -> __m512i {
+            // SAFETY: register-only AVX-512 permutes (an index picks a lane, never memory);
+            // callers run only where AVX-512 exists.
             unsafe {
                 // States 0–31 from the first two registers (5 index bits), 32–47 from the
                 // third (4 bits).
@@ -362,6 +371,8 @@ mod x86 {
     #[inline(always)]
     unsafe fn lanes(v: __m512i) -> [u32; LANES] {
         let mut out = [0u32; LANES];
+        // SAFETY: `out` is 16 × 4 bytes, one unaligned 512-bit store; callers run only where
+        // AVX-512 exists.
         unsafe { _mm512_storeu_si512(out.as_mut_ptr().cast(), v) };
         std::hint::black_box(out)
     }
@@ -377,6 +388,8 @@ mod x86 {
     /// Every `q + row[k]` must be the start of a `QRow`.
     #[inline(always)]
     unsafe fn load_rows(q: *const f32, row: __m512i) -> [__m512; ACTIONS] {
+        // SAFETY: every `q + at[k]` starts a `QRow` (this function's contract), 8 f32 aligned
+        // to 32 bytes: each load reads one row; the rest works on registers.
         unsafe {
             let at = lanes(row);
             let load = |k: usize| _mm256_load_ps(q.add(at[k] as usize));
@@ -431,6 +444,10 @@ mod x86 {
             w: &WideTables,
             chunk: &mut Chunk,
         ) -> u16 {
+            // SAFETY: the caller guarantees AVX-512 and that every pair's state has a Q row;
+            // loads and stores stay within the chunk's arrays (16 lanes each), gathers index
+            // the 48-row tables with states below `Q_ROWS`, and each lane's row lies within
+            // its own table.
             unsafe {
                 let x_lo = draw8(&mut chunk.rng, 0);
                 let x_hi = draw8(&mut chunk.rng, 8);
@@ -623,9 +640,11 @@ mod tests {
     fn chunk_draws_advance_the_streams_as_the_generator_does() {
         type Draw = fn(&mut [[u64; LANES]; 4], &mut [u64; LANES]);
         let draws: Vec<Draw> = {
+            // SAFETY: the portable kernel needs no special instructions.
             let mut v: Vec<Draw> = vec![|w, o| unsafe { Portable::draw_chunk(w, o) }];
             #[cfg(target_arch = "x86_64")]
             if Kernel::Avx2.is_available() {
+                // SAFETY: only pushed where AVX2 is available.
                 v.push(|w, o| unsafe { Avx2::draw_chunk(w, o) });
             }
             v

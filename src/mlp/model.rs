@@ -13,6 +13,8 @@ const KIND: Kind = Kind {
     magic: MODEL_MAGIC,
     version: MODEL_VERSION,
     name: "affordance model",
+    // 845 weights and the training record: about 7 KB.
+    max_bytes: 1 << 16,
 };
 
 /// A trained network and how it came about.
@@ -52,6 +54,8 @@ pub enum ModelError {
         index: usize,
         value: f64,
     },
+    #[error("{path} is corrupted: its training record {detail}")]
+    Record { path: String, detail: String },
     #[error("cannot write {path}: {source}")]
     Write {
         path: String,
@@ -201,9 +205,15 @@ impl Model {
             });
         }
         let found = file.weights.len();
+        let t = file.training;
+        if let Some(detail) = record_problem(&t, file.data_len) {
+            return Err(ModelError::Record {
+                path: shown,
+                detail,
+            });
+        }
         let network = Network::from_weights(file.weights)
             .ok_or(ModelError::WeightCount { path: shown, found })?;
-        let t = file.training;
         Ok(Model {
             network,
             config: TrainConfig {
@@ -224,6 +234,46 @@ impl Model {
             checksum,
         })
     }
+}
+
+/// What is wrong with a model file's account of its training, if anything: the counts must fit
+/// together and the numbers be numbers, or the file is not what it claims to be.
+fn record_problem(t: &ModelTraining, data_len: u32) -> Option<String> {
+    let pairs = crate::task::PAIRS as u32;
+    let numbers = [
+        ("target_mse", t.target_mse),
+        ("mu_initial", t.mu_initial),
+        ("mu_decrease", t.mu_decrease),
+        ("mu_increase", t.mu_increase),
+        ("final_mse", t.final_mse),
+    ];
+    if let Some((name, v)) = numbers.iter().find(|(_, v)| !(v.is_finite() && *v >= 0.0)) {
+        return Some(format!("gives {name} = {v}, not a non-negative number"));
+    }
+    if t.mu_max.is_nan() || t.mu_max < 0.0 {
+        return Some(format!(
+            "gives mu_max = {}, not a non-negative number",
+            t.mu_max
+        ));
+    }
+    if data_len == 0 || data_len > pairs {
+        return Some(format!(
+            "counts {data_len} training pairs; the task has 1 to {pairs}"
+        ));
+    }
+    if t.attempts_used == 0 || t.attempts_used > t.max_attempts {
+        return Some(format!(
+            "counts {} attempts of at most {}",
+            t.attempts_used, t.max_attempts
+        ));
+    }
+    if t.iterations > t.max_iterations {
+        return Some(format!(
+            "counts {} iterations of at most {}",
+            t.iterations, t.max_iterations
+        ));
+    }
+    None
 }
 
 #[cfg(test)]
@@ -339,5 +389,17 @@ mod tests {
         write_file(&path, KIND, &nan);
         let msg = Model::load(&path).unwrap_err().to_string();
         assert!(msg.contains("weight 7"), "{msg}");
+
+        let mut pairs = model.to_file();
+        pairs.data_len = 361;
+        write_file(&path, KIND, &pairs);
+        let msg = Model::load(&path).unwrap_err().to_string();
+        assert!(msg.contains("361 training pairs"), "{msg}");
+
+        let mut mse = model.to_file();
+        mse.training.final_mse = f64::NAN;
+        write_file(&path, KIND, &mse);
+        let msg = Model::load(&path).unwrap_err().to_string();
+        assert!(msg.contains("final_mse = NaN"), "{msg}");
     }
 }

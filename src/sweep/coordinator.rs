@@ -7,11 +7,12 @@ use super::journal::Journal;
 use super::plan::{self, SweepPlan};
 use super::{JobKey, job_spec, remaining_jobs, worker};
 use crate::advisor::{Publication, TrainerPublisher};
-use crate::cli::{Interrupted, input_error};
 use crate::engine::external::AdviceTraffic;
+use crate::error::{Interrupted, input_error};
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
-use crate::ipc::{self, EVENT_RESPONSE, Ipc, MAX_WORKERS, Scope};
-use crate::output::{self, write_csv};
+use crate::ipc::{self, EVENT_RESPONSE, Entered, Ipc, MAX_WORKERS, Scope};
+use crate::output::{self, Intent, OutputDir, write_csv};
+use crate::progress::Progress;
 use crate::results::{self, EpisodeTally, Tallies};
 use anyhow::{Context, anyhow, bail};
 use iceoryx2::active_request::ActiveRequest;
@@ -25,25 +26,20 @@ use irlab_schemas::ipc::{
 };
 use serde::Serialize;
 use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
-use std::io::IsTerminal;
 use std::ops::Range;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 /// Files a sweep writes into its output directory.
-pub const JOURNAL: &str = "journal.bin";
-pub const EPISODES: &str = "episodes.csv";
-pub const POINTS: &str = "points.csv";
-pub const RESOLVED: &str = "sweep.toml";
-pub const MANIFEST: &str = "manifest.toml";
-const LOCK: &str = ".lock";
-const OUTPUTS: [&str; 5] = [JOURNAL, EPISODES, POINTS, RESOLVED, MANIFEST];
+pub use crate::output::names::{EPISODES, JOURNAL, MANIFEST, POINTS, RESOLVED};
 
 /// How often the coordinator wakes without an event to check on its workers.
 const TICK: Duration = Duration::from_millis(100);
 /// How often the journal is flushed to disk while jobs complete (see `Journal::sync_every`).
 const SYNC_EVERY: Duration = Duration::from_millis(200);
+/// How long a worker this coordinator starts looks for it before giving up.
+const WORKER_FINDS_COORDINATOR: Duration = Duration::from_secs(30);
 /// How long finished or interrupted workers get to exit before they are killed.
 const GRACE: Duration = Duration::from_secs(5);
 
@@ -81,6 +77,8 @@ pub struct SweepSummary {
     pub jobs: usize,
     pub jobs_from_journal: usize,
     pub env_steps: u64,
+    /// Env-steps of the jobs run now (the rest came from the journal).
+    pub env_steps_now: u64,
     pub engine_seconds: f64,
     pub wall_seconds: f64,
     /// Wall time from the start of serving to the last result.
@@ -133,7 +131,16 @@ pub fn default_job_runs(runs: u64, points: usize, workers: usize) -> u64 {
 
 const MAX_DEFAULT_JOB_RUNS: u64 = 1000;
 
+/// What `--resume` or a full directory is told to do instead.
+const NOT_EMPTY_HINT: &str =
+    "use --resume to finish the sweep in it, --force to start over, or another --out";
+
 /// Runs a sweep to completion.
+///
+/// Check, then act: everything that can refuse — the plan, the options and their bounds, the
+/// output directory and its lock, the inputs, the journal to resume, an external advisor —
+/// runs before anything is written or removed, so a refused sweep leaves the directory as it
+/// found it.
 pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     let start = Instant::now();
     let cpu_start = super::cpu_seconds().0;
@@ -147,6 +154,11 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     if opts.batch == 0 {
         return Err(input_error("--batch 0: must be at least 1"));
     }
+    if opts.resume && opts.force {
+        return Err(input_error(
+            "--resume and --force contradict each other; pick one",
+        ));
+    }
     let job_runs = opts
         .job_runs
         .or(plan.job_runs)
@@ -154,43 +166,79 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     if job_runs == 0 {
         return Err(input_error("--job-runs 0: must be at least 1"));
     }
-    let fresh = !opts.out.exists();
-    prepare_out(&opts.out, opts.resume, opts.force)?;
-    let _lock = lock(&opts.out)?;
-    if plan.points.iter().any(uses_external_advisors) {
-        // Before anything is written, so that a refusal leaves the directory as it was.
-        let scope = Scope::for_dir(&opts.out)?;
-        if let Err(e) = crate::advice::require_advisor(&scope, opts.wait_for_advisor) {
-            drop(_lock);
-            let _ = std::fs::remove_file(opts.out.join(LOCK));
-            if fresh {
-                let _ = std::fs::remove_dir(&opts.out);
-            }
-            return Err(e);
-        }
+    crate::limits::check_sweep(&crate::limits::SweepSize {
+        runs: plan.runs,
+        points: (plan.points.iter())
+            .map(|p| (p.spec.episodes, p.spec.max_steps))
+            .collect(),
+        job_runs,
+        workers: opts.workers,
+        batch: opts.batch,
+    })
+    .map_err(|e| input_error(e.in_sweep(&opts.file)))?;
+
+    let intent = match (opts.resume, opts.force) {
+        (true, _) => Intent::Resume,
+        (_, true) => Intent::Force,
+        _ => Intent::New,
+    };
+    let mut out = OutputDir::check(&opts.out, intent, NOT_EMPTY_HINT).map_err(input_error)?;
+    let journal_path = opts.out.join(JOURNAL);
+    if opts.resume && !journal_path.exists() {
+        return Err(input_error(format!(
+            "--resume: {} holds no sweep journal ({JOURNAL}) to resume",
+            opts.out.display()
+        )));
+    }
+    // Tidied on every way out; made before the nodes so that it outlives them.
+    let scope = Scope::enter(&opts.out)?;
+    if scope.live_node_id(ipc::COORDINATOR_NODE).is_some() {
+        // The directory's lock is ours, so this is another directory with the same scope.
+        return Err(input_error(format!(
+            "another sweep's coordinator uses the shared-memory scope {} of {}; use another --out",
+            scope.id,
+            opts.out.display()
+        )));
     }
 
     let affordances = resolve_affordances(&plan)?;
     let trainers = resolve_trainers(&plan, &affordances)?;
-    let plan_hash = plan.hash();
-    let journal_path = opts.out.join(JOURNAL);
-    let (journal, entries) = if opts.resume && journal_path.exists() {
-        Journal::resume(&journal_path, plan_hash).map_err(input_error)?
-    } else {
-        (
-            Journal::create(&journal_path, plan_hash).map_err(input_error)?,
-            Vec::new(),
+    let plan_hash = plan.hash(&inputs_of(&affordances, &trainers));
+    let mut results = Results::new(&plan);
+    let intact = if opts.resume {
+        let longest = plan.points.iter().map(|p| p.spec.episodes).max();
+        let max_body = super::journal::max_body(longest.unwrap_or(0));
+        Some(
+            Journal::read(&journal_path, plan_hash, max_body, |entry| {
+                results.add(&entry)
+            })
+            .map_err(input_error)?,
         )
+    } else {
+        None
+    };
+    let external = plan.points.iter().any(uses_external_advisors);
+    if external {
+        crate::advice::require_advisor(&scope, opts.wait_for_advisor)?;
+    }
+    say_if_long(&plan, &affordances, &trainers, &results, opts.workers);
+    if ipc::stop_requested() {
+        return Err(anyhow::Error::new(Interrupted(
+            "sweep interrupted before it started; nothing was written".into(),
+        )));
+    }
+
+    out.claim("irlab sweep").map_err(input_error)?;
+    let journal = match &intact {
+        Some(intact) => Journal::resume(&journal_path, intact).map_err(input_error)?,
+        None => Journal::create(&journal_path, plan_hash).map_err(input_error)?,
     };
     output::write_atomic(&opts.out.join(RESOLVED), plan.resolved_toml().as_bytes())
         .with_context(|| format!("writing {}", opts.out.join(RESOLVED).display()))?;
     write_points(&opts.out.join(POINTS), &plan)?;
 
-    let mut results = Results::new(&plan);
-    let jobs_from_journal = entries.len();
-    for entry in &entries {
-        results.add(entry)?;
-    }
+    let jobs_from_journal = intact.map_or(0, |i| i.records);
+    let steps_from_journal = results.steps_done;
     let mut queue = VecDeque::new();
     for point in &plan.points {
         queue.extend(remaining_jobs(
@@ -206,19 +254,21 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     let mut workers_seen = Vec::new();
     let mut traffic = AdviceTraffic::default();
     let mut serving = (0.0, 0.0);
-    let external = plan.points.iter().any(uses_external_advisors);
     if !queue.is_empty() {
-        let mut server = Coordinator::start(ServerSetup {
-            opts,
-            plan: &plan,
-            plan_hash,
-            trainers: &trainers,
-            affordances: &affordances,
-            queue,
-            results,
-            journal,
-            total_runs: plan.runs * plan.points.len() as u64,
-        })?;
+        let mut server = Coordinator::start(
+            ServerSetup {
+                opts,
+                plan: &plan,
+                plan_hash,
+                trainers: &trainers,
+                affordances: &affordances,
+                queue,
+                results,
+                journal,
+                total_runs: plan.runs * plan.points.len() as u64,
+            },
+            scope,
+        )?;
         let (serve_start, serve_cpu_start) = (Instant::now(), super::cpu_seconds().0);
         let outcome = server.serve();
         serving = (
@@ -261,12 +311,14 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
         |cells, &(id, episode, tally)| results::episode_cells(cells.int(id), &tally.row(episode)),
     )?;
 
+    let env_steps: u64 = all.episodes.iter().map(|t| t.steps).sum();
     let summary = SweepSummary {
         points: plan.points.len(),
         runs: plan.runs * plan.points.len() as u64,
         jobs: jobs_to_run + jobs_from_journal,
         jobs_from_journal,
-        env_steps: all.episodes.iter().map(|t| t.steps).sum(),
+        env_steps,
+        env_steps_now: env_steps - steps_from_journal,
         engine_seconds: results.engine_seconds,
         wall_seconds: start.elapsed().as_secs_f64(),
         serving_seconds: serving.0,
@@ -317,66 +369,58 @@ fn uses_external_advisors(point: &plan::Point) -> bool {
     matches!(point.advisor, Some(plan::Advisor::External { .. }))
 }
 
-/// Checks the output directory: new or empty; with `--resume` a sweep's; with `--force` its
-/// results are removed first.
-fn prepare_out(dir: &Path, resume: bool, force: bool) -> anyhow::Result<()> {
-    if resume && force {
-        return Err(input_error(
-            "--resume and --force contradict each other; pick one",
+/// The resolved inputs as text for the plan hash: every affordance model's and trainer's
+/// checksum, so that a journal of other inputs (a retrained trainer file) is not resumed.
+fn inputs_of(
+    affordances: &BTreeMap<AffordanceChoice, ResolvedAffordances>,
+    trainers: &BTreeMap<TrainerKey, ResolvedTrainer>,
+) -> String {
+    let mut text = String::new();
+    for (choice, a) in affordances {
+        let checksum = a.provenance.checksum.as_deref().unwrap_or("none");
+        text.push_str(&format!("affordances {} {checksum}\n", choice.describe()));
+    }
+    for ((choice, own), t) in trainers {
+        let source = match choice {
+            TrainerChoice::Default => "default".to_string(),
+            TrainerChoice::File(p) => p.display().to_string(),
+        };
+        let own = own.as_ref().map_or(String::new(), |a| a.describe());
+        text.push_str(&format!(
+            "trainer {source} {own} {:08x}\n",
+            t.trainer.checksum()
         ));
     }
-    if dir.is_dir() && std::fs::read_dir(dir)?.next().is_some() {
-        if resume {
-            if !dir.join(JOURNAL).exists() {
-                return Err(input_error(format!(
-                    "--resume: {} holds no sweep journal ({JOURNAL}) to resume",
-                    dir.display()
-                )));
-            }
-            return Ok(());
-        }
-        if force {
-            for name in OUTPUTS {
-                let path = dir.join(name);
-                if path.exists() {
-                    std::fs::remove_file(&path)
-                        .with_context(|| format!("removing {}", path.display()))?;
-                }
-            }
-            return Ok(());
-        }
-        return Err(input_error(format!(
-            "output directory {} is not empty; use --resume to finish the sweep in it, --force to start over, or another --out",
-            dir.display()
-        )));
-    }
-    if resume {
-        return Err(input_error(format!(
-            "--resume: {} holds no sweep to resume",
-            dir.display()
-        )));
-    }
-    output::prepare_dir(dir, false).map_err(input_error)
+    text
 }
 
-/// An exclusive lock on the output directory for the coordinator's life.
-fn lock(dir: &Path) -> anyhow::Result<std::fs::File> {
-    let path = dir.join(LOCK);
-    let file = std::fs::OpenOptions::new()
-        .create(true)
-        .truncate(false)
-        .write(true)
-        .open(&path)
-        .with_context(|| format!("opening {}", path.display()))?;
-    match file.try_lock() {
-        Ok(()) => Ok(file),
-        Err(std::fs::TryLockError::WouldBlock) => Err(input_error(format!(
-            "another irlab sweep is writing to {}",
-            dir.display()
-        ))),
-        Err(std::fs::TryLockError::Error(e)) => {
-            Err(anyhow!(e).context(format!("locking {}", path.display())))
-        }
+/// Says how long the sweep will take, before it starts, when that is long.
+fn say_if_long(
+    plan: &SweepPlan,
+    affordances: &BTreeMap<AffordanceChoice, ResolvedAffordances>,
+    trainers: &BTreeMap<TrainerKey, ResolvedTrainer>,
+    results: &Results,
+    workers: usize,
+) {
+    let oracle = ResolvedAffordances::oracle();
+    let mut experiments = Vec::new();
+    for point in &plan.points {
+        let masks = point_affordances(point, affordances, &oracle).affordances;
+        let q = trainer_key(point).map(|k| trainers[&k].trainer.q());
+        let Ok(exp) = point.spec.build(masks, q) else {
+            return;
+        };
+        let left = plan.runs
+            - results.done[point.id as usize]
+                .iter()
+                .map(|r| r.end - r.start)
+                .sum::<u64>();
+        experiments.push((exp, left));
+    }
+    let refs: Vec<(&crate::engine::Experiment, u64)> =
+        experiments.iter().map(|(e, r)| (e, *r)).collect();
+    if let Some(estimate) = crate::estimate::of(&refs, workers).filter(|e| e.is_long()) {
+        eprintln!("sweep {}: a long sweep: {}", plan.name, estimate.describe());
     }
 }
 
@@ -462,7 +506,10 @@ struct Results {
     engine_seconds: f64,
     runs_done: u64,
     steps_done: u64,
+    /// Runs of every point.
+    runs: u64,
     episodes: Vec<u32>,
+    max_steps: Vec<u32>,
 }
 
 impl Results {
@@ -478,38 +525,67 @@ impl Results {
             engine_seconds: 0.0,
             runs_done: 0,
             steps_done: 0,
+            runs: plan.runs,
             episodes: plan.points.iter().map(|p| p.spec.episodes).collect(),
+            max_steps: plan.points.iter().map(|p| p.spec.max_steps).collect(),
         }
     }
 
-    /// Adds a completed job. Refuses one that does not fit the plan.
-    fn add(&mut self, entry: &JournalEntry) -> anyhow::Result<()> {
+    /// Adds a completed job (from the journal or from a worker) after checking it against
+    /// the plan: the point exists, the runs are the plan's and none recorded yet, every episode
+    /// is there and its sums are what that many runs can give. The error says what is wrong.
+    fn add(&mut self, entry: &JournalEntry) -> Result<(), String> {
         let point = entry.point as usize;
         let key = JobKey {
             point: entry.point,
             runs: entry.run_start..entry.run_end,
         };
-        if point >= self.tallies.len()
-            || entry.episodes.len() != self.episodes[point] as usize
-            || entry
-                .episodes
-                .iter()
-                .any(|e| e.runs != entry.run_end - entry.run_start)
-        {
-            bail!("results for {key} do not fit the plan");
+        if point >= self.tallies.len() {
+            return Err(format!(
+                "results for {key}: the plan has points 0..{}",
+                self.tallies.len()
+            ));
+        }
+        if entry.run_start >= entry.run_end || entry.run_end > self.runs {
+            return Err(format!(
+                "results for {key}: the plan's points have runs 0..{}",
+                self.runs
+            ));
+        }
+        if entry.episodes.len() != self.episodes[point] as usize {
+            return Err(format!(
+                "results for {key} have {} episodes; the point has {}",
+                entry.episodes.len(),
+                self.episodes[point]
+            ));
+        }
+        let runs = entry.run_end - entry.run_start;
+        let tallies = Tallies {
+            episodes: entry.episodes.iter().map(EpisodeTally::from_sums).collect(),
+        };
+        for (e, tally) in tallies.episodes.iter().enumerate() {
+            tally
+                .check(runs, self.max_steps[point])
+                .map_err(|why| format!("results for {key}, episode {}: {why}", e + 1))?;
+        }
+        let steps: u64 = tallies.episodes.iter().map(|t| t.steps).sum();
+        if entry.env_steps != steps || entry.engine_seconds.is_nan() || entry.engine_seconds < 0.0 {
+            return Err(format!(
+                "results for {key} say {} env-steps in {} s; their episodes add up to {steps}",
+                entry.env_steps, entry.engine_seconds
+            ));
         }
         let overlaps = self.done[point]
             .iter()
             .any(|r| r.start < entry.run_end && entry.run_start < r.end);
         if overlaps {
-            bail!("results for {key} overlap results already recorded");
+            return Err(format!(
+                "results for {key} overlap results already recorded"
+            ));
         }
-        let tallies = Tallies {
-            episodes: entry.episodes.iter().map(EpisodeTally::from_sums).collect(),
-        };
         self.tallies[point].merge(&tallies);
         self.done[point].push(key.runs.clone());
-        self.runs_done += entry.run_end - entry.run_start;
+        self.runs_done += runs;
         self.steps_done += entry.env_steps;
         self.engine_seconds += entry.engine_seconds;
         self.done_keys.insert(key);
@@ -572,13 +648,14 @@ type JobServer = iceoryx2::port::server::Server<Ipc, [EpisodeSums], WorkerReport
 /// The serving coordinator: its shared-memory ports, the jobs out, and the workers it started.
 struct Coordinator<'a> {
     setup: ServerSetup<'a>,
-    scope: Scope,
     node: Node<Ipc>,
     server: JobServer,
     wake_workers: Notifier<Ipc>,
     /// Taken by `serve` for its WaitSet; put back afterwards.
     wake_me: Option<iceoryx2::port::listener::Listener<Ipc>>,
     publishers: Vec<TrainerPublisher>,
+    /// Trainer tables a standalone advisor publishes: published here once it is gone.
+    published_elsewhere: Vec<&'a crate::trainer::Trainer>,
     trainer_of_point: Vec<u32>,
     masks_of_point: Vec<crate::affordances::Affordances>,
     in_flight: HashMap<JobKey, u64>,
@@ -596,12 +673,15 @@ struct Coordinator<'a> {
     /// External advice of the jobs this coordinator recorded.
     traffic: AdviceTraffic,
     progress: Progress,
+    /// Env-steps recorded before serving began (from the journal), for the rate.
+    steps_before: u64,
+    /// Last, so that it is tidied after every port and the node are gone.
+    scope: Entered,
 }
 
 impl<'a> Coordinator<'a> {
-    fn start(setup: ServerSetup<'a>) -> anyhow::Result<Coordinator<'a>> {
+    fn start(setup: ServerSetup<'a>, scope: Entered) -> anyhow::Result<Coordinator<'a>> {
         let detect_stalls = !setup.plan.points.iter().any(uses_external_advisors);
-        let scope = Scope::for_dir(&setup.opts.out)?;
         let cleaned = scope.clean_dead_nodes();
         if !cleaned.is_empty() {
             tracing::info!(nodes = ?cleaned, "removed what crashed processes of this sweep left in shared memory");
@@ -622,13 +702,17 @@ impl<'a> Coordinator<'a> {
         let wake_me = ipc::listener(&ipc::wake_service(&node, "coordinator")?)?;
 
         let mut publishers = Vec::new();
+        let mut published_elsewhere = Vec::new();
         for trainer in setup.trainers.values() {
             match TrainerPublisher::publish(&node, &trainer.trainer)? {
                 Publication::Own(p) => publishers.push(p),
-                Publication::Elsewhere => tracing::info!(
-                    checksum = format!("{:08x}", trainer.trainer.checksum()),
-                    "the trainer table is published by an advisor process"
-                ),
+                Publication::Elsewhere => {
+                    tracing::info!(
+                        checksum = format!("{:08x}", trainer.trainer.checksum()),
+                        "the trainer table is published by an advisor process"
+                    );
+                    published_elsewhere.push(&trainer.trainer);
+                }
             }
         }
         let oracle = ResolvedAffordances::oracle();
@@ -644,11 +728,14 @@ impl<'a> Coordinator<'a> {
             .iter()
             .map(|p| point_affordances(p, setup.affordances, &oracle).affordances)
             .collect();
-        let progress = Progress::new(setup.total_runs, setup.results.runs_done);
+        let progress = Progress::new(setup.total_runs, setup.results.runs_done, "runs");
+        let steps_before = setup.results.steps_done;
         let mut server = Coordinator {
             setup,
             scope,
             node,
+            published_elsewhere,
+            steps_before,
             server,
             wake_workers,
             wake_me: Some(wake_me),
@@ -682,6 +769,9 @@ impl<'a> Coordinator<'a> {
             .arg("worker")
             .arg("--attach")
             .arg(&self.scope.dir)
+            // Serving has begun; a worker that finds no coordinator soon finds none ever.
+            .arg("--timeout")
+            .arg(WORKER_FINDS_COORDINATOR.as_secs().to_string())
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::inherit())
@@ -729,6 +819,9 @@ impl<'a> Coordinator<'a> {
             .attach_interval(TICK)
             .map_err(|e| anyhow!("waitset: {e:?}"))?;
         loop {
+            if ipc::stop_requested() {
+                return Ok(Ending::Interrupted);
+            }
             let mut ticked = false;
             let result = waitset
                 .wait_and_process_once(|id| {
@@ -740,6 +833,7 @@ impl<'a> Coordinator<'a> {
                 result,
                 WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
             ) {
+                ipc::request_stop();
                 return Ok(Ending::Interrupted);
             }
             let _ = wake_me.try_wait(|_| {});
@@ -759,10 +853,11 @@ impl<'a> Coordinator<'a> {
                     .sync_every(SYNC_EVERY)
                     .context("syncing the journal")?;
                 self.check_workers()?;
+                self.publish_abandoned_trainers()?;
                 self.progress.show(
                     self.setup.results.runs_done,
-                    self.setup.results.steps_done,
-                    self.in_flight.len(),
+                    self.setup.results.steps_done - self.steps_before,
+                    &format!(", {} jobs running", self.in_flight.len()),
                 );
             }
         }
@@ -855,7 +950,10 @@ impl<'a> Coordinator<'a> {
             engine_seconds: report.engine_seconds,
             episodes: sums.to_vec(),
         };
-        self.setup.results.add(&entry)?;
+        self.setup
+            .results
+            .add(&entry)
+            .map_err(|why| anyhow!("worker {}: {why}", report.worker))?;
         self.setup
             .journal
             .write(&entry)
@@ -951,17 +1049,44 @@ impl<'a> Coordinator<'a> {
                 }
                 continue;
             }
-            let mut jobs: Vec<JobKey> = (self.in_flight.iter())
-                .filter(|&(_, &w)| w == worker)
-                .map(|(k, _)| k.clone())
-                .collect();
-            jobs.sort();
-            for key in jobs.into_iter().rev() {
-                self.in_flight.remove(&key);
-                tracing::warn!(%key, worker, "job queued again");
-                self.setup.queue.push_front(key);
+            self.requeue(worker);
+        }
+    }
+
+    /// Puts the jobs out with `worker` back at the front of the queue, in plan order, so that
+    /// they are the next ones handed out.
+    fn requeue(&mut self, worker: u64) {
+        let mut jobs: Vec<JobKey> = (self.in_flight.iter())
+            .filter(|&(_, &w)| w == worker)
+            .map(|(k, _)| k.clone())
+            .collect();
+        jobs.sort();
+        for key in jobs.into_iter().rev() {
+            self.in_flight.remove(&key);
+            tracing::warn!(%key, worker, "job queued again");
+            self.setup.queue.push_front(key);
+        }
+    }
+
+    /// Publishes the trainer tables whose standalone advisor has gone (the coordinator holds
+    /// every trainer of the plan), so that replacement workers still find them.
+    fn publish_abandoned_trainers(&mut self) -> anyhow::Result<()> {
+        let mut i = 0;
+        while i < self.published_elsewhere.len() {
+            let trainer = self.published_elsewhere[i];
+            match TrainerPublisher::publish(&self.node, trainer)? {
+                Publication::Own(p) => {
+                    tracing::info!(
+                        checksum = format!("{:08x}", trainer.checksum()),
+                        "the advisor that published the trainer table is gone; the coordinator publishes it now"
+                    );
+                    self.publishers.push(p);
+                    self.published_elsewhere.swap_remove(i);
+                }
+                Publication::Elsewhere => i += 1,
             }
         }
+        Ok(())
     }
 
     /// Reaps exited workers and finds dead attached ones; their jobs go back to the queue, and
@@ -982,32 +1107,23 @@ impl<'a> Coordinator<'a> {
             }
             i += 1;
         }
-        // Workers attached by hand are no children of ours: ask whether their process exists.
+        // Workers attached by hand are no children of ours: they are alive while their
+        // iceoryx2 node is (a process id can be reused, or belong to an unreaped zombie).
         let children: HashSet<u64> = self.children.iter().map(|c| c.pid as u64).collect();
+        self.scope.clean_dead_nodes();
+        let alive = self.live_workers();
         let mut attached: Vec<u64> = self
             .in_flight
             .values()
             .copied()
-            .filter(|w| !children.contains(w) && !ipc::process_exists(*w))
+            .filter(|w| !children.contains(w) && !alive.contains(w))
             .collect();
         attached.sort_unstable();
         attached.dedup();
         lost.extend(attached);
         self.stop_stalled(&children);
-        self.scope.clean_dead_nodes();
-        for pid in &lost {
-            let mut jobs: Vec<JobKey> = self
-                .in_flight
-                .iter()
-                .filter(|&(_, &w)| w == *pid)
-                .map(|(k, _)| k.clone())
-                .collect();
-            jobs.sort();
-            for key in jobs {
-                self.in_flight.remove(&key);
-                tracing::warn!(%key, worker = pid, "job queued again");
-                self.setup.queue.push_front(key);
-            }
+        for pid in lost {
+            self.requeue(pid);
         }
         let work_left = !self.setup.queue.is_empty();
         let limit = 3 * self.setup.opts.workers;
@@ -1032,12 +1148,16 @@ impl<'a> Coordinator<'a> {
         Ok(())
     }
 
+    /// Process ids of the workers whose node is alive.
+    fn live_workers(&self) -> HashSet<u64> {
+        (self.scope.live_nodes().iter())
+            .filter_map(|n| n.strip_prefix(worker::NODE_PREFIX)?.parse().ok())
+            .collect()
+    }
+
     fn attached_workers(&self) -> usize {
-        self.scope
-            .live_nodes()
-            .iter()
-            .filter(|n| n.starts_with(worker::NODE_PREFIX))
-            .count()
+        let children: HashSet<u64> = self.children.iter().map(|c| c.pid as u64).collect();
+        self.live_workers().difference(&children).count()
     }
 
     /// Stops the workers and returns the results (or the error that ended the sweep).
@@ -1084,8 +1204,7 @@ impl<'a> Coordinator<'a> {
         } = self;
         // Close every port and the node before tidying the directories they lived in.
         drop((publishers, server, wake_workers, wake_me, node));
-        scope.clean_dead_nodes();
-        scope.tidy();
+        drop(scope);
         let results = setup.results;
         synced.context("syncing the journal")?;
         match ending {
@@ -1106,6 +1225,7 @@ fn stop_assignment() -> Assignment {
     Assignment {
         kind: ASSIGN_STOP,
         _pad: 0,
+        // SAFETY: a JobSpec is plain numbers and bytes, for which all zeros is a valid value.
         job: unsafe { std::mem::zeroed() },
     }
 }
@@ -1118,61 +1238,4 @@ fn respond(request: &Request, assignment: Assignment) -> anyhow::Result<()> {
         .send()
         .map_err(|e| anyhow!("cannot send a response: {e:?}"))?;
     Ok(())
-}
-
-/// Progress on stderr: a bar on a terminal, log lines otherwise.
-struct Progress {
-    bar: Option<indicatif::ProgressBar>,
-    start: Instant,
-    first_runs: u64,
-    last_log: Instant,
-    total: u64,
-}
-
-impl Progress {
-    fn new(total: u64, done: u64) -> Progress {
-        let bar = std::io::stderr().is_terminal().then(|| {
-            let bar = indicatif::ProgressBar::new(total);
-            bar.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "{bar:40} {pos}/{len} runs  {msg}  ETA {eta}",
-                )
-                .expect("valid template"),
-            );
-            bar.set_position(done);
-            bar
-        });
-        Progress {
-            bar,
-            start: Instant::now(),
-            first_runs: done,
-            last_log: Instant::now(),
-            total,
-        }
-    }
-
-    fn show(&mut self, runs: u64, steps: u64, running: usize) {
-        let secs = self.start.elapsed().as_secs_f64().max(1e-9);
-        let rate = steps as f64 / secs / 1e6;
-        if let Some(bar) = &self.bar {
-            bar.set_position(runs);
-            bar.set_message(format!("{rate:.1} M env-steps/s, {running} jobs running"));
-        } else if self.last_log.elapsed() >= Duration::from_secs(2) {
-            self.last_log = Instant::now();
-            let new = runs.saturating_sub(self.first_runs).max(1) as f64;
-            let eta = secs / new * (self.total - runs) as f64;
-            tracing::info!(
-                runs = format!("{runs}/{}", self.total),
-                msteps_per_s = format!("{rate:.1}"),
-                eta_s = format!("{eta:.0}"),
-                "sweep progress"
-            );
-        }
-    }
-
-    fn done(&self) {
-        if let Some(bar) = &self.bar {
-            bar.finish_and_clear();
-        }
-    }
 }

@@ -5,22 +5,28 @@
 //! job.
 //!
 //! ```text
-//! header:  magic "IRLJRNL\0" | version u32 | plan hash u64
+//! header:  magic "IRLJRNL\0" | version u32 | plan hash u64 | CRC-32 of the 20 bytes before it u32
 //! record:  body length u32 | CRC-32 of body u32 | body (bincode 2 of `irlab_schemas::files::JournalEntry`)
 //! ```
 //!
-//! A crash can leave only the last record incomplete; reading stops at the first record that is
-//! cut short or fails its checksum, and the file is truncated back to the last good one.
+//! Reading (`Journal::read`) changes nothing. It checks the header, then every record in turn,
+//! and hands each to the caller, who checks it against the plan. A crash can leave only the last
+//! record incomplete (cut short, or written but not flushed): that torn tail is reported and cut
+//! off when the journal is reopened for writing (`Journal::resume`). Damage anywhere else — a
+//! record that fails its checksum with records after it — is refused with its position: cutting
+//! there would throw away the good records behind it.
 
 use irlab_schemas::files::JournalEntry;
 use std::fs::{File, OpenOptions};
-use std::io::{Read, Seek, SeekFrom, Write};
+use std::io::{BufReader, Read, Seek, SeekFrom, Write};
 use std::path::Path;
 use std::time::{Duration, Instant};
 
 const MAGIC: [u8; 8] = *b"IRLJRNL\0";
-const VERSION: u32 = 1;
-const HEADER: usize = 8 + 4 + 8;
+const VERSION: u32 = 2;
+const HEADER: usize = 8 + 4 + 8 + 4;
+/// Bytes before each record's body: length and checksum.
+const RECORD_HEAD: usize = 8;
 
 #[derive(Debug, thiserror::Error)]
 pub enum JournalError {
@@ -29,16 +35,60 @@ pub enum JournalError {
         path: String,
         source: std::io::Error,
     },
+    #[error(transparent)]
+    Read(#[from] crate::limits::ReadError),
     #[error("{path} is not an irlab sweep journal")]
     NotAJournal { path: String },
     #[error(
-        "{path} belongs to another sweep plan (journal {found:016x}, this plan {expected:016x}); the sweep file changed since the sweep started: use another --out, or --force to start over"
+        "{path} is a sweep journal of format version {found}; this irlab reads version {VERSION}: finish the sweep with the irlab that started it, or use --force to start over"
+    )]
+    Version { path: String, found: u32 },
+    #[error(
+        "{path} is damaged: its header fails its checksum (stored {stored:08x}, computed {computed:08x}); nothing was changed: use --force to start over, or another --out"
+    )]
+    DamagedHeader {
+        path: String,
+        stored: u32,
+        computed: u32,
+    },
+    #[error(
+        "{path} belongs to another sweep plan (journal {found:016x}, this plan {expected:016x}); the sweep file or an input it names (a trainer, an affordance model) changed since the sweep started: use another --out, or --force to start over"
     )]
     OtherPlan {
         path: String,
         found: u64,
         expected: u64,
     },
+    #[error(
+        "{path} is damaged at byte {at} (record {record}): {detail}, and {after} bytes of records follow it, so it is no torn last record; nothing was changed: the {record} records before it are intact, use --force to start over"
+    )]
+    Damaged {
+        path: String,
+        record: usize,
+        at: u64,
+        detail: String,
+        after: u64,
+    },
+    #[error(
+        "{path}: record {record} (byte {at}) does not fit the sweep: {detail}; nothing was changed: use --force to start over, or another --out"
+    )]
+    Misfit {
+        path: String,
+        record: usize,
+        at: u64,
+        detail: String,
+    },
+}
+
+/// What reading a journal found: where its intact records end and what followed them.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Intact {
+    /// Records read and accepted.
+    pub records: usize,
+    /// Length of the header and the intact records, in bytes.
+    pub len: u64,
+    /// Bytes of a torn last record after them (0 if none).
+    pub torn: u64,
 }
 
 /// An open journal, positioned for appending.
@@ -52,6 +102,22 @@ pub struct Journal {
 
 fn config() -> impl bincode::config::Config {
     bincode::config::standard()
+}
+
+fn header(plan_hash: u64) -> [u8; HEADER] {
+    let mut h = [0u8; HEADER];
+    h[..8].copy_from_slice(&MAGIC);
+    h[8..12].copy_from_slice(&VERSION.to_le_bytes());
+    h[12..20].copy_from_slice(&plan_hash.to_le_bytes());
+    let crc = crc32fast::hash(&h[..20]);
+    h[20..].copy_from_slice(&crc.to_le_bytes());
+    h
+}
+
+/// The most bytes a record's body can have for jobs of at most `episodes` episodes: bincode
+/// writes each 8-byte sum in at most 9 bytes, and the rest of the record in under 64.
+pub fn max_body(episodes: u32) -> u64 {
+    64 + episodes as u64 * 2 * std::mem::size_of::<irlab_schemas::ipc::EpisodeSums>() as u64
 }
 
 impl Journal {
@@ -68,40 +134,54 @@ impl Journal {
             .create_new(true)
             .open(path)
             .map_err(io)?;
-        let mut header = Vec::with_capacity(HEADER);
-        header.extend_from_slice(&MAGIC);
-        header.extend_from_slice(&VERSION.to_le_bytes());
-        header.extend_from_slice(&plan_hash.to_le_bytes());
-        file.write_all(&header).map_err(io)?;
+        file.write_all(&header(plan_hash)).map_err(io)?;
         file.sync_all().map_err(io)?;
         Ok(Journal::open(file, shown))
     }
 
-    /// Opens an existing journal of `plan_hash`: returns it with every complete entry, after
-    /// cutting off an incomplete last record.
-    pub fn resume(
+    /// Reads the journal of `plan_hash` without changing it. `accept` is given every intact
+    /// record in order and checks it against the plan; a record it refuses is reported with its
+    /// position. Records longer than `max_body` bytes count as damage.
+    pub fn read(
         path: &Path,
         plan_hash: u64,
-    ) -> Result<(Journal, Vec<JournalEntry>), JournalError> {
+        max_body: u64,
+        mut accept: impl FnMut(JournalEntry) -> Result<(), String>,
+    ) -> Result<Intact, JournalError> {
         let shown = path.display().to_string();
         let io = |source| JournalError::Io {
             path: shown.clone(),
             source,
         };
-        let mut file = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .open(path)
-            .map_err(io)?;
-        let mut bytes = Vec::new();
-        file.read_to_end(&mut bytes).map_err(io)?;
-        if bytes.len() < HEADER
-            || bytes[..8] != MAGIC
-            || u32::from_le_bytes(bytes[8..12].try_into().unwrap()) != VERSION
-        {
+        let file = crate::limits::open_input(path, "a sweep journal")?;
+        let file_len = file.metadata().map_err(io)?.len();
+        let mut reader = BufReader::new(file);
+        let mut head = [0u8; HEADER];
+        let got = read_up_to(&mut reader, &mut head).map_err(io)?;
+        if got < 12 || head[..8] != MAGIC {
             return Err(JournalError::NotAJournal { path: shown });
         }
-        let found = u64::from_le_bytes(bytes[12..20].try_into().unwrap());
+        let version = u32::from_le_bytes(head[8..12].try_into().unwrap());
+        if version != VERSION {
+            return Err(JournalError::Version {
+                path: shown,
+                found: version,
+            });
+        }
+        let computed = crc32fast::hash(&head[..20.min(got)]);
+        let stored = if got == HEADER {
+            u32::from_le_bytes(head[20..].try_into().unwrap())
+        } else {
+            !computed
+        };
+        if stored != computed {
+            return Err(JournalError::DamagedHeader {
+                path: shown,
+                stored,
+                computed,
+            });
+        }
+        let found = u64::from_le_bytes(head[12..20].try_into().unwrap());
         if found != plan_hash {
             return Err(JournalError::OtherPlan {
                 path: shown,
@@ -109,23 +189,100 @@ impl Journal {
                 expected: plan_hash,
             });
         }
-        let mut entries = Vec::new();
-        let mut at = HEADER;
-        while let Some(entry) = read_record(&bytes, at) {
-            let (e, next) = entry;
-            entries.push(e);
-            at = next;
+        let mut at = HEADER as u64;
+        let mut records = 0;
+        let mut body = Vec::new();
+        loop {
+            let mut head = [0u8; RECORD_HEAD];
+            let got = read_up_to(&mut reader, &mut head).map_err(io)?;
+            if got == 0 {
+                break;
+            }
+            let torn = Intact {
+                records,
+                len: at,
+                torn: file_len - at,
+            };
+            if got < RECORD_HEAD {
+                return Ok(torn);
+            }
+            let len = u32::from_le_bytes(head[..4].try_into().unwrap()) as u64;
+            let crc = u32::from_le_bytes(head[4..].try_into().unwrap());
+            let end = at + RECORD_HEAD as u64 + len;
+            let damaged = |detail: String| JournalError::Damaged {
+                path: shown.clone(),
+                record: records,
+                at,
+                detail,
+                after: file_len.saturating_sub(end),
+            };
+            if len > max_body {
+                return Err(JournalError::Damaged {
+                    path: shown.clone(),
+                    record: records,
+                    at,
+                    detail: format!(
+                        "its length field says {len} bytes, more than a record of this sweep can have ({max_body})"
+                    ),
+                    after: file_len - at - RECORD_HEAD as u64,
+                });
+            }
+            if end > file_len {
+                return Ok(torn); // cut short by a crash
+            }
+            body.resize(len as usize, 0);
+            reader.read_exact(&mut body).map_err(io)?;
+            let computed = crc32fast::hash(&body);
+            if computed != crc {
+                if end == file_len {
+                    return Ok(torn); // the last record, written but not all on disk
+                }
+                return Err(damaged(format!(
+                    "its checksum {crc:08x} does not match its contents ({computed:08x})"
+                )));
+            }
+            let entry = match bincode::serde::decode_from_slice(&body, config()) {
+                Ok((entry, used)) if used == body.len() => entry,
+                Ok((_, used)) => {
+                    return Err(damaged(format!("{} unread bytes in it", body.len() - used)));
+                }
+                Err(e) => return Err(damaged(format!("it does not decode ({e})"))),
+            };
+            accept(entry).map_err(|detail| JournalError::Misfit {
+                path: shown.clone(),
+                record: records,
+                at,
+                detail,
+            })?;
+            records += 1;
+            at = end;
         }
-        if at < bytes.len() {
+        Ok(Intact {
+            records,
+            len: at,
+            torn: 0,
+        })
+    }
+
+    /// Opens a journal that `read` found intact up to `intact.len` for appending, cutting off
+    /// the torn last record it found.
+    pub fn resume(path: &Path, intact: &Intact) -> Result<Journal, JournalError> {
+        let shown = path.display().to_string();
+        let io = |source| JournalError::Io {
+            path: shown.clone(),
+            source,
+        };
+        let mut file = OpenOptions::new().write(true).open(path).map_err(io)?;
+        if intact.torn > 0 {
             tracing::warn!(
                 journal = %shown,
-                bytes = bytes.len() - at,
-                "dropping an incomplete last journal record (the coordinator stopped while writing it)"
+                bytes = intact.torn,
+                "dropping a torn last journal record (the coordinator stopped while writing it); its job is redone"
             );
-            file.set_len(at as u64).map_err(io)?;
+            file.set_len(intact.len).map_err(io)?;
         }
-        file.seek(SeekFrom::End(0)).map_err(io)?;
-        Ok((Journal::open(file, shown), entries))
+        file.seek(SeekFrom::Start(intact.len)).map_err(io)?;
+        Ok(Journal::open(file, shown))
     }
 
     fn open(file: File, path: String) -> Journal {
@@ -137,16 +294,10 @@ impl Journal {
         }
     }
 
-    /// Appends one entry and syncs it to disk before returning.
-    pub fn append(&mut self, entry: &JournalEntry) -> Result<(), JournalError> {
-        self.write(entry)?;
-        self.sync()
-    }
-
     /// Appends one entry without waiting for the disk; `sync` makes it durable.
     pub fn write(&mut self, entry: &JournalEntry) -> Result<(), JournalError> {
         let body = bincode::serde::encode_to_vec(entry, config()).expect("plain data encodes");
-        let mut record = Vec::with_capacity(8 + body.len());
+        let mut record = Vec::with_capacity(RECORD_HEAD + body.len());
         record.extend_from_slice(&(body.len() as u32).to_le_bytes());
         record.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
         record.extend_from_slice(&body);
@@ -180,22 +331,24 @@ impl Journal {
     }
 }
 
-fn read_record(bytes: &[u8], at: usize) -> Option<(JournalEntry, usize)> {
-    let head = bytes.get(at..at + 8)?;
-    let len = u32::from_le_bytes(head[..4].try_into().unwrap()) as usize;
-    let crc = u32::from_le_bytes(head[4..].try_into().unwrap());
-    let body = bytes.get(at + 8..at + 8 + len)?;
-    if crc32fast::hash(body) != crc {
-        return None;
+/// Reads until `buf` is full or the input ends; returns the bytes read.
+fn read_up_to(reader: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match reader.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
     }
-    let (entry, used) = bincode::serde::decode_from_slice(body, config()).ok()?;
-    (used == len).then_some((entry, at + 8 + len))
+    Ok(got)
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-    use irlab_schemas::ipc::EpisodeSums;
+    use irlab_schemas::ipc::{EpisodeSums, Wide};
 
     fn entry(point: u32) -> JournalEntry {
         JournalEntry {
@@ -210,7 +363,7 @@ mod tests {
                     successes: 2,
                     steps: 40,
                     reward_centi: -100,
-                    reward_centi_sq: irlab_schemas::ipc::Wide { lo: 0, hi: 1 },
+                    reward_centi_sq: Wide { lo: 0, hi: 1 },
                     ..EpisodeSums::default()
                 };
                 3
@@ -218,28 +371,107 @@ mod tests {
         }
     }
 
+    fn all(path: &Path, plan: u64) -> Result<(Vec<JournalEntry>, Intact), JournalError> {
+        let mut entries = Vec::new();
+        let intact = Journal::read(path, plan, max_body(3), |e| {
+            entries.push(e);
+            Ok(())
+        })?;
+        Ok((entries, intact))
+    }
+
+    fn written(path: &Path, entries: &[JournalEntry]) -> Vec<u64> {
+        let mut j = Journal::create(path, 42).unwrap();
+        let mut ends = vec![std::fs::metadata(path).unwrap().len()];
+        for e in entries {
+            j.write(e).unwrap();
+            j.sync().unwrap();
+            ends.push(std::fs::metadata(path).unwrap().len());
+        }
+        ends
+    }
+
     #[test]
-    fn entries_survive_and_a_torn_tail_is_dropped() {
+    fn entries_survive_and_a_torn_tail_is_cut_off_on_resume() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("journal.bin");
-        let mut j = Journal::create(&path, 42).unwrap();
-        j.append(&entry(0)).unwrap();
-        j.append(&entry(1)).unwrap();
-        drop(j);
+        let ends = written(&path, &[entry(0), entry(1)]);
         // A crash in the middle of the third record.
-        let good_len = std::fs::metadata(&path).unwrap().len();
         let mut f = OpenOptions::new().append(true).open(&path).unwrap();
         f.write_all(&[200, 0, 0, 0, 1, 2, 3]).unwrap();
         drop(f);
-        let (mut j, entries) = Journal::resume(&path, 42).unwrap();
+        let (entries, intact) = all(&path, 42).unwrap();
         assert_eq!(entries, vec![entry(0), entry(1)]);
-        assert_eq!(std::fs::metadata(&path).unwrap().len(), good_len);
-        j.append(&entry(2)).unwrap();
-        let (_, entries) = Journal::resume(&path, 42).unwrap();
+        assert_eq!((intact.records, intact.len, intact.torn), (2, ends[2], 7));
+        // Reading changed nothing; resuming cuts the torn record off.
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), ends[2] + 7);
+        let mut j = Journal::resume(&path, &intact).unwrap();
+        assert_eq!(std::fs::metadata(&path).unwrap().len(), ends[2]);
+        j.write(&entry(2)).unwrap();
+        let (entries, _) = all(&path, 42).unwrap();
         assert_eq!(entries.len(), 3);
         assert!(matches!(
-            Journal::resume(&path, 43),
+            all(&path, 43),
             Err(JournalError::OtherPlan { .. })
         ));
+    }
+
+    #[test]
+    fn damage_before_good_records_is_refused_with_its_position() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal.bin");
+        let ends = written(&path, &[entry(0), entry(1), entry(2)]);
+        let pristine = std::fs::read(&path).unwrap();
+        let mut bytes = pristine.clone();
+        bytes[ends[1] as usize + 12] ^= 0x20; // inside the second record's body
+        std::fs::write(&path, &bytes).unwrap();
+        let err = all(&path, 42).unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            matches!(err, JournalError::Damaged { record: 1, at, .. } if at == ends[1]),
+            "{msg}"
+        );
+        assert!(msg.contains(&format!("byte {}", ends[1])), "{msg}");
+        assert_eq!(std::fs::read(&path).unwrap(), bytes, "nothing changed");
+
+        // The same damage in the last record is a torn tail.
+        let mut bytes = pristine.clone();
+        bytes[ends[2] as usize + 12] ^= 0x20;
+        std::fs::write(&path, &bytes).unwrap();
+        let (entries, intact) = all(&path, 42).unwrap();
+        assert_eq!((entries.len(), intact.torn), (2, ends[3] - ends[2]));
+
+        // A length field gone wild is damage, not a record cut short.
+        let mut bytes = pristine.clone();
+        bytes[ends[1] as usize + 3] = 0x7f;
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(matches!(
+            all(&path, 42),
+            Err(JournalError::Damaged { record: 1, .. })
+        ));
+
+        // A damaged header is damage, not another plan.
+        let mut bytes = pristine.clone();
+        bytes[13] ^= 1;
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(matches!(
+            all(&path, 42),
+            Err(JournalError::DamagedHeader { .. })
+        ));
+
+        // A record the caller refuses is reported where it is.
+        std::fs::write(&path, &pristine).unwrap();
+        let err = Journal::read(&path, 42, max_body(3), |e| {
+            if e.point == 2 {
+                Err("no point 2".into())
+            } else {
+                Ok(())
+            }
+        })
+        .unwrap_err();
+        assert!(
+            matches!(err, JournalError::Misfit { record: 2, at, .. } if at == ends[2]),
+            "{err}"
+        );
     }
 }

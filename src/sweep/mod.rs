@@ -226,8 +226,9 @@ pub fn remaining_jobs(point: u32, runs: u64, done: &[Range<u64>], job_runs: u64)
 /// CPU seconds of this process and of its reaped children.
 pub fn cpu_seconds() -> (f64, f64) {
     let usage = |who| {
-        // SAFETY: getrusage writes a plain struct.
+        // SAFETY: rusage is a plain struct, for which all zeros is a valid value.
         let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+        // SAFETY: getrusage writes that struct and nothing else.
         unsafe { libc::getrusage(who, &mut u) };
         let t = |tv: libc::timeval| tv.tv_sec as f64 + tv.tv_usec as f64 / 1e6;
         t(u.ru_utime) + t(u.ru_stime)

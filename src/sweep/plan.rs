@@ -146,12 +146,17 @@ impl Locator<'_> {
 
 /// Reads and plans a sweep file. Relative trainer paths are relative to the file's directory.
 pub fn load(path: &Path) -> Result<SweepPlan, PlanError> {
-    let text = std::fs::read_to_string(path).map_err(|e| PlanError {
+    let unreadable = |message: String| PlanError {
         file: path.display().to_string(),
         line: 0,
         column: 0,
-        message: format!("cannot read the sweep file: {e}"),
-    })?;
+        message,
+    };
+    let bytes =
+        crate::limits::read_input(path, "a sweep file", crate::limits::MAX_SWEEP_FILE_BYTES)
+            .map_err(|e| unreadable(e.to_string()))?;
+    let text = String::from_utf8(bytes)
+        .map_err(|e| unreadable(format!("the sweep file is not UTF-8 text: {e}")))?;
     let base = path.parent().unwrap_or(Path::new("."));
     parse(&text, &path.display().to_string(), base)
 }
@@ -169,6 +174,15 @@ pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanE
 
     if raw.name.get_ref().trim().is_empty() {
         return Err(loc.error(raw.name.span(), "name must not be empty"));
+    }
+    if raw.name.get_ref().chars().any(char::is_control) {
+        return Err(loc.error(
+            raw.name.span(),
+            format!(
+                "name = {:?}: must not hold control characters (it is printed and written to manifests)",
+                raw.name.get_ref()
+            ),
+        ));
     }
     let runs = top_integer(&loc, raw.runs.as_ref(), "runs", defaults::RUNS, 1)?;
     check_runs(runs).map_err(|e| loc.error(raw.runs.as_ref().unwrap().span(), e.to_string()))?;
@@ -226,6 +240,19 @@ pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanE
         }
     }
 
+    // Bounded before it is expanded: a grid's product can be astronomically large.
+    let grid_points = grid
+        .iter()
+        .map(|(_, values)| values.get_ref().len() as u128)
+        .try_fold(1u128, |n, len| n.checked_mul(len))
+        .unwrap_or(u128::MAX);
+    let listed = grid_points * !grid.is_empty() as u128 + raw.points.len() as u128;
+    crate::limits::check_points(listed).map_err(|message| {
+        let span = grid
+            .first()
+            .map_or_else(|| raw.points[0].span(), |(k, _)| k.span());
+        loc.error(span, message)
+    })?;
     let mut drafts = Vec::new();
     if !grid.is_empty() {
         let mut index = vec![0usize; grid.len()];
@@ -539,13 +566,11 @@ impl SweepPlan {
         out
     }
 
-    /// A 64-bit identity of everything that decides the results (not job sizes or workers).
-    pub fn hash(&self) -> u64 {
-        let text = self.resolved_toml();
-        let lo = crc32fast::hash(text.as_bytes()) as u64;
-        let mut h = crc32fast::Hasher::new_with_initial(0x9e37_79b9);
-        h.update(text.as_bytes());
-        lo | (h.finalize() as u64) << 32
+    /// A 64-bit identity of everything that decides the results (not job sizes or workers):
+    /// the resolved plan and `inputs`, the checksums of the files and models it resolved to.
+    pub fn hash(&self, inputs: &str) -> u64 {
+        let text = format!("{}\n{inputs}", self.resolved_toml());
+        crate::fileformat::fnv1a(text.as_bytes())
     }
 }
 
@@ -747,7 +772,11 @@ mod tests {
         let b =
             plan("name = \"x\"\njob_runs = 3\n[params]\nmethod = \"aff\"\nalpha = 0.3\n").unwrap();
         let c = plan("name = \"x\"\n[params]\nmethod = \"aff\"\nalpha = 0.4\n").unwrap();
-        assert_eq!(a.hash(), b.hash());
-        assert_ne!(a.hash(), c.hash());
+        assert_eq!(a.hash(""), b.hash(""));
+        assert_ne!(a.hash(""), c.hash(""));
+        assert_ne!(
+            a.hash("trainer t.bin 1234abcd"),
+            a.hash("trainer t.bin 1234abce")
+        );
     }
 }

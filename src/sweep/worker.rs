@@ -6,7 +6,7 @@ use super::run_job;
 use crate::advice::AdviceClient;
 use crate::engine::external::AdviceChannel;
 use crate::ipc::{self, EVENT_REQUEST, Ipc, Scope};
-use anyhow::{Context, anyhow, bail};
+use anyhow::{anyhow, bail};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
@@ -26,8 +26,8 @@ const IN_FLIGHT: usize = 2;
 
 /// How often a waiting worker checks that its coordinator is still there.
 const LIVENESS: Duration = Duration::from_millis(500);
-/// How long a new worker waits for a coordinator to appear.
-const FIND_COORDINATOR: Duration = Duration::from_secs(5);
+/// How long a worker waits for the trainer table of its job to be published.
+const FIND_TRAINER: Duration = Duration::from_secs(5);
 
 /// Name prefix of worker nodes; the process id follows.
 pub const NODE_PREFIX: &str = "irlab-worker-";
@@ -40,45 +40,75 @@ struct Trainer {
 }
 
 /// Runs a worker for the sweep writing to `dir` until the sweep ends or a signal stops it.
-pub fn run(dir: &Path) -> anyhow::Result<()> {
-    let scope = match Scope::for_dir(dir) {
-        Ok(scope) => scope,
-        Err(_) => {
-            return Err(crate::cli::input_error(format!(
-                "--attach {}: no such directory (give the --out directory of a running sweep)",
-                dir.display()
-            )));
-        }
-    };
-    let result = serve(dir, &scope);
-    scope.tidy();
-    result
-}
-
-fn serve(dir: &Path, scope: &Scope) -> anyhow::Result<()> {
+/// With no sweep serving jobs there yet, it says so and waits for one, at most `timeout`.
+pub fn run(dir: &Path, timeout: Option<Duration>) -> anyhow::Result<()> {
     if !dir.is_dir() {
-        return Err(crate::cli::input_error(format!(
+        return Err(crate::error::input_error(format!(
             "--attach {}: no such directory (give the --out directory of a running sweep)",
             dir.display()
         )));
     }
+    if finished(dir) && !coordinator_alive(dir) {
+        eprintln!(
+            "worker: the sweep in {} has finished; nothing to do",
+            dir.display()
+        );
+        return Ok(());
+    }
+    // Tidied on every way out; made before the node so that it outlives it.
+    let scope = Scope::enter(dir)?;
+    serve(dir, &scope, timeout)
+}
+
+/// Whether the sweep in `dir` finished: its manifest is written last, once every job is in.
+fn finished(dir: &Path) -> bool {
+    dir.join(super::coordinator::MANIFEST).exists()
+}
+
+fn coordinator_alive(dir: &Path) -> bool {
+    Scope::for_dir(dir).is_ok_and(|s| s.live_node_id(ipc::COORDINATOR_NODE).is_some())
+}
+
+fn serve(dir: &Path, scope: &Scope, timeout: Option<Duration>) -> anyhow::Result<()> {
     let pid = std::process::id();
     let node = scope.node(&format!("{NODE_PREFIX}{pid}"))?;
     let work = ipc::work_service(&node)?;
-    let deadline = Instant::now() + FIND_COORDINATOR;
+    let start = Instant::now();
+    let mut told = false;
     let coordinator = loop {
         if work.dynamic_config().number_of_servers() > 0
             && let Some(id) = scope.live_node_id(ipc::COORDINATOR_NODE)
         {
             break id;
         }
-        if Instant::now() > deadline {
-            return Err(crate::cli::input_error(format!(
-                "no sweep is running in {} (nothing serves its jobs)",
+        if finished(dir) {
+            eprintln!(
+                "worker: the sweep in {} has finished; nothing to do",
                 dir.display()
+            );
+            return Ok(());
+        }
+        if let Some(limit) = timeout
+            && start.elapsed() > limit
+        {
+            return Err(crate::error::input_error(format!(
+                "no sweep served jobs in {} within --timeout {} s",
+                dir.display(),
+                limit.as_secs_f64()
             )));
         }
-        if node.wait(Duration::from_millis(20)).is_err() {
+        if !told && start.elapsed() > Duration::from_millis(200) {
+            let limit = timeout.map_or(String::new(), |t| {
+                format!(", at most {} s", t.as_secs_f64())
+            });
+            eprintln!(
+                "worker: waiting for a sweep to serve jobs in {} (start `irlab sweep FILE --out {}`; Ctrl-C to stop{limit})",
+                dir.display(),
+                dir.display()
+            );
+            told = true;
+        }
+        if !ipc::wait(&node, Duration::from_millis(20)) {
             return Ok(());
         }
     };
@@ -156,6 +186,9 @@ fn serve(dir: &Path, scope: &Scope) -> anyhow::Result<()> {
         if stop || pending.is_empty() {
             return Ok(());
         }
+        if ipc::stop_requested() {
+            return Ok(());
+        }
         let result = waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, LIVENESS)
             .map_err(|e| anyhow!("waitset: {e:?}"))?;
@@ -163,12 +196,17 @@ fn serve(dir: &Path, scope: &Scope) -> anyhow::Result<()> {
             result,
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
         ) {
+            ipc::request_stop();
             return Ok(());
         }
         let _ = wake_me.try_wait(|_| {});
         // A coordinator killed outright cannot say goodbye: look for its node (and remove what
         // it left behind). A new coordinator resuming the sweep is not ours either.
         if scope.live_node_id(ipc::COORDINATOR_NODE) != Some(coordinator) {
+            if finished(dir) {
+                eprintln!("worker: the sweep in {} has finished", dir.display());
+                return Ok(());
+            }
             bail!("the coordinator of {} is gone", dir.display());
         }
     }
@@ -196,10 +234,10 @@ fn run_one(
     let external = job.advisor == 1;
     let channel = channel.filter(|_| external);
     let outcome = if external {
-        run_job(job, None, channel, &|| node.wait(Duration::ZERO).is_ok())
+        run_job(job, None, channel, &|| ipc::wait(node, Duration::ZERO))
     } else {
         trainer_for(node, trainers, job)
-            .and_then(|q| run_job(job, q, None, &|| node.wait(Duration::ZERO).is_ok()))
+            .and_then(|q| run_job(job, q, None, &|| ipc::wait(node, Duration::ZERO)))
     };
     match outcome {
         Ok(Some((tallies, traffic))) => {
@@ -252,7 +290,7 @@ fn subscribe_trainer(node: &Node<Ipc>, checksum: u32) -> anyhow::Result<Trainer>
     // The table reaches a new subscriber when its publisher next looks for one: wake the
     // coordinator so that it does (a standalone `irlab advisor` looks every 100 ms).
     let _ = ipc::notifier(&ipc::wake_service(node, "coordinator")?, EVENT_REQUEST)?.notify();
-    let deadline = Instant::now() + FIND_COORDINATOR;
+    let deadline = Instant::now() + FIND_TRAINER;
     loop {
         if let Some(sample) = subscriber
             .receive()
@@ -267,6 +305,15 @@ fn subscribe_trainer(node: &Node<Ipc>, checksum: u32) -> anyhow::Result<Trainer>
                     header.checksum
                 );
             }
+            // Data from another process, checked as a trainer file is on load.
+            if let Some(i) = sample.payload().iter().position(|v| !v.is_finite()) {
+                bail!(
+                    "the trainer table published as {checksum:08x} holds a non-finite value ({} at state {}, action {})",
+                    sample.payload()[i],
+                    i / crate::task::ACTIONS,
+                    i % crate::task::ACTIONS
+                );
+            }
             return Ok(Trainer {
                 sample,
                 _subscriber: subscriber,
@@ -275,7 +322,8 @@ fn subscribe_trainer(node: &Node<Ipc>, checksum: u32) -> anyhow::Result<Trainer>
         if Instant::now() > deadline {
             bail!("no advisor publishes the trainer table {checksum:08x}");
         }
-        node.wait(Duration::from_millis(10))
-            .context("interrupted while waiting for the trainer table")?;
+        if !ipc::wait(node, Duration::from_millis(10)) {
+            bail!("interrupted while waiting for the trainer table");
+        }
     }
 }

@@ -25,8 +25,8 @@ fn main() -> ExitCode {
     {
         Ok(()) => ExitCode::SUCCESS,
         Err(err) => {
-            eprintln!("irlab-worker: {err:#}");
-            ExitCode::from(irlab::cli::exit_code(&err))
+            eprintln!("irlab-worker: {}", irlab::error::one_line(&err));
+            ExitCode::from(irlab::error::exit_code(&err))
         }
     }
 }
