@@ -8,7 +8,7 @@ use std::fs;
 use std::path::{Path, PathBuf};
 use std::process::Child;
 
-fn trainer(dir: &Path) -> PathBuf {
+pub(crate) fn trainer(dir: &Path) -> PathBuf {
     let path = dir.join("trainer.bin");
     let o = irlab(&["train-trainer", "--out", path.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -16,14 +16,14 @@ fn trainer(dir: &Path) -> PathBuf {
 }
 
 /// Advisors serving the experiment in `out` now.
-fn advisors_attached(out: &Path) -> usize {
+pub(crate) fn advisors_attached(out: &Path) -> usize {
     let scope = Scope::for_dir(out).unwrap();
     let node = scope.node("test-probe").unwrap();
     irlab::advice::advisors_attached(&irlab::advice::advice_service(&node).unwrap())
 }
 
 /// Starts an advisor-like process attached to `out` and waits until it serves.
-fn attach(args: &[&str], out: &Path) -> Child {
+pub(crate) fn attach(args: &[&str], out: &Path) -> Child {
     let child = spawn_irlab(args);
     wait_until(60, "the advisor to attach", || {
         out.is_dir() && advisors_attached(out) > 0
@@ -52,7 +52,7 @@ fn int(t: &toml::Table, key: &str) -> i64 {
 }
 
 /// Stops an advisor; returns what it printed.
-fn stop(child: Child) -> String {
+pub(crate) fn stop(child: Child) -> String {
     signal(child.id(), libc::SIGTERM);
     let o = finish(child, 30);
     assert!(o.status.success(), "{:?}: {}", o.status, stderr(&o));

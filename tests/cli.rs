@@ -1,6 +1,6 @@
 //! The `irlab` binary: outputs, and clear errors with exit code 2 for bad input.
 
-use crate::common::{irlab, irlab_command, stderr};
+use crate::common::{assert_refused, assert_refused_with, irlab, irlab_command, stderr};
 use std::fs;
 
 fn out_dir() -> tempfile::TempDir {
@@ -115,18 +115,7 @@ fn the_same_command_gives_the_same_bytes_whatever_the_threads() {
 }
 
 fn assert_bad_input(args: &[&str], expected: &[&str]) {
-    let o = irlab(args);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-    assert_eq!(
-        err.trim_end().lines().count(),
-        1,
-        "{args:?}: not one line: {err}"
-    );
-    for e in expected {
-        assert!(err.contains(e), "{args:?}: {err:?} lacks {e:?}");
-    }
-    assert!(!err.contains("panicked"), "{err}");
+    assert_refused(args, expected);
 }
 
 #[test]
@@ -205,11 +194,28 @@ fn an_output_directory_with_results_is_refused_unless_forced() {
         "--out",
         out.to_str().unwrap(),
     ];
-    assert!(irlab(&args).status.success());
+    let mut per_run = args.to_vec();
+    per_run.push("--per-run");
+    assert!(irlab(&per_run).status.success());
+    assert!(out.join("runs.csv").exists());
+    let before = fs::read(out.join("episodes.csv")).unwrap();
     assert_bad_input(&args, &["already holds results", "--force"]);
+    assert_eq!(fs::read(out.join("episodes.csv")).unwrap(), before);
+    // Forced without --per-run: the earlier run's runs.csv must not stay beside the new
+    // results, nor a temporary file a killed command left.
+    fs::write(out.join("episodes.csv.tmp4242"), "partial").unwrap();
     let mut forced = args.to_vec();
-    forced.push("--force");
+    forced.extend(["--seed", "2", "--force"]);
     assert!(irlab(&forced).status.success());
+    let mut names: Vec<_> = fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["episodes.csv", "run.toml"]);
+    assert_ne!(fs::read(out.join("episodes.csv")).unwrap(), before);
+    let manifest = fs::read_to_string(out.join("run.toml")).unwrap();
+    assert!(manifest.contains("--seed 2"), "{manifest}");
 }
 
 #[test]
@@ -283,14 +289,16 @@ fn bad_trainer_files_are_refused_clearly() {
 fn a_trainer_that_does_not_solve_the_task_is_refused() {
     let dir = out_dir();
     let path = dir.path().join("t.bin");
-    let o = irlab(&[
-        "train-trainer",
-        "--episodes",
-        "2",
-        "--out",
-        path.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let o = assert_refused(
+        &[
+            "train-trainer",
+            "--episodes",
+            "2",
+            "--out",
+            path.to_str().unwrap(),
+        ],
+        &["greedy policy"],
+    );
     assert!(stderr(&o).contains("15 actions") || stderr(&o).contains("fails after"));
     assert!(!path.exists());
 }
@@ -326,11 +334,11 @@ fn env_with(key: &str, value: &str) -> std::process::Output {
 
 /// An environment variable whose value is refused: exit code 2 naming it and `allowed`.
 fn assert_bad_env(key: &str, value: &str, allowed: &str) {
-    let o = env_with(key, value);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains(&format!("{key}={value}")), "{err}");
-    assert!(err.contains(allowed), "{err}");
+    assert_refused_with(
+        &[(key, value)],
+        &["env", "--format", "csv"],
+        &[&format!("{key}={value}"), allowed],
+    );
 }
 
 #[test]
@@ -367,16 +375,42 @@ fn bench_measures_every_kernel_on_the_same_work() {
         "{lines:?}"
     );
     assert!(engines.iter().any(|m| m["impl"] == "portable"), "{lines:?}");
+    // The work measured is the experiment it names: `irlab run` of the same parameters takes
+    // exactly as many env-steps (the sum over episodes of mean steps × runs).
+    let dir = out_dir();
+    let out = dir.path().join("irl");
+    let (runs, episodes) = (engines[0]["runs"].as_u64(), engines[0]["episodes"].as_u64());
+    let (runs, episodes) = (runs.unwrap().to_string(), episodes.unwrap().to_string());
+    let o = irlab(&[
+        "run",
+        "--method",
+        "irl",
+        "--feedback",
+        "0.5",
+        "--consistency",
+        "1",
+        "--affordances",
+        "oracle",
+        "--runs",
+        &runs,
+        "--episodes",
+        &episodes,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let steps: f64 = csv::Reader::from_path(out.join("episodes.csv"))
+        .unwrap()
+        .deserialize::<irlab_schemas::rows::EpisodeRow>()
+        .map(|r| {
+            let r = r.unwrap();
+            r.mean_steps * r.runs as f64
+        })
+        .sum();
     for m in &engines {
         // Every implementation gives the reference's bits, so the same number of env-steps.
-        assert_eq!(m["steps"], engines[0]["steps"], "{m}");
-        assert!(m["steps"].as_u64().unwrap() > 0);
-        let (s, rate) = (
-            m["seconds"].as_f64().unwrap(),
-            m["msteps_per_s"].as_f64().unwrap(),
-        );
-        let expected = m["steps"].as_f64().unwrap() / s / 1e6;
-        assert!((rate - expected).abs() <= 1e-9 * expected, "{m}");
+        assert_eq!(m["steps"].as_f64().unwrap(), steps.round(), "{m}");
+        assert!(m["seconds"].as_f64().unwrap() > 0.0, "{m}");
         assert_eq!(m["repetitions"], 1);
         assert_eq!(m["threads"], 1);
     }

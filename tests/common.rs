@@ -28,11 +28,17 @@ impl Sink for Everything {
 }
 
 impl Everything {
+    /// The parts of several threads or batches as one; a run reported by two parts (stepped
+    /// twice) fails the test, as it would within one part.
     pub fn merge(parts: Vec<Everything>) -> Everything {
         let mut all = Everything::default();
         for p in parts {
-            all.episodes.extend(p.episodes);
-            all.tables.extend(p.tables);
+            for ((run, episode), record) in p.episodes {
+                all.episode(run, episode, record);
+            }
+            for (run, q) in p.tables {
+                all.run_finished(run, &q);
+            }
         }
         all
     }
@@ -158,4 +164,65 @@ pub fn processes_with_args(parts: &[&str]) -> Vec<u32> {
         }
     }
     pids
+}
+
+/// Files of iceoryx2 in /dev/shm: those of the scope of every path among `args`, and any of
+/// iceoryx2's default configuration (which irlab never uses).
+fn shared_memory_of(args: &[&str]) -> std::collections::BTreeSet<String> {
+    let prefixes: Vec<String> = args
+        .iter()
+        .filter(|a| !a.starts_with('-'))
+        .filter_map(|a| irlab::ipc::Scope::for_dir(std::path::Path::new(a)).ok())
+        .map(|scope| format!("irlab_{}_", scope.id))
+        .chain(["iox2_".to_string()])
+        .collect();
+    std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|name| prefixes.iter().any(|p| name.starts_with(p)))
+        .collect()
+}
+
+/// Runs irlab where it must refuse: exit code 2 with one line holding every one of `expected`,
+/// no panic — and no residue: the command gets a temporary directory of its own (`TMPDIR`,
+/// where iceoryx2's root goes), which must be empty afterwards, and /dev/shm must hold no new
+/// file of the scopes of its paths or of iceoryx2's defaults.
+pub fn assert_refused(args: &[&str], expected: &[&str]) -> Output {
+    assert_refused_with(&[], args, expected)
+}
+
+/// `assert_refused` with environment variables set.
+pub fn assert_refused_with(env: &[(&str, &str)], args: &[&str], expected: &[&str]) -> Output {
+    let tmp = tempfile::tempdir().unwrap();
+    let before = shared_memory_of(args);
+    let o = irlab_command()
+        .envs(env.iter().copied())
+        .env("TMPDIR", tmp.path())
+        .args(args)
+        .output()
+        .expect("irlab runs");
+    let err = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+    assert_eq!(
+        err.trim_end().lines().count(),
+        1,
+        "{args:?}: not one line: {err}"
+    );
+    for e in expected {
+        assert!(err.contains(e), "{args:?}: {err:?} lacks {e:?}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+    let left: Vec<_> = std::fs::read_dir(tmp.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert!(left.is_empty(), "{args:?} left {left:?} in its TMPDIR");
+    let new: Vec<_> = shared_memory_of(args)
+        .difference(&before)
+        .cloned()
+        .collect();
+    assert!(new.is_empty(), "{args:?} left {new:?} in /dev/shm");
+    o
 }

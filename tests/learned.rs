@@ -1,7 +1,7 @@
 //! Learned affordances: the default network learns the task, agents using it never fail, and
 //! what a wrong model does shows in the results.
 
-use crate::common::{Everything, experiment_with, irlab, irlab_command, stderr};
+use crate::common::{Everything, assert_refused, experiment_with, irlab, irlab_command, stderr};
 use irlab::engine::parallel::run_threads;
 use irlab::engine::{Method, Outcome};
 use irlab::learned::{self, Collection, DataSet};
@@ -130,42 +130,34 @@ fn damaged_model_files_are_refused_clearly() {
         let path = dir.path().join(format!("{name}.model"));
         fs::write(&path, image).unwrap();
         let out = dir.path().join(format!("out-{name}"));
-        let o = irlab(&[
-            "run",
-            "--method",
-            "aff",
-            "--runs",
-            "2",
-            "--episodes",
-            "2",
-            "--affordances",
-            path.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        assert_eq!(o.status.code(), Some(2), "{name}: {}", stderr(&o));
-        assert!(stderr(&o).contains(expected), "{name}: {}", stderr(&o));
-        assert_eq!(
-            stderr(&o).trim_end().lines().count(),
-            1,
-            "{name}: {}",
-            stderr(&o)
+        assert_refused(
+            &[
+                "run",
+                "--method",
+                "aff",
+                "--runs",
+                "2",
+                "--episodes",
+                "2",
+                "--affordances",
+                path.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            &[expected],
         );
     }
-    let o = irlab(&[
-        "run",
-        "--method",
-        "rl",
-        "--affordances",
-        "oracle",
-        "--out",
-        dir.path().join("rl").to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(
-        stderr(&o).contains("applies only to --method aff and irl"),
-        "{}",
-        stderr(&o)
+    assert_refused(
+        &[
+            "run",
+            "--method",
+            "rl",
+            "--affordances",
+            "oracle",
+            "--out",
+            dir.path().join("rl").to_str().unwrap(),
+        ],
+        &["applies only to --method aff and irl"],
     );
 }
 

@@ -4,6 +4,7 @@ mod advice;
 mod cli;
 mod common;
 mod engines;
+mod hardening;
 mod learned;
 mod learning;
 mod python;

@@ -2,7 +2,7 @@
 //! curves, a report whose every number is recomputed here from the sweeps' CSVs with this
 //! file's own definitions, and the paper's orderings at full size.
 
-use crate::common::{finish, irlab, spawn_irlab, stderr};
+use crate::common::{assert_refused, finish, irlab, spawn_irlab, stderr};
 use irlab_schemas::rows::EpisodeRow;
 use serde_json::Value;
 use std::collections::BTreeMap;
@@ -545,11 +545,7 @@ fn a_non_empty_out_is_refused_without_force() {
     let out = tmp.path().join("taken");
     fs::create_dir(&out).unwrap();
     fs::write(out.join("notes.txt"), "mine").unwrap();
-    let refused = irlab(&["reproduce", "--out", out.to_str().unwrap()]);
-    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
-    let message = stderr(&refused);
-    assert_eq!(message.trim().lines().count(), 1, "{message}");
-    assert!(message.contains("--force"), "{message}");
+    assert_refused(&["reproduce", "--out", out.to_str().unwrap()], &["--force"]);
     assert!(!out.join("sweeps").exists());
 
     let forced = reproduce(

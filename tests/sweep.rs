@@ -1,13 +1,15 @@
 //! The sweep server with real processes, real shared memory and real files. Each test writes to
 //! its own directory, which gives it its own iceoryx2 prefix and root.
 
-use crate::common::{finish, irlab, processes_with_args, signal, spawn_irlab, stderr, wait_until};
+use crate::common::{
+    assert_refused, finish, irlab, processes_with_args, signal, spawn_irlab, stderr, wait_until,
+};
 use irlab::ipc::Scope;
 use std::fs;
 use std::path::{Path, PathBuf};
 
 /// A small sweep over three points of all kinds: two irl points and an aff point.
-const SMALL: &str = r#"
+pub(crate) const SMALL: &str = r#"
 name = "small"
 runs = 30
 episodes = 40
@@ -22,7 +24,7 @@ method = "aff"
 "#;
 
 /// An irl sweep with a trainer file, long enough to attach a worker by hand.
-const ADVISED: &str = r#"
+pub(crate) const ADVISED: &str = r#"
 name = "advised"
 runs = 60
 episodes = 300
@@ -34,7 +36,7 @@ alpha = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]
 "#;
 
 /// Several seconds of engine work, for killing things in the middle of it.
-const LONG: &str = r#"
+pub(crate) const LONG: &str = r#"
 name = "long"
 runs = 60
 episodes = 1000
@@ -44,13 +46,13 @@ method = "aff"
 alpha = [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8]
 "#;
 
-fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+pub(crate) fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     let path = dir.join(name);
     fs::write(&path, text).unwrap();
     path
 }
 
-fn sweep(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+pub(crate) fn sweep(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
         "sweep",
         file.to_str().unwrap(),
@@ -62,7 +64,24 @@ fn sweep(file: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     finish(child, 120)
 }
 
-fn assert_clean(out: &Path) {
+/// `irlab sweep FILE --out OUT` refused (see `assert_refused`).
+pub(crate) fn refused(
+    file: &Path,
+    out: &Path,
+    extra: &[&str],
+    expected: &[&str],
+) -> std::process::Output {
+    let mut args = vec![
+        "sweep",
+        file.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    assert_refused(&args, expected)
+}
+
+pub(crate) fn assert_clean(out: &Path) {
     let scope = Scope::for_dir(out).unwrap();
     let left = scope.leftover_files();
     assert!(left.is_empty(), "iceoryx2 files left behind: {left:?}");
@@ -71,22 +90,22 @@ fn assert_clean(out: &Path) {
 }
 
 /// Whether the sweep in `out` journaled a job (the journal holds more than its header).
-fn journaled(out: &Path) -> bool {
+pub(crate) fn journaled(out: &Path) -> bool {
     fs::metadata(out.join("journal.bin")).is_ok_and(|m| m.len() > 24)
 }
 
-fn episodes(out: &Path) -> Vec<u8> {
+pub(crate) fn episodes(out: &Path) -> Vec<u8> {
     fs::read(out.join("episodes.csv")).unwrap()
 }
 
-fn manifest(out: &Path) -> toml::Table {
+pub(crate) fn manifest(out: &Path) -> toml::Table {
     fs::read_to_string(out.join("manifest.toml"))
         .unwrap()
         .parse()
         .unwrap()
 }
 
-fn summary_int(out: &Path, key: &str) -> i64 {
+pub(crate) fn summary_int(out: &Path, key: &str) -> i64 {
     manifest(out)["summary"][key].as_integer().unwrap()
 }
 
@@ -230,9 +249,7 @@ fn a_coordinator_killed_mid_sweep_resumes_from_its_journal_with_the_same_bytes()
     });
 
     // Without --resume the directory is refused.
-    let o = sweep(&file, &out, &[]);
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
-    assert!(stderr(&o).contains("--resume"));
+    refused(&file, &out, &[], &["--resume"]);
 
     let o = sweep(&file, &out, &["--resume", "--workers", "2"]);
     assert!(o.status.success(), "{}", stderr(&o));
@@ -288,18 +305,11 @@ fn a_bad_sweep_file_exits_with_2_and_its_line_and_column_before_any_process_star
         "name = \"bad\"\nruns = 10\n[params]\nmethod = \"irl\"\n[grid]\nconsistency = [0.5, 1.5]\n",
     );
     let out = dir.path().join("out");
-    let o = sweep(&file, &out, &[]);
-    assert_eq!(o.status.code(), Some(2));
-    let err = stderr(&o);
-    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
-    assert!(err.contains("bad.toml:6:21:"), "{err}");
-    assert!(err.contains("consistency = 1.5"), "{err}");
+    refused(&file, &out, &[], &["bad.toml:6:21:", "consistency = 1.5"]);
     assert!(!out.exists(), "nothing written for a bad plan");
 
     let typo = write(dir.path(), "typo.toml", "name = \"t\"\nepisods = 5\n");
-    let o = sweep(&typo, &out, &[]);
-    assert_eq!(o.status.code(), Some(2));
-    assert!(stderr(&o).contains("typo.toml:2:1:"), "{}", stderr(&o));
+    refused(&typo, &out, &[], &["typo.toml:2:1:"]);
 }
 
 #[test]

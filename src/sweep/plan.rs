@@ -38,6 +38,10 @@ pub struct PlanError {
 
 impl fmt::Display for PlanError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.line == 0 {
+            // About the file as a whole (it cannot be read): the message names it.
+            return f.write_str(&self.message);
+        }
         write!(
             f,
             "{}:{}:{}: {}",
@@ -155,8 +159,12 @@ pub fn load(path: &Path) -> Result<SweepPlan, PlanError> {
     let bytes =
         crate::limits::read_input(path, "a sweep file", crate::limits::MAX_SWEEP_FILE_BYTES)
             .map_err(|e| unreadable(e.to_string()))?;
-    let text = String::from_utf8(bytes)
-        .map_err(|e| unreadable(format!("the sweep file is not UTF-8 text: {e}")))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        unreadable(format!(
+            "{} is not UTF-8 text, as a sweep file is: {e}",
+            path.display()
+        ))
+    })?;
     let base = path.parent().unwrap_or(Path::new("."));
     parse(&text, &path.display().to_string(), base)
 }
