@@ -25,8 +25,12 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     if args.repeat == 0 {
         return Err(super::input_error("--repeat 0: must be at least 1"));
     }
-    if args.sweep_points == 0 {
-        return Err(super::input_error("--sweep-points 0: must be at least 1"));
+    let most = crate::limits::MAX_POINTS;
+    if args.sweep_points == 0 || args.sweep_points as u64 > most {
+        return Err(super::input_error(format!(
+            "--sweep-points {}: must be between 1 and {most}, the points a sweep may have",
+            args.sweep_points
+        )));
     }
     let w = args.workload.as_str();
     let wants = |name: &str| w == name || (w == "all" && name != "scaling");

@@ -214,28 +214,34 @@ pub fn run(args: HumanProxyArgs) -> anyhow::Result<()> {
             args.latency_ms
         )));
     }
+    // What the stand-in knows, checked before anything is made.
+    let trainer = match (&args.trainer, args.simulate) {
+        (_, false) => None,
+        (Some(path), true) => Some(Trainer::load(path).map_err(input_error)?),
+        (None, true) => Some(
+            inputs::resolve_trainer(&TrainerChoice::Default, &ResolvedAffordances::oracle())?
+                .trainer,
+        ),
+    };
     std::fs::create_dir_all(&args.attach)?;
     // Tidied on every way out; made before the node so that it outlives it.
     let scope = Scope::enter(&args.attach)?;
     let mut log = Log::open(&args.log)?;
     let server = AdviceServer::attach(&scope, &format!("irlab-human-{}", std::process::id()))?;
-    if args.simulate {
-        simulate(&args, &server, &mut log)
-    } else {
-        interact(&args, &server, &mut log)
+    match &trainer {
+        Some(trainer) => simulate(&args, &server, &mut log, trainer),
+        None => interact(&args, &server, &mut log),
     }
 }
 
 /// A stand-in for a person: answers each question after a latency, like the trainer with
 /// consistency C, unless attention lapses.
-fn simulate(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyhow::Result<()> {
-    let trainer = match &args.trainer {
-        Some(path) => Trainer::load(path).map_err(input_error)?,
-        None => {
-            inputs::resolve_trainer(&TrainerChoice::Default, &ResolvedAffordances::oracle())?
-                .trainer
-        }
-    };
+fn simulate(
+    args: &HumanProxyArgs,
+    server: &AdviceServer,
+    log: &mut Log,
+    trainer: &Trainer,
+) -> anyhow::Result<()> {
     let mut knowledge = TrainerAdvisor::new(trainer.q(), args.consistency, args.seed);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(args.seed ^ 0x5eed);
     let mut unit = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;
