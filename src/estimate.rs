@@ -78,7 +78,9 @@ fn pilot(exp: &Experiment) -> (f64, f64) {
 /// The estimate of `runs` runs of each experiment, on `cores` cores; `None` if the work is
 /// surely short (or an experiment cannot be piloted: its advisor is external).
 pub fn of(experiments: &[(&Experiment, u64)], cores: usize) -> Option<Estimate> {
-    let cores = cores.max(1);
+    // Threads or workers beyond the cores there are only share them.
+    let available = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let cores = cores.clamp(1, available);
     let most: f64 = experiments
         .iter()
         .map(|(e, runs)| *runs as f64 * e.episodes as f64 * e.max_steps as f64)

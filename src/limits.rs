@@ -60,9 +60,10 @@ pub fn memory() -> u64 {
             })
             // No /proc: assume a small machine rather than an unbounded one.
             .unwrap_or(4 << 30);
-        let group = std::fs::read_to_string("/sys/fs/cgroup/memory.max")
-            .ok()
-            .and_then(|t| t.trim().parse::<u64>().ok());
+        // cgroup v2, else v1 ("max", or an absurdly large v1 value, means none).
+        let group = ["/sys/fs/cgroup/memory.max", "/sys/fs/cgroup/memory/memory.limit_in_bytes"]
+            .iter()
+            .find_map(|path| std::fs::read_to_string(path).ok()?.trim().parse::<u64>().ok());
         group.map_or(physical, |g| g.min(physical))
     })
 }
