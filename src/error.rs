@@ -1,6 +1,6 @@
-//! The two kinds of failure a user acts on differently, defined below every module that raises
-//! them: bad input (exit code 2) and an interruption by a signal (exit code 130). Anything
-//! else is an error of the run itself (exit code 1).
+//! The errors every layer may end a command with, and the exit code each means: bad input (2),
+//! an interruption (130), anything else (1). Defined here, below the library modules that raise
+//! them (`sweep`, `advice`, `reproduce`), so that none of them depends on the command line.
 
 use std::fmt;
 

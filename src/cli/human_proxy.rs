@@ -219,8 +219,12 @@ pub fn run(args: HumanProxyArgs) -> anyhow::Result<()> {
         (_, false) => None,
         (Some(path), true) => Some(Trainer::load(path).map_err(input_error)?),
         (None, true) => Some(
-            inputs::resolve_trainer(&TrainerChoice::Default, &ResolvedAffordances::oracle())?
-                .trainer,
+            inputs::resolve_trainer(
+                &TrainerChoice::Default,
+                &ResolvedAffordances::oracle(),
+                crate::params::Reading::Text,
+            )?
+            .trainer,
         ),
     };
     std::fs::create_dir_all(&args.attach)?;

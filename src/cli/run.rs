@@ -1,9 +1,9 @@
 //! `irlab run`: one experiment on this machine's cores.
 
 use super::write_toml;
-use super::{LearningArgs, input_error, parse_method};
+use super::{ExperimentFlags, SpecArgs, input_error, parse_method};
 use crate::advice;
-use crate::engine::external::{AdviceTraffic, ExternalAdvice};
+use crate::engine::external::ExternalAdvice;
 use crate::engine::parallel::{DEFAULT_BATCH, run_threads};
 use crate::engine::{Experiment, Method};
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, TrainerChoice};
@@ -11,9 +11,10 @@ use crate::ipc::Scope;
 use crate::output::{self, Intent, OutputDir};
 use crate::params::{ExperimentSpec, check_runs, defaults};
 use crate::progress;
+use crate::results::advice_summary;
 use crate::results::{self, RunRecords, Tallies};
 use irlab_schemas::files::TRAINER_VERSION;
-use irlab_schemas::manifest::{AdviceSummary, Execution, ExperimentParams, RunManifest, Versions};
+use irlab_schemas::manifest::{Execution, ExperimentParams, RunManifest, Versions};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use std::time::Instant;
@@ -33,16 +34,7 @@ pub struct RunArgs {
     #[arg(long, default_value_t = defaults::SEED)]
     pub seed: u64,
     #[command(flatten)]
-    pub learning: LearningArgs,
-    /// irl: probability of feedback L, in [0, 1] [default: 0.5].
-    #[arg(long, allow_negative_numbers = true)]
-    pub feedback: Option<f64>,
-    /// irl: consistency C of the trainer, in [0, 1] [default: 1].
-    #[arg(long, allow_negative_numbers = true)]
-    pub consistency: Option<f64>,
-    /// irl: decay η of L per episode, in (0, 1] [default: 1, constant L].
-    #[arg(long, allow_negative_numbers = true)]
-    pub decay: Option<f64>,
+    pub params: SpecArgs<ExperimentFlags>,
     /// irl: trainer file from `irlab train-trainer` [default: the embedded default trainer].
     #[arg(long)]
     pub trainer: Option<PathBuf>,
@@ -82,19 +74,15 @@ pub struct RunArgs {
 }
 
 impl RunArgs {
-    fn spec(&self) -> ExperimentSpec {
-        ExperimentSpec {
+    fn spec(&self) -> anyhow::Result<ExperimentSpec> {
+        let mut spec = ExperimentSpec {
             method: self.method,
             episodes: self.episodes,
             seed: self.seed,
-            alpha: self.learning.alpha,
-            gamma: self.learning.gamma,
-            epsilon: self.learning.epsilon,
-            max_steps: self.learning.max_steps,
-            feedback: self.feedback,
-            consistency: self.consistency,
-            decay: self.decay,
-        }
+            ..ExperimentSpec::default()
+        };
+        self.params.apply(&mut spec)?;
+        Ok(spec)
     }
 }
 
@@ -104,7 +92,7 @@ pub fn default_threads() -> usize {
 }
 
 pub fn run(args: RunArgs) -> anyhow::Result<()> {
-    let spec = args.spec();
+    let spec = args.spec()?;
     spec.validate().map_err(|e| input_error(e.as_flag()))?;
     check_runs(args.runs).map_err(|e| input_error(e.as_flag()))?;
     if args.trainer.is_some() && spec.method != Method::Irl {
@@ -123,7 +111,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         }
         if let Some(flag) = [
             args.trainer.as_ref().map(|_| "--trainer"),
-            args.consistency.map(|_| "--consistency"),
+            args.params.get("consistency").map(|_| "--consistency"),
         ]
         .into_iter()
         .flatten()
@@ -175,7 +163,10 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 .trainer
                 .clone()
                 .map_or(TrainerChoice::Default, TrainerChoice::File);
-            Some(inputs::resolve_trainer(&choice, &affordances).map_err(input_error)?)
+            Some(
+                inputs::resolve_trainer(&choice, &affordances, spec.reading)
+                    .map_err(input_error)?,
+            )
         }
         _ => None,
     };
@@ -254,28 +245,11 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             |cells, r| results::run_cells(cells, &r),
         )?;
     }
-    let (feedback, consistency, decay) = match spec.method {
-        Method::Irl => {
-            let (l, c, eta) = spec.feedback_params();
-            // An external advisor's consistency is its own, not this run's.
-            (Some(l), (!external).then_some(c), Some(eta))
-        }
-        _ => (None, None, None),
-    };
     let manifest = RunManifest {
-        rerun: rerun_command(&args, threads),
+        rerun: rerun_command(&args, &spec, external, threads),
         experiment: ExperimentParams {
-            method: spec.method.name().into(),
             runs: args.runs,
-            episodes: spec.episodes,
-            seed: spec.seed,
-            alpha: spec.alpha,
-            gamma: spec.gamma,
-            epsilon: spec.epsilon,
-            max_steps: spec.max_steps,
-            feedback,
-            consistency,
-            decay,
+            params: recorded_params(&spec, external),
         },
         affordances: affordances.provenance.clone(),
         trainer: trainer.map(|t| t.provenance),
@@ -326,31 +300,6 @@ pub fn affordances_for(method: Method, named: Option<&str>) -> anyhow::Result<Re
     }
 }
 
-/// Totals of the advice of an experiment for its manifest.
-pub fn advice_summary(
-    tallies: &Tallies,
-    traffic: Option<&AdviceTraffic>,
-    timeout_ms: Option<u64>,
-) -> AdviceSummary {
-    let sum = |f: fn(&crate::results::EpisodeTally) -> u64| tallies.episodes.iter().map(f).sum();
-    AdviceSummary {
-        advisor: if traffic.is_some() {
-            "external"
-        } else {
-            "builtin"
-        }
-        .into(),
-        timeout_ms,
-        asked: sum(|t| t.asked),
-        answered: sum(|t| t.answered),
-        timed_out: sum(|t| t.timed_out),
-        rejected: sum(|t| t.rejected),
-        late_or_duplicate: traffic.map_or(0, |t| t.late_or_duplicate),
-        latency_p50_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.5)),
-        latency_p99_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.99)),
-    }
-}
-
 /// Logs the states where the agent has no afforded action (episodes end there, truncated).
 pub fn warn_dead_ends(exp: &Experiment) {
     let dead = exp.dead_ends();
@@ -373,26 +322,24 @@ pub fn write_episodes(path: &Path, tallies: &Tallies) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn rerun_command(args: &RunArgs, threads: usize) -> String {
-    let mut cmd = format!(
-        "irlab run --method {} --runs {} --episodes {} --seed {} --alpha {} --gamma {} --epsilon {} --max-steps {}",
-        args.method,
-        args.runs,
-        args.episodes,
-        args.seed,
-        args.learning.alpha,
-        args.learning.gamma,
-        args.learning.epsilon,
-        args.learning.max_steps
-    );
-    for (flag, value) in [
-        ("feedback", args.feedback),
-        ("consistency", args.consistency),
-        ("decay", args.decay),
-    ] {
-        if let Some(v) = value {
-            cmd.push_str(&format!(" --{flag} {v}"));
-        }
+/// The parameters that decided the results, resolved. An external advisor's consistency is its
+/// own, not the run's.
+fn recorded_params(spec: &ExperimentSpec, external: bool) -> toml::Table {
+    spec.entries()
+        .into_iter()
+        .filter(|(name, _)| !(external && *name == "consistency"))
+        .map(|(name, value)| (name.to_string(), value))
+        .collect()
+}
+
+fn rerun_command(args: &RunArgs, spec: &ExperimentSpec, external: bool, threads: usize) -> String {
+    let mut cmd = format!("irlab run --runs {}", args.runs);
+    for (name, value) in recorded_params(spec, external) {
+        let text = match value {
+            toml::Value::String(s) => s,
+            other => other.to_string(),
+        };
+        cmd.push_str(&format!(" {} {text}", crate::params::flag(&name)));
     }
     if let Some(t) = &args.trainer {
         cmd.push_str(&format!(" --trainer {}", t.display()));
@@ -400,7 +347,7 @@ fn rerun_command(args: &RunArgs, threads: usize) -> String {
     if let Some(a) = &args.affordances {
         cmd.push_str(&format!(" --affordances {a}"));
     }
-    if args.advisor == "external" {
+    if external {
         cmd.push_str(&format!(
             " --advisor external --advice-timeout-ms {}",
             args.advice_timeout_ms

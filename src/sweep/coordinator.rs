@@ -12,6 +12,7 @@ use crate::error::{Interrupted, input_error};
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, ResolvedTrainer, TrainerChoice};
 use crate::ipc::{self, EVENT_RESPONSE, Entered, Ipc, MAX_WORKERS, Scope};
 use crate::output::{self, Intent, OutputDir, write_csv};
+use crate::params::Reading;
 use crate::progress::Progress;
 use crate::results::{self, EpisodeTally, Tallies};
 use anyhow::{Context, anyhow, bail};
@@ -346,7 +347,7 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
         trainers: trainers.values().map(|t| t.provenance.clone()).collect(),
         affordances: affordances.values().map(|a| a.provenance.clone()).collect(),
         advice: plan.points.iter().any(|p| p.advisor.is_some()).then(|| {
-            crate::cli::advice_summary(
+            crate::results::advice_summary(
                 &all,
                 external.then_some(&traffic),
                 plan.points.iter().find_map(|p| match p.advisor {
@@ -360,7 +361,7 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
             trainer_format: irlab_schemas::files::TRAINER_VERSION,
         },
     };
-    crate::cli::write_toml(&opts.out.join(MANIFEST), &manifest)?;
+    crate::output::write_toml(&opts.out.join(MANIFEST), &manifest)?;
     tracing::debug!("outputs written");
     Ok(summary)
 }
@@ -380,14 +381,15 @@ fn inputs_of(
         let checksum = a.provenance.checksum.as_deref().unwrap_or("none");
         text.push_str(&format!("affordances {} {checksum}\n", choice.describe()));
     }
-    for ((choice, own), t) in trainers {
+    for ((choice, own, reading), t) in trainers {
         let source = match choice {
             TrainerChoice::Default => "default".to_string(),
             TrainerChoice::File(p) => p.display().to_string(),
         };
         let own = own.as_ref().map_or(String::new(), |a| a.describe());
+        let reading = reading.map_or("", |r| r.name());
         text.push_str(&format!(
-            "trainer {source} {own} {:08x}\n",
+            "trainer {source} {own} {reading} {:08x}\n",
             t.trainer.checksum()
         ));
     }
@@ -451,16 +453,17 @@ fn point_affordances<'a>(
     point.affordances.as_ref().map_or(oracle, |c| &resolved[c])
 }
 
-/// A trainer as the plan names it: the default one is trained with the point's affordances.
-type TrainerKey = (TrainerChoice, Option<AffordanceChoice>);
+/// A trainer as the plan names it: the default one is trained with the point's affordances
+/// under the point's reading.
+type TrainerKey = (TrainerChoice, Option<AffordanceChoice>, Option<Reading>);
 
 fn trainer_key(point: &plan::Point) -> Option<TrainerKey> {
     let choice = point.trainer.clone()?;
-    let affordances = match choice {
-        TrainerChoice::Default => point.affordances.clone(),
-        TrainerChoice::File(_) => None,
+    let (affordances, reading) = match choice {
+        TrainerChoice::Default => (point.affordances.clone(), Some(point.spec.reading)),
+        TrainerChoice::File(_) => (None, None),
     };
-    Some((choice, affordances))
+    Some((choice, affordances, reading))
 }
 
 fn resolve_trainers(
@@ -475,8 +478,9 @@ fn resolve_trainers(
         };
         if let std::collections::btree_map::Entry::Vacant(slot) = trainers.entry(key) {
             let own = point_affordances(point, affordances, &oracle);
-            let trainer = inputs::resolve_trainer(point.trainer.as_ref().unwrap(), own)
-                .map_err(|e| input_error(format!("point {}: {e}", point.id)))?;
+            let trainer =
+                inputs::resolve_trainer(point.trainer.as_ref().unwrap(), own, point.spec.reading)
+                    .map_err(|e| input_error(format!("point {}: {e}", point.id)))?;
             slot.insert(trainer);
         }
     }
