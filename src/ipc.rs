@@ -54,15 +54,23 @@ pub fn request_stop() {
     STOP.store(true, Ordering::SeqCst);
 }
 
-/// Waits on `node` up to `timeout`; false once this process was asked to stop (then at once).
+/// Waits on `node` up to `timeout`; false once this process was asked to stop (then at once),
+/// or when a signal cut this wait short.
 pub fn wait(node: &Node<Ipc>, timeout: Duration) -> bool {
     if stop_requested() {
         return false;
     }
-    if node.wait(timeout).is_err() {
-        request_stop();
+    match node.wait(timeout) {
+        Ok(()) => !stop_requested(),
+        Err(iceoryx2::node::NodeWaitFailure::TerminationRequest) => {
+            request_stop();
+            false
+        }
+        // A signal woke the sleep. If it was SIGINT or SIGTERM, iceoryx2 still holds it and
+        // the next wait of any thread reads it as a termination request; a process whose
+        // handlers are not iceoryx2's (an interpreter embedding irlab) is not stopped for good.
+        Err(iceoryx2::node::NodeWaitFailure::Interrupt) => false,
     }
-    !stop_requested()
 }
 
 /// CPU time a process has used so far, in clock ticks (user + system, from `/proc/PID/stat`);
@@ -83,7 +91,7 @@ pub fn process_cpu_ticks(pid: u64) -> Option<u64> {
 pub const COORDINATOR_NODE: &str = "irlab-coordinator";
 
 /// Where one experiment's shared-memory files live.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct Scope {
     /// 16 hex digits: FNV-1a (64-bit) of the output directory's canonical path.
     pub id: String,

@@ -206,6 +206,7 @@ pub fn accuracy(model: &Model, data: &DataSet) -> Accuracy {
         let (state, action) = ((i / ACTIONS) as u8, (i % ACTIONS) as u8);
         let truth = Sample::from_task(state, action).effect as i32;
         let predicted = model.network().predicted_effect(state, action);
+        let afforded = model.network().afforded(state, action);
         let right = predicted == truth;
         if was_trained {
             acc.training_total += 1;
@@ -214,8 +215,8 @@ pub fn accuracy(model: &Model, data: &DataSet) -> Accuracy {
             acc.unseen_total += 1;
             acc.unseen_correct += right as usize;
         }
-        acc.falsely_afforded += (truth < 0 && predicted >= 0) as usize;
-        acc.falsely_forbidden += (truth >= 0 && predicted < 0) as usize;
+        acc.falsely_afforded += (truth < 0 && afforded) as usize;
+        acc.falsely_forbidden += (truth >= 0 && !afforded) as usize;
     }
     acc
 }
@@ -251,20 +252,24 @@ pub struct DefaultModel {
 }
 
 /// The cache file of the default configuration; its name changes with everything that decides
-/// the model, so a stale model is never reused: the data collection, the training
-/// configuration, the file format, the code that trains (the sources of `mlp` and this module,
-/// and the locked versions of the crates they use), and the vector instructions of this
-/// processor (`matrixmultiply`, under nalgebra's products, picks its kernel at run time, and
-/// the kernels round differently).
+/// the model, so a stale model is never reused: the collection, the training configuration
+/// with its encoding, the network that encoding feeds, the file version, irlab's version, the
+/// code that trains (the sources of `mlp` and this module, and the locked versions of the crates
+/// they use), and the vector instructions of this processor (`matrixmultiply`, under nalgebra's
+/// products, picks its kernel at run time, and the kernels round differently).
 fn default_cache_path() -> PathBuf {
     let c = Collection::default();
     let t = TrainConfig::default();
+    let layout = t.encoding.layout();
     let key = format!(
-        "{} {} {} | {:?} | model v{} | irlab {} | code {:08x} | cpu {}",
+        "{} {} {} | {:?} | {} | {:?} {:?} | model v{} | irlab {} | code {:08x} | cpu {}",
         c.runs,
         c.episodes,
         c.seed,
         t,
+        t.encoding.description(),
+        layout.units(),
+        layout.activations(),
         irlab_schemas::files::MODEL_VERSION,
         env!("CARGO_PKG_VERSION"),
         training_code_checksum(),

@@ -32,6 +32,8 @@ pub enum OutputError {
 /// The names irlab writes into an output directory: `irlab run`'s and a sweep's.
 pub mod names {
     pub const EPISODES: &str = "episodes.csv";
+    pub const SUMMARY: &str = "summary.csv";
+    pub const EVALS: &str = "evals.csv";
     pub const RUNS: &str = "runs.csv";
     pub const RUN_MANIFEST: &str = "run.toml";
     pub const JOURNAL: &str = "journal.bin";
@@ -40,8 +42,10 @@ pub mod names {
     pub const MANIFEST: &str = "manifest.toml";
     /// Every one of them: `--force` removes them all (a run forced into a sweep's directory,
     /// or a run without `--per-run` forced over one with it, leaves nothing stale).
-    pub const ALL: [&str; 7] = [
+    pub const ALL: [&str; 9] = [
         EPISODES,
+        SUMMARY,
+        EVALS,
         RUNS,
         RUN_MANIFEST,
         JOURNAL,
@@ -448,6 +452,17 @@ impl<'a> Cells<'a> {
         self.comma();
         self.line.push_str(itoa::Buffer::new().format(v));
         self
+    }
+
+    /// An integer, or empty for "not defined".
+    pub fn maybe_int(&mut self, v: Option<impl itoa::Integer>) -> &mut Self {
+        match v {
+            Some(v) => self.int(v),
+            None => {
+                self.comma();
+                self
+            }
+        }
     }
 
     pub fn text(&mut self, v: &str) -> &mut Self {

@@ -164,6 +164,7 @@ fn resume_removes_temporaries_and_reports_the_work_done_now() {
             "journal.bin",
             "manifest.toml",
             "points.csv",
+            "summary.csv",
             "sweep.toml"
         ]
     );

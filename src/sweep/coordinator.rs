@@ -57,14 +57,22 @@ pub struct SweepOptions {
     pub job_runs: Option<u64>,
     /// Environments per worker batch.
     pub batch: usize,
-    /// The executable to start workers with (default: this one, `irlab worker`).
-    pub worker_exe: Option<PathBuf>,
+    /// The program to start workers with (default: this executable, as `irlab worker`).
+    pub worker_exe: Option<WorkerCommand>,
     /// With external advisors: wait for one to attach instead of refusing to start.
     pub wait_for_advisor: bool,
     /// A worker with a job out whose CPU time does not move for this long is presumed hung:
     /// it is stopped (if this coordinator started it) and its jobs go back to the queue. Not for
     /// sweeps with external advisors, whose workers wait for them.
     pub stall_timeout: Duration,
+}
+
+/// A program that works for a sweep when run as `PROGRAM ARGS… worker --attach DIR`: an
+/// interpreter with the arguments that make it an irlab front end (`python -m irlab._worker`).
+#[derive(Debug, Clone)]
+pub struct WorkerCommand {
+    pub program: PathBuf,
+    pub args: Vec<std::ffi::OsString>,
 }
 
 /// The default of `SweepOptions::stall_timeout`.
@@ -295,22 +303,21 @@ pub fn run(opts: &SweepOptions) -> anyhow::Result<SweepSummary> {
     let all = Tallies {
         episodes: vec![total],
     };
-    let rows: Vec<(u32, u32, &EpisodeTally)> = plan
+    let points: Vec<results::PointTallies> = plan
         .points
         .iter()
-        .flat_map(|point| {
-            let tallies = &results.tallies[point.id as usize];
-            (1..).zip(&tallies.episodes).map(|(e, t)| (point.id, e, t))
+        .map(|point| {
+            (
+                point.id,
+                &results.tallies[point.id as usize],
+                point
+                    .spec
+                    .threshold_steps
+                    .unwrap_or(crate::params::defaults::THRESHOLD_STEPS),
+            )
         })
         .collect();
-    let mut header = vec!["point"];
-    header.extend(results::EPISODE_COLUMNS);
-    output::write_csv_parallel(
-        &opts.out.join(EPISODES),
-        &header,
-        &rows,
-        |cells, &(id, episode, tally)| results::episode_cells(cells.int(id), &tally.row(episode)),
-    )?;
+    results::write_sweep(&opts.out, &points)?;
 
     let env_steps: u64 = all.episodes.iter().map(|t| t.steps).sum();
     let summary = SweepSummary {
@@ -765,11 +772,15 @@ impl<'a> Coordinator<'a> {
     }
 
     fn spawn(&mut self) -> anyhow::Result<()> {
-        let exe = match &self.setup.opts.worker_exe {
-            Some(p) => p.clone(),
-            None => std::env::current_exe().context("finding the irlab executable")?,
+        let (exe, args) = match &self.setup.opts.worker_exe {
+            Some(w) => (w.program.clone(), w.args.as_slice()),
+            None => (
+                std::env::current_exe().context("finding the irlab executable")?,
+                &[][..],
+            ),
         };
         let child = Command::new(&exe)
+            .args(args)
             .arg("worker")
             .arg("--attach")
             .arg(&self.scope.dir)
