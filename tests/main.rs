@@ -10,3 +10,4 @@ mod learning;
 mod python;
 mod reproduce;
 mod sweep;
+mod teaching;
