@@ -43,3 +43,42 @@ pub fn exit_code(err: &anyhow::Error) -> u8 {
         1
     }
 }
+
+/// The one line an error is reported with: the message and its causes, each cause once. A
+/// cause whose text its parent already holds (`cannot write F: No space left on device`, then
+/// the `io::Error` itself) is not repeated.
+pub fn one_line(err: &anyhow::Error) -> String {
+    let mut line = String::new();
+    for cause in err.chain() {
+        let text = cause.to_string();
+        if text.is_empty() || line.contains(&text) {
+            continue;
+        }
+        if !line.is_empty() {
+            line.push_str(": ");
+        }
+        line.push_str(&text);
+    }
+    line.replace('\n', " ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use anyhow::Context;
+
+    #[test]
+    fn a_cause_already_in_its_message_is_said_once() {
+        let io = std::io::Error::from_raw_os_error(libc::ENOSPC);
+        let shown = io.to_string();
+        let err = Err::<(), _>(io)
+            .context(format!("cannot write out/episodes.csv: {shown}"))
+            .context("writing the results")
+            .unwrap_err();
+        assert_eq!(
+            one_line(&err),
+            format!("writing the results: cannot write out/episodes.csv: {shown}")
+        );
+        assert_eq!(one_line(&input_error("a\nb")), "a b");
+    }
+}

@@ -92,7 +92,7 @@ fn cli_main(py: Python<'_>, argv: Vec<String>, python: PathBuf) -> i32 {
         match result {
             Ok(()) => 0,
             Err(err) => {
-                eprintln!("irlab: {err:#}");
+                eprintln!("irlab: {}", irlab::error::one_line(&err));
                 irlab::cli::exit_code(&err) as i32
             }
         }

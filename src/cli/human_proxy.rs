@@ -206,34 +206,46 @@ pub fn run(args: HumanProxyArgs) -> anyhow::Result<()> {
             return Err(input_error(format!("--{name} {v}: must be at least 0")));
         }
     }
-    std::fs::create_dir_all(&args.attach)?;
-    let scope = Scope::for_dir(&args.attach)?;
-    let mut log = Log::open(&args.log)?;
-    let server = AdviceServer::attach(&scope, &format!("irlab-human-{}", std::process::id()))?;
-    let result = if args.simulate {
-        simulate(&args, &server, &mut log)
-    } else {
-        interact(&args, &server, &mut log)
-    };
-    drop(server);
-    scope.tidy();
-    result
-}
-
-/// A stand-in for a person: answers each question after a latency, like the trainer with
-/// consistency C, unless attention lapses.
-fn simulate(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyhow::Result<()> {
-    let trainer = match &args.trainer {
-        Some(path) => Trainer::load(path).map_err(input_error)?,
-        None => {
+    // A person answers within a day; longer cannot be waited for (nor held as a deadline).
+    const DAY_MS: f64 = 86_400_000.0;
+    if args.latency_ms > DAY_MS {
+        return Err(input_error(format!(
+            "--latency-ms {}: at most {DAY_MS} (a day)",
+            args.latency_ms
+        )));
+    }
+    // What the stand-in knows, checked before anything is made.
+    let trainer = match (&args.trainer, args.simulate) {
+        (_, false) => None,
+        (Some(path), true) => Some(Trainer::load(path).map_err(input_error)?),
+        (None, true) => Some(
             inputs::resolve_trainer(
                 &TrainerChoice::Default,
                 &ResolvedAffordances::oracle(),
                 crate::params::Reading::Text,
             )?
-            .trainer
-        }
+            .trainer,
+        ),
     };
+    std::fs::create_dir_all(&args.attach)?;
+    // Tidied on every way out; made before the node so that it outlives it.
+    let scope = Scope::enter(&args.attach)?;
+    let mut log = Log::open(&args.log)?;
+    let server = AdviceServer::attach(&scope, &format!("irlab-human-{}", std::process::id()))?;
+    match &trainer {
+        Some(trainer) => simulate(&args, &server, &mut log, trainer),
+        None => interact(&args, &server, &mut log),
+    }
+}
+
+/// A stand-in for a person: answers each question after a latency, like the trainer with
+/// consistency C, unless attention lapses.
+fn simulate(
+    args: &HumanProxyArgs,
+    server: &AdviceServer,
+    log: &mut Log,
+    trainer: &Trainer,
+) -> anyhow::Result<()> {
     let mut knowledge = TrainerAdvisor::new(trainer.q(), args.consistency, args.seed);
     let mut rng = Xoshiro256PlusPlus::seed_from_u64(args.seed ^ 0x5eed);
     let mut unit = move || (rng.next_u64() >> 11) as f64 / (1u64 << 53) as f64;

@@ -14,6 +14,8 @@ const KIND: Kind = Kind {
     magic: MODEL_MAGIC,
     version: MODEL_VERSION,
     name: "affordance model",
+    // 845 weights and the training record: about 7 KB.
+    max_bytes: 1 << 16,
 };
 
 /// A trained network and how it came about.
