@@ -54,7 +54,14 @@ pub struct ResolvedAffordances {
     pub affordances: Affordances,
     /// Short name recorded in trainer files (`oracle`, or `model:<checksum>`).
     pub name: String,
+    /// Where they came from: the same text every time the same model is resolved, so that
+    /// records made of it (a sweep's `manifest.toml`) do not change with the cache.
     pub provenance: Provenance,
+    /// The model they were read from (`None` for the oracle), to be copied where a sweep pins
+    /// its inputs.
+    pub model: Option<Model>,
+    /// How the model was had this time: trained now, or read from the cache.
+    pub note: Option<&'static str>,
 }
 
 impl ResolvedAffordances {
@@ -67,25 +74,37 @@ impl ResolvedAffordances {
                 checksum: None,
                 detail: Some("the task's own rules".into()),
             },
+            model: None,
+            note: None,
         }
+    }
+
+    /// The provenance with how the model was had this time, for the record of one run.
+    pub fn provenance_noted(&self) -> Provenance {
+        let mut p = self.provenance.clone();
+        if let (Some(detail), Some(note)) = (&mut p.detail, self.note) {
+            detail.push_str(&format!(" ({note})"));
+        }
+        p
     }
 }
 
 /// Turns a choice of affordances into masks, training or loading the model it names. Warns
 /// when the model's masks differ from the task: the results will show the consequences.
 pub fn resolve_affordances(choice: &AffordanceChoice) -> Result<ResolvedAffordances, LearnedError> {
+    let mut note = None;
     let (model, source, detail) = match choice {
         AffordanceChoice::Oracle => return Ok(ResolvedAffordances::oracle()),
         AffordanceChoice::Learned => {
             let default = learned::default_model()?;
+            note = Some(if default.trained {
+                "trained now"
+            } else {
+                "from the cache"
+            });
             let detail = format!(
-                "default model {} ({}), trained on {} pairs ({} of 360 covered) from the {}",
+                "default model {}, trained on {} pairs ({} of 360 covered) from the {}",
                 default.path.display(),
-                if default.trained {
-                    "trained now"
-                } else {
-                    "from the cache"
-                },
                 default.data.samples.len(),
                 default.data.coverage(),
                 default.data.source
@@ -121,6 +140,8 @@ pub fn resolve_affordances(choice: &AffordanceChoice) -> Result<ResolvedAffordan
             checksum: Some(format!("{:08x}", model.checksum())),
             detail: Some(detail),
         },
+        model: Some(model),
+        note,
     })
 }
 

@@ -5,7 +5,7 @@
 //! (exact aggregation), `trainer`, `affordances`, `mlp` and `learned` (the inputs of the
 //! methods), `inputs` (which trainer and affordances, with provenance), `params` (the one place
 //! parameters are checked), `fileformat` and `output` (files in and out), `sweep`, `ipc` and
-//! `advisor` (the sweep server over shared memory), `advice` (external advisors), `reproduce`
+//! `advisor` (the sweep server over shared memory), `slurm` (a sweep as a Slurm job array), `advice` (external advisors), `reproduce`
 //! (the paper's experiments, figures and report), `bench` (throughput), and `cli` on top.
 
 pub mod advice;
@@ -28,6 +28,7 @@ pub mod progress;
 pub mod reproduce;
 pub mod results;
 pub mod rng;
+pub mod slurm;
 pub mod study;
 pub mod sweep;
 pub mod task;

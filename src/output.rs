@@ -40,9 +40,13 @@ pub mod names {
     pub const POINTS: &str = "points.csv";
     pub const RESOLVED: &str = "sweep.toml";
     pub const MANIFEST: &str = "manifest.toml";
+    /// How a sweep's results were computed this time (workers, job sizes, times).
+    pub const EXECUTION: &str = "execution.toml";
+    /// When a shard's session started and what it had done then.
+    pub const SESSION: &str = "session.toml";
     /// Every one of them: `--force` removes them all (a run forced into a sweep's directory,
     /// or a run without `--per-run` forced over one with it, leaves nothing stale).
-    pub const ALL: [&str; 9] = [
+    pub const ALL: [&str; 11] = [
         EPISODES,
         SUMMARY,
         EVALS,
@@ -52,6 +56,8 @@ pub mod names {
         POINTS,
         RESOLVED,
         MANIFEST,
+        EXECUTION,
+        SESSION,
     ];
     /// The lock whoever writes into the directory holds; it is not a result.
     pub const LOCK: &str = ".lock";

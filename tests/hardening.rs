@@ -161,6 +161,7 @@ fn resume_removes_temporaries_and_reports_the_work_done_now() {
         names,
         [
             "episodes.csv",
+            "execution.toml",
             "journal.bin",
             "manifest.toml",
             "points.csv",

@@ -9,5 +9,7 @@ mod learned;
 mod learning;
 mod python;
 mod reproduce;
+mod shards;
+mod slurm;
 mod sweep;
 mod teaching;

@@ -105,8 +105,16 @@ pub(crate) fn manifest(out: &Path) -> toml::Table {
         .unwrap()
 }
 
+/// `execution.toml`: how the sweep in `out` was run this time.
+pub(crate) fn execution(out: &Path) -> toml::Table {
+    fs::read_to_string(out.join("execution.toml"))
+        .unwrap()
+        .parse()
+        .unwrap()
+}
+
 pub(crate) fn summary_int(out: &Path, key: &str) -> i64 {
-    manifest(out)["summary"][key].as_integer().unwrap()
+    execution(out)["summary"][key].as_integer().unwrap()
 }
 
 #[test]
@@ -415,7 +423,7 @@ fn a_standalone_advisor_serves_the_trainer_table_and_attached_workers_help() {
     assert!(h.status.success(), "{}", stderr(&h));
     assert_eq!(episodes(&out), episodes(&reference));
 
-    let workers = manifest(&out)["workers_seen"].as_array().unwrap().clone();
+    let workers = execution(&out)["workers_seen"].as_array().unwrap().clone();
     let attached: Vec<_> = workers
         .iter()
         .filter(|w| !w["spawned"].as_bool().unwrap())

@@ -583,7 +583,7 @@ fn run<'py>(
     if point.affordances.is_some() {
         config.set_item(
             "affordances_provenance",
-            provenance(&affordances.provenance)?,
+            provenance(&affordances.provenance_noted())?,
         )?;
     }
     if let Some(t) = &trainer {

@@ -5,8 +5,10 @@ mod affordances;
 mod bench;
 mod env;
 mod human_proxy;
+mod merge;
 mod reproduce;
 mod run;
+mod slurm;
 mod study;
 pub use crate::results::advice_summary;
 pub mod sweep;
@@ -54,6 +56,12 @@ pub enum Command {
     Worker(sweep::WorkerArgs),
     /// Advise a running experiment like the frozen trainer (Algorithm 4), and publish its table.
     Advisor(sweep::AdvisorArgs),
+    /// Merge the shards of a sweep split over machines into the files of one sweep.
+    Merge(merge::MergeArgs),
+    /// Show how far the shards of a sweep split over machines are, and the time left.
+    Status(merge::StatusArgs),
+    /// Run a sweep as a Slurm job array, one shard per task, and merge it when all are done.
+    Slurm(slurm::SlurmArgs),
     /// Advise a running experiment as a person at this terminal (or a simulated one).
     HumanProxy(human_proxy::HumanProxyArgs),
     /// Reproduce the paper's experiments, figures and a report.
@@ -76,6 +84,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sweep(args) => sweep::sweep(args),
         Command::Worker(args) => sweep::worker(args),
         Command::Advisor(args) => sweep::advisor(args),
+        Command::Merge(args) => merge::merge(args),
+        Command::Status(args) => merge::status(args),
+        Command::Slurm(args) => slurm::run(args),
         Command::HumanProxy(args) => human_proxy::run(args),
         Command::Reproduce(args) => reproduce::run(args),
         Command::Study(args) => study::run(args),

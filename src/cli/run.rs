@@ -255,7 +255,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             runs: args.runs,
             params: recorded_params(&spec, external),
         },
-        affordances: affordances.provenance.clone(),
+        affordances: affordances.provenance_noted(),
         trainer: trainer.map(|t| t.provenance),
         advice: (spec.method == Method::Irl).then(|| {
             advice_summary(

@@ -39,12 +39,22 @@ pub struct SweepArgs {
     /// replaced, its jobs redone (not with external advisors).
     #[arg(long, default_value_t = coordinator::STALL_TIMEOUT.as_secs_f64())]
     pub stall_timeout_s: f64,
+    /// Run only shard I of N (0-based) of the sweep, into --out/shards/I, resuming its journal
+    /// if it has one; `irlab merge DIR` merges the shards.
+    #[arg(long, value_name = "I/N")]
+    pub shard: Option<String>,
 }
 
 pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     let workers = args.workers.unwrap_or_else(super::run::default_threads);
     let stall_timeout = seconds("--stall-timeout-s", args.stall_timeout_s)?;
-    let summary = coordinator::run(&SweepOptions {
+    let shard = args
+        .shard
+        .as_deref()
+        .map(crate::sweep::shard::Shard::parse)
+        .transpose()
+        .map_err(input_error)?;
+    let opts = SweepOptions {
         file: args.file.clone(),
         out: args.out.clone(),
         workers,
@@ -55,7 +65,15 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
         worker_exe: None,
         wait_for_advisor: args.wait_for_advisor,
         stall_timeout,
-    })?;
+    };
+    let summary = match shard {
+        Some(shard) => coordinator::run_shard(&opts, shard)?,
+        None => coordinator::run(&opts)?,
+    };
+    let what = match shard {
+        Some(shard) => format!("shard {shard} of {}", args.file.display()),
+        None => format!("sweep {}", args.file.display()),
+    };
     // The rate is that of the work done now: jobs from the journal cost nothing.
     let journaled = if summary.jobs_from_journal > 0 {
         format!(
@@ -65,16 +83,18 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     } else {
         String::new()
     };
+    let results = match shard {
+        Some(shard) => shard.dir(&args.out).display().to_string(),
+        None => args.out.display().to_string(),
+    };
     eprintln!(
-        "sweep {}: {} points, {} runs; {} env-steps run now in {:.2} s ({:.1} M env-steps/s, {} workers{journaled}); results in {}",
-        args.file.display(),
+        "{what}: {} points, {} runs; {} env-steps run now in {:.2} s ({:.1} M env-steps/s, {} workers{journaled}); results in {results}",
         summary.points,
         summary.runs,
         summary.env_steps_now,
         summary.wall_seconds,
         summary.env_steps_now as f64 / summary.wall_seconds.max(1e-9) / 1e6,
         workers,
-        args.out.display()
     );
     Ok(())
 }

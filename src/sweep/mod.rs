@@ -1,15 +1,27 @@
-//! The sweep server: a coordinator process shards the runs of every point of a sweep into jobs,
+//! The sweep server: a coordinator process cuts the runs of every point of a sweep into jobs,
 //! worker processes step them with the batch engine and send back exact per-episode sums over
-//! iceoryx2 shared memory, and the coordinator journals and aggregates them.
+//! iceoryx2 shared memory, and the coordinator journals and aggregates them. A sweep can also be
+//! split into shards that run on many machines (a Slurm job array) and merge into the same bytes.
 //!
 //! This module holds what both sides share: jobs as messages, and turning a job back into an
-//! experiment. `plan` reads sweep files, `journal` keeps completed jobs on disk, `coordinator`
-//! and `worker` are the two processes.
+//! experiment. `plan` reads sweep files; `split` cuts a plan by cost into shards and jobs;
+//! `inputs` resolves (and pins) the models and trainers a plan names; `journal` keeps completed
+//! jobs on disk; `aggregate` checks and adds them up; `files` writes the outputs; `coordinator`
+//! (with `serve` and `workers`) and `worker` are the two processes; `shard` and `merge` are the
+//! sweep split over machines.
 
+pub mod aggregate;
 pub mod coordinator;
+pub mod files;
+pub mod inputs;
 pub mod journal;
+pub mod merge;
 pub mod plan;
+mod serve;
+pub mod shard;
+pub mod split;
 pub mod worker;
+mod workers;
 
 use crate::affordances::Affordances;
 use crate::engine::external::{self, AdviceChannel, AdviceTraffic, ExternalAdvice, Stopped};
@@ -178,36 +190,6 @@ impl crate::engine::batch::RunQueue for StoppableQueue<'_> {
     }
 }
 
-/// Splits what is left of `0..runs` after `done` (disjoint ranges) into jobs of `job_runs`.
-pub fn remaining_jobs(point: u32, runs: u64, done: &[Range<u64>], job_runs: u64) -> Vec<JobKey> {
-    let mut done: Vec<Range<u64>> = done.to_vec();
-    done.sort_by_key(|r| r.start);
-    let mut gaps = Vec::new();
-    let mut at = 0;
-    for r in &done {
-        if r.start > at {
-            gaps.push(at..r.start);
-        }
-        at = at.max(r.end);
-    }
-    if at < runs {
-        gaps.push(at..runs);
-    }
-    let mut jobs = Vec::new();
-    for gap in gaps {
-        let mut start = gap.start;
-        while start < gap.end {
-            let end = (start + job_runs.max(1)).min(gap.end);
-            jobs.push(JobKey {
-                point,
-                runs: start..end,
-            });
-            start = end;
-        }
-    }
-    jobs
-}
-
 /// CPU seconds of this process and of its reaped children.
 pub fn cpu_seconds() -> (f64, f64) {
     let usage = |who| {
@@ -223,7 +205,6 @@ pub fn cpu_seconds() -> (f64, f64) {
 
 #[cfg(test)]
 mod tests {
-    use super::*;
     use crate::results::EpisodeTally;
 
     #[test]
@@ -236,13 +217,5 @@ mod tests {
             ..EpisodeTally::default()
         };
         assert_eq!(EpisodeTally::from_sums(&t.to_sums()), t);
-    }
-
-    #[test]
-    fn remaining_jobs_fill_the_gaps() {
-        let jobs = remaining_jobs(2, 100, &[10..30, 50..60], 15);
-        let ranges: Vec<_> = jobs.iter().map(|j| j.runs.clone()).collect();
-        assert_eq!(ranges, [0..10, 30..45, 45..50, 60..75, 75..90, 90..100]);
-        assert!(remaining_jobs(0, 10, &[0..5, 5..10], 3).is_empty());
     }
 }

@@ -149,6 +149,16 @@ impl Locator<'_> {
 
 /// Reads and plans a sweep file. Relative trainer paths are relative to the file's directory.
 pub fn load(path: &Path) -> Result<SweepPlan, PlanError> {
+    load_with_text(path).map(|(plan, _)| plan)
+}
+
+/// The directory a sweep file's relative paths are relative to.
+pub fn base_dir(path: &Path) -> &Path {
+    path.parent().unwrap_or(Path::new("."))
+}
+
+/// `load`, and the file's bytes (a sharded sweep pins them).
+pub fn load_with_text(path: &Path) -> Result<(SweepPlan, Vec<u8>), PlanError> {
     let unreadable = |message: String| PlanError {
         file: path.display().to_string(),
         line: 0,
@@ -164,8 +174,8 @@ pub fn load(path: &Path) -> Result<SweepPlan, PlanError> {
             path.display()
         ))
     })?;
-    let base = path.parent().unwrap_or(Path::new("."));
-    parse(&text, &path.display().to_string(), base)
+    let plan = parse(&text, &path.display().to_string(), base_dir(path))?;
+    Ok((plan, text.into_bytes()))
 }
 
 /// Plans a sweep from its text; `file` names it in messages.

@@ -1,0 +1,185 @@
+//! The one aggregation of a sweep's results: every completed job — from a worker, from a
+//! journal, from a shard's journal at merge time — is checked against the plan (and the share
+//! it belongs to) and added to exact per-episode tallies. The coordinator and `merge` both
+//! aggregate here, so their tallies, and the files written from them, are the same.
+
+use super::JobKey;
+use super::plan::SweepPlan;
+use crate::results::{EpisodeTally, PointTallies, Tallies};
+use irlab_schemas::files::JournalEntry;
+use std::collections::HashSet;
+use std::ops::Range;
+
+/// Aggregated results so far.
+pub struct Results {
+    pub tallies: Vec<Tallies>,
+    /// Run ranges recorded per point (disjoint).
+    pub done: Vec<Vec<Range<u64>>>,
+    pub done_keys: HashSet<JobKey>,
+    pub engine_seconds: f64,
+    pub runs_done: u64,
+    pub steps_done: u64,
+    /// Runs of every point.
+    runs: u64,
+    episodes: Vec<u32>,
+    max_steps: Vec<u32>,
+    /// The runs results may be for, per point (a shard's share); `None`: all of them.
+    share: Option<Vec<Vec<Range<u64>>>>,
+    /// Runs of the plan (or the share) in all.
+    pub runs_wanted: u64,
+}
+
+impl Results {
+    /// Empty results for the whole plan.
+    pub fn new(plan: &SweepPlan) -> Results {
+        Results {
+            tallies: plan
+                .points
+                .iter()
+                .map(|p| Tallies::new(p.spec.episodes))
+                .collect(),
+            done: vec![Vec::new(); plan.points.len()],
+            done_keys: HashSet::new(),
+            engine_seconds: 0.0,
+            runs_done: 0,
+            steps_done: 0,
+            runs: plan.runs,
+            episodes: plan.points.iter().map(|p| p.spec.episodes).collect(),
+            max_steps: plan.points.iter().map(|p| p.spec.max_steps).collect(),
+            share: None,
+            runs_wanted: plan.runs * plan.points.len() as u64,
+        }
+    }
+
+    /// Empty results for `share`, the pieces of the plan one shard runs.
+    pub fn for_share(plan: &SweepPlan, share: &[JobKey]) -> Results {
+        let mut ranges = vec![Vec::new(); plan.points.len()];
+        for piece in share {
+            ranges[piece.point as usize].push(piece.runs.clone());
+        }
+        Results {
+            share: Some(ranges),
+            runs_wanted: share.iter().map(|k| k.runs.end - k.runs.start).sum(),
+            ..Results::new(plan)
+        }
+    }
+
+    /// Whether every run wanted is recorded.
+    pub fn complete(&self) -> bool {
+        self.runs_done == self.runs_wanted
+    }
+
+    /// Adds a completed job (from the journal or from a worker) after checking it against
+    /// the plan: the point exists, the runs are the plan's (and the share's) and none recorded
+    /// yet, every episode is there and its sums are what that many runs can give. The error
+    /// says what is wrong.
+    pub fn add(&mut self, entry: &JournalEntry) -> Result<(), String> {
+        let point = entry.point as usize;
+        let key = JobKey {
+            point: entry.point,
+            runs: entry.run_start..entry.run_end,
+        };
+        if point >= self.tallies.len() {
+            return Err(format!(
+                "results for {key}: the plan has points 0..{}",
+                self.tallies.len()
+            ));
+        }
+        if entry.run_start >= entry.run_end || entry.run_end > self.runs {
+            return Err(format!(
+                "results for {key}: the plan's points have runs 0..{}",
+                self.runs
+            ));
+        }
+        if let Some(share) = &self.share
+            && !share[point]
+                .iter()
+                .any(|r| r.start <= entry.run_start && entry.run_end <= r.end)
+        {
+            return Err(format!(
+                "results for {key} lie outside this shard's share of the point ({})",
+                describe_ranges(&share[point])
+            ));
+        }
+        if entry.episodes.len() != self.episodes[point] as usize {
+            return Err(format!(
+                "results for {key} have {} episodes; the point has {}",
+                entry.episodes.len(),
+                self.episodes[point]
+            ));
+        }
+        let runs = entry.run_end - entry.run_start;
+        let tallies = Tallies {
+            episodes: entry.episodes.iter().map(EpisodeTally::from_sums).collect(),
+        };
+        for (e, tally) in tallies.episodes.iter().enumerate() {
+            tally
+                .check(runs, self.max_steps[point])
+                .map_err(|why| format!("results for {key}, episode {}: {why}", e + 1))?;
+        }
+        let steps: u64 = tallies.episodes.iter().map(|t| t.steps).sum();
+        if entry.env_steps != steps || entry.engine_seconds.is_nan() || entry.engine_seconds < 0.0 {
+            return Err(format!(
+                "results for {key} say {} env-steps in {} s; their episodes add up to {steps}",
+                entry.env_steps, entry.engine_seconds
+            ));
+        }
+        let overlaps = self.done[point]
+            .iter()
+            .any(|r| r.start < entry.run_end && entry.run_start < r.end);
+        if overlaps {
+            return Err(format!(
+                "results for {key} overlap results already recorded"
+            ));
+        }
+        self.tallies[point].merge(&tallies);
+        self.done[point].push(key.runs.clone());
+        self.runs_done += runs;
+        self.steps_done += entry.env_steps;
+        self.engine_seconds += entry.engine_seconds;
+        self.done_keys.insert(key);
+        Ok(())
+    }
+
+    /// Every point's every episode in one tally (for the totals of the manifest).
+    pub fn total(&self) -> Tallies {
+        let mut total = EpisodeTally::default();
+        for tallies in &self.tallies {
+            for tally in &tallies.episodes {
+                total.merge(tally);
+            }
+        }
+        Tallies {
+            episodes: vec![total],
+        }
+    }
+
+    /// The points' tallies as the result files take them.
+    pub fn points<'a>(&'a self, plan: &SweepPlan) -> Vec<PointTallies<'a>> {
+        plan.points
+            .iter()
+            .map(|point| {
+                (
+                    point.id,
+                    &self.tallies[point.id as usize],
+                    point
+                        .spec
+                        .threshold_steps
+                        .unwrap_or(crate::params::defaults::THRESHOLD_STEPS),
+                )
+            })
+            .collect()
+    }
+}
+
+/// Run ranges as `0..10, 20..30`.
+pub fn describe_ranges(ranges: &[Range<u64>]) -> String {
+    if ranges.is_empty() {
+        return "no runs".into();
+    }
+    let parts: Vec<String> = ranges
+        .iter()
+        .map(|r| format!("runs {}..{}", r.start, r.end))
+        .collect();
+    parts.join(", ")
+}
