@@ -202,14 +202,14 @@ fn batch_default() -> usize {
     crate::engine::parallel::DEFAULT_BATCH
 }
 
-/// The sweep of the `sweep` workload: `points` aff points × 100 runs × 1000 episodes (oracle
-/// affordances, learning rates spread over a grid).
-fn sweep_file(dir: &Path, points: usize) -> anyhow::Result<std::path::PathBuf> {
+/// The sweep of the `sweep` workload: `points` aff points × `runs` runs × 1000 episodes
+/// (oracle affordances, learning rates spread over a grid).
+fn sweep_file(dir: &Path, points: usize, runs: u64) -> anyhow::Result<std::path::PathBuf> {
     let alphas: Vec<String> = (0..points)
         .map(|i| format!("{}", 0.05 + 0.9 * i as f64 / points as f64))
         .collect();
     let text = format!(
-        "name = \"bench\"\nruns = 100\nepisodes = 1000\n[params]\nmethod = \"aff\"\naffordances = \"oracle\"\n[grid]\nalpha = [{}]\n",
+        "name = \"bench\"\nruns = {runs}\nepisodes = 1000\n[params]\nmethod = \"aff\"\naffordances = \"oracle\"\n[grid]\nalpha = [{}]\n",
         alphas.join(", ")
     );
     let path = dir.join("bench.toml");
@@ -218,10 +218,11 @@ fn sweep_file(dir: &Path, points: usize) -> anyhow::Result<std::path::PathBuf> {
 }
 
 /// The sweep server with 1 and 2 workers against the engine alone (one thread) on the same
-/// points, plus CPU use of the whole sweep and of the coordinator.
-pub fn sweep(points: usize, repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
+/// points, with the default (cost-aware) split and with every point one job, plus CPU use of the
+/// whole sweep and of the coordinator.
+pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
     let dir = tempfile::tempdir()?;
-    let file = sweep_file(dir.path(), points)?;
+    let file = sweep_file(dir.path(), points, runs)?;
     let plan = crate::sweep::plan::load(&file).map_err(anyhow::Error::new)?;
     let experiments: Vec<Experiment> = plan
         .points
@@ -229,55 +230,58 @@ pub fn sweep(points: usize, repetitions: usize) -> anyhow::Result<Vec<Measuremen
         .map(|p| p.spec.build(Affordances::oracle(), None))
         .collect::<Result<_, _>>()?;
     let kernel = Kernel::detect();
+    // (name, runs per job): the default split, and whole points.
+    let splits = [("sweep", None), ("sweep, whole points", Some(runs))];
+    let workers_of = [1usize, 2];
+    let cells = splits.len() * workers_of.len();
     let mut engine_times = Vec::new();
-    let mut sweep_times = [Vec::new(), Vec::new()];
-    let mut cpu = [Vec::new(), Vec::new()];
-    let mut coordinator_cpu = [Vec::new(), Vec::new()];
+    let mut sweep_times = vec![Vec::new(); cells];
+    let mut cpu = vec![Vec::new(); cells];
+    let mut coordinator_cpu = vec![Vec::new(); cells];
     // The coordinator's CPU while workers step (of the serving wall time), and the wall time
     // outside serving (start-up, stopping workers, writing the outputs).
-    let mut serving_cpu = [Vec::new(), Vec::new()];
-    let mut output_seconds = [Vec::new(), Vec::new()];
+    let mut serving_cpu = vec![Vec::new(); cells];
+    let mut output_seconds = vec![Vec::new(); cells];
+    let mut jobs = vec![0; cells];
     let mut steps = 0;
     for rep in 0..repetitions.max(1) {
         let start = Instant::now();
         steps = 0;
         for exp in &experiments {
-            steps += run_once(
-                exp,
-                plan.runs,
-                Implementation::Batch(kernel),
-                batch_default(),
-            )
-            .0;
+            steps += run_once(exp, runs, Implementation::Batch(kernel), batch_default()).0;
         }
         engine_times.push(start.elapsed().as_secs_f64());
-        for (i, workers) in [1usize, 2].into_iter().enumerate() {
-            let out = dir.path().join(format!("out-{rep}-{workers}"));
-            let (self_before, children_before) = crate::sweep::cpu_seconds();
-            let start = Instant::now();
-            let summary =
-                crate::sweep::coordinator::run(&crate::sweep::coordinator::SweepOptions {
-                    file: file.clone(),
-                    out: out.clone(),
-                    workers,
-                    resume: false,
-                    force: false,
-                    job_runs: None,
-                    batch: batch_default(),
-                    worker_exe: None,
-                    wait_for_advisor: false,
-                    stall_timeout: crate::sweep::coordinator::STALL_TIMEOUT,
-                })?;
-            let wall = start.elapsed().as_secs_f64();
-            let (self_after, children_after) = crate::sweep::cpu_seconds();
-            sweep_times[i].push(wall);
-            let coordinator = self_after - self_before;
-            let total = coordinator + children_after - children_before;
-            cpu[i].push(100.0 * total / wall);
-            coordinator_cpu[i].push(100.0 * coordinator / wall);
-            serving_cpu[i].push(100.0 * summary.serving_cpu_seconds / summary.serving_seconds);
-            output_seconds[i].push(summary.wall_seconds - summary.serving_seconds);
-            let _ = std::fs::remove_dir_all(&out);
+        for (s, (_, job_runs)) in splits.iter().enumerate() {
+            for (w, &workers) in workers_of.iter().enumerate() {
+                let i = s * workers_of.len() + w;
+                let out = dir.path().join(format!("out-{rep}-{i}"));
+                let (self_before, children_before) = crate::sweep::cpu_seconds();
+                let start = Instant::now();
+                let summary =
+                    crate::sweep::coordinator::run(&crate::sweep::coordinator::SweepOptions {
+                        file: file.clone(),
+                        out: out.clone(),
+                        workers,
+                        resume: false,
+                        force: false,
+                        job_runs: *job_runs,
+                        batch: batch_default(),
+                        worker_exe: None,
+                        wait_for_advisor: false,
+                        stall_timeout: crate::sweep::coordinator::STALL_TIMEOUT,
+                    })?;
+                let wall = start.elapsed().as_secs_f64();
+                let (self_after, children_after) = crate::sweep::cpu_seconds();
+                sweep_times[i].push(wall);
+                let coordinator = self_after - self_before;
+                let total = coordinator + children_after - children_before;
+                cpu[i].push(100.0 * total / wall);
+                coordinator_cpu[i].push(100.0 * coordinator / wall);
+                serving_cpu[i].push(100.0 * summary.serving_cpu_seconds / summary.serving_seconds);
+                output_seconds[i].push(summary.wall_seconds - summary.serving_seconds);
+                jobs[i] = summary.jobs;
+                let _ = std::fs::remove_dir_all(&out);
+            }
         }
     }
     let median = |mut v: Vec<f64>| {
@@ -295,34 +299,40 @@ pub fn sweep(points: usize, repetitions: usize) -> anyhow::Result<Vec<Measuremen
             threads: Some(1),
             ..engine.clone()
         }
-        .with("points", points),
+        .with("points", points)
+        .with("runs", runs),
     ];
-    let mut rate_1 = 0.0;
-    for (i, workers) in [1usize, 2].into_iter().enumerate() {
-        let mut m = summarize("sweep", "sweep", steps, sweep_times[i].clone());
-        m.workers = Some(workers);
-        if workers == 1 {
-            rate_1 = m.msteps_per_s;
+    for (s, (name, _)) in splits.iter().enumerate() {
+        let mut rate_1 = 0.0;
+        for (w, &workers) in workers_of.iter().enumerate() {
+            let i = s * workers_of.len() + w;
+            let mut m = summarize("sweep", name, steps, sweep_times[i].clone());
+            m.workers = Some(workers);
+            if workers == 1 {
+                rate_1 = m.msteps_per_s;
+            }
+            let speedup = m.msteps_per_s / rate_1;
+            let overhead = m.seconds / engine.seconds * workers as f64 - 1.0;
+            let vs_engine = m.msteps_per_s / (engine.msteps_per_s * workers as f64);
+            m = m
+                .with("points", points)
+                .with("runs", runs)
+                .with("jobs", jobs[i])
+                .with("cpu_percent", median(cpu[i].clone()))
+                .with(
+                    "coordinator_cpu_percent",
+                    median(coordinator_cpu[i].clone()),
+                )
+                .with(
+                    "coordinator_cpu_percent_serving",
+                    median(serving_cpu[i].clone()),
+                )
+                .with("seconds_outside_serving", median(output_seconds[i].clone()))
+                .with("speedup_vs_1_worker", speedup)
+                .with("vs_engine_rate_times_workers", vs_engine)
+                .with("overhead_vs_engine_alone", overhead);
+            out.push(m);
         }
-        let speedup = m.msteps_per_s / rate_1;
-        let overhead = m.seconds / engine.seconds * workers as f64 - 1.0;
-        let vs_engine = m.msteps_per_s / (engine.msteps_per_s * workers as f64);
-        m = m
-            .with("points", points)
-            .with("cpu_percent", median(cpu[i].clone()))
-            .with(
-                "coordinator_cpu_percent",
-                median(coordinator_cpu[i].clone()),
-            )
-            .with(
-                "coordinator_cpu_percent_serving",
-                median(serving_cpu[i].clone()),
-            )
-            .with("seconds_outside_serving", median(output_seconds[i].clone()))
-            .with("speedup_vs_1_worker", speedup)
-            .with("vs_engine_rate_times_workers", vs_engine)
-            .with("overhead_vs_engine_alone", overhead);
-        out.push(m);
     }
     Ok(out)
 }

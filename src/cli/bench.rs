@@ -15,10 +15,13 @@ pub struct BenchArgs {
     /// Timed repetitions of each implementation; the median is reported.
     #[arg(long, default_value_t = 5)]
     pub repeat: usize,
-    /// Points of the sweep workload (each 100 runs × 1000 episodes of aff; 250 points are about
-    /// 2 s of engine work on one core).
+    /// Points of the sweep workload (each --sweep-runs runs × 1000 episodes of aff; 250 points
+    /// of 100 runs are about 2 s of engine work on one core).
     #[arg(long, default_value_t = 250)]
     pub sweep_points: usize,
+    /// Runs of every point of the sweep workload.
+    #[arg(long, default_value_t = 100)]
+    pub sweep_runs: u64,
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -30,6 +33,14 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         return Err(super::input_error(format!(
             "--sweep-points {}: must be between 1 and {most}, the points a sweep may have",
             args.sweep_points
+        )));
+    }
+    // A benchmark, not a study: at most a million runs per point.
+    const MOST_RUNS: u64 = 1_000_000;
+    if args.sweep_runs == 0 || args.sweep_runs > MOST_RUNS {
+        return Err(super::input_error(format!(
+            "--sweep-runs {}: must be between 1 and {MOST_RUNS}",
+            args.sweep_runs
         )));
     }
     let w = args.workload.as_str();
@@ -79,7 +90,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         show(bench::engines(&engines, args.repeat)?, args.json)?;
     }
     if wants("sweep") {
-        show(bench::sweep(args.sweep_points, args.repeat)?, args.json)?;
+        show(
+            bench::sweep(args.sweep_points, args.sweep_runs, args.repeat)?,
+            args.json,
+        )?;
     }
     if wants("advice") {
         show(bench::advice(args.repeat)?, args.json)?;

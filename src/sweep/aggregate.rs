@@ -109,15 +109,16 @@ impl Results {
             ));
         }
         let runs = entry.run_end - entry.run_start;
-        let tallies = Tallies {
-            episodes: entry.episodes.iter().map(EpisodeTally::from_sums).collect(),
-        };
-        for (e, tally) in tallies.episodes.iter().enumerate() {
+        // Checked in full before anything is added (so that a refused job adds nothing), without
+        // a copy of its tallies: a job of a thousand episodes is a few hundred kilobytes.
+        let mut steps = 0u64;
+        for (e, sums) in entry.episodes.iter().enumerate() {
+            let tally = EpisodeTally::from_sums(sums);
             tally
                 .check(runs, self.max_steps[point])
                 .map_err(|why| format!("results for {key}, episode {}: {why}", e + 1))?;
+            steps = steps.saturating_add(tally.steps);
         }
-        let steps: u64 = tallies.episodes.iter().map(|t| t.steps).sum();
         if entry.env_steps != steps || entry.engine_seconds.is_nan() || entry.engine_seconds < 0.0 {
             return Err(format!(
                 "results for {key} say {} env-steps in {} s; their episodes add up to {steps}",
@@ -132,7 +133,9 @@ impl Results {
                 "results for {key} overlap results already recorded"
             ));
         }
-        self.tallies[point].merge(&tallies);
+        for (mine, sums) in self.tallies[point].episodes.iter_mut().zip(&entry.episodes) {
+            mine.merge(&EpisodeTally::from_sums(sums));
+        }
         self.done[point].push(key.runs.clone());
         self.runs_done += runs;
         self.steps_done += entry.env_steps;

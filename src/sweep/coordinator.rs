@@ -273,9 +273,8 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
         Some(intact) => Journal::resume(&journal_path, intact).map_err(input_error)?,
         None => Journal::create(&journal_path, plan_hash).map_err(input_error)?,
     };
-    match shard {
-        None => files::write_plan(&out_dir, plan)?,
-        Some(_) => crate::output::write_toml(
+    if shard.is_some() {
+        crate::output::write_toml(
             &out_dir.join(crate::output::names::SESSION),
             &Session {
                 started: shard::now(),
@@ -285,7 +284,7 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
                 host: shard::host_name(),
                 pid: std::process::id(),
             },
-        )?,
+        )?;
     }
 
     let jobs_from_journal = intact.map_or(0, |i| i.records);
@@ -293,107 +292,121 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
     let queue: VecDeque<JobKey> =
         split::jobs(plan, &pieces, &results.done, job_runs, opts.workers).into();
     let jobs_to_run = queue.len();
-    let mut started = 0;
-    let mut replaced = 0;
-    let mut workers_seen = Vec::new();
-    let mut traffic = AdviceTraffic::default();
-    let mut serving = (0.0, 0.0);
-    if !queue.is_empty() {
-        let mut server = Coordinator::start(
-            ServerSetup {
-                opts,
-                plan,
-                plan_hash,
-                inputs,
-                queue,
-                results,
-                journal,
-                resume_hint: match shard {
-                    Some(_) => {
-                        "run the same command again to finish the shard (a requeued task does)"
-                    }
-                    None => "finish with --resume",
+    // The files of a complete sweep (or a shard's manifest), written while its workers exit.
+    let write_outputs = |results: &Results, served: &Served| -> anyhow::Result<SweepSummary> {
+        let summary = SweepSummary {
+            points: {
+                let mut points: Vec<u32> = pieces.iter().map(|k| k.point).collect();
+                points.dedup();
+                points.len()
+            },
+            runs: results.runs_wanted,
+            jobs: jobs_to_run + jobs_from_journal,
+            jobs_from_journal,
+            env_steps: results.steps_done,
+            env_steps_now: results.steps_done - steps_from_journal,
+            engine_seconds: results.engine_seconds,
+            wall_seconds: start.elapsed().as_secs_f64(),
+            serving_seconds: served.seconds,
+            serving_cpu_seconds: served.cpu_seconds,
+            coordinator_cpu_seconds: super::cpu_seconds().0 - cpu_start,
+            workers_started: served.started,
+            workers_replaced: served.replaced,
+        };
+        match shard {
+            Some(s) => crate::output::write_toml(
+                &out_dir.join(MANIFEST),
+                &ShardManifest {
+                    shard: s.index,
+                    shards: s.count,
+                    plan_hash: format!("{plan_hash:016x}"),
+                    runs: results.runs_wanted,
+                    env_steps: results.steps_done,
+                    host: shard::host_name(),
+                    summary: summary.clone(),
                 },
-            },
-            scope,
-        )?;
-        let (serve_start, serve_cpu_start) = (Instant::now(), super::cpu_seconds().0);
-        let outcome = server.serve();
-        serving = (
-            serve_start.elapsed().as_secs_f64(),
-            super::cpu_seconds().0 - serve_cpu_start,
-        );
-        tracing::debug!("serving ended");
-        started = server.workers_started;
-        replaced = server.workers_replaced;
-        workers_seen = server.worker_records();
-        traffic = server.traffic.clone();
-        results = server.finish(outcome)?;
-        tracing::debug!("workers stopped");
-    } else {
-        drop((journal, scope));
-    }
-
-    let summary = SweepSummary {
-        points: {
-            let mut points: Vec<u32> = pieces.iter().map(|k| k.point).collect();
-            points.dedup();
-            points.len()
-        },
-        runs: results.runs_wanted,
-        jobs: jobs_to_run + jobs_from_journal,
-        jobs_from_journal,
-        env_steps: results.steps_done,
-        env_steps_now: results.steps_done - steps_from_journal,
-        engine_seconds: results.engine_seconds,
-        wall_seconds: start.elapsed().as_secs_f64(),
-        serving_seconds: serving.0,
-        serving_cpu_seconds: serving.1,
-        coordinator_cpu_seconds: super::cpu_seconds().0 - cpu_start,
-        workers_started: started,
-        workers_replaced: replaced,
-    };
-    match shard {
-        Some(s) => crate::output::write_toml(
-            &out_dir.join(MANIFEST),
-            &ShardManifest {
-                shard: s.index,
-                shards: s.count,
-                plan_hash: format!("{plan_hash:016x}"),
-                runs: results.runs_wanted,
-                env_steps: results.steps_done,
-                host: shard::host_name(),
-                summary: summary.clone(),
-            },
-        )?,
-        None => {
-            let execution = Execution {
-                rerun: format!(
-                    "irlab sweep {} --out {} --workers {}",
-                    opts.file.display(),
-                    opts.out.display(),
-                    opts.workers
-                ),
-                workers: opts.workers,
-                batch: opts.batch,
-                job_split: if job_runs.is_some() { "fixed" } else { "cost" },
-                job_runs,
-                summary: &summary,
-                workers_seen,
-            };
-            files::write_results(
-                &out_dir,
-                plan,
-                plan_hash,
-                inputs,
-                &results,
-                external.then_some(&traffic),
-                &execution,
-            )?;
+            )?,
+            None => {
+                let execution = Execution {
+                    rerun: format!(
+                        "irlab sweep {} --out {} --workers {}",
+                        opts.file.display(),
+                        opts.out.display(),
+                        opts.workers
+                    ),
+                    workers: opts.workers,
+                    batch: opts.batch,
+                    job_split: if job_runs.is_some() { "fixed" } else { "cost" },
+                    job_runs,
+                    summary: &summary,
+                    workers_seen: served.workers_seen.clone(),
+                };
+                files::write_results(
+                    &out_dir,
+                    plan,
+                    plan_hash,
+                    inputs,
+                    results,
+                    external.then_some(&served.traffic),
+                    &execution,
+                )?;
+            }
         }
+        tracing::debug!("outputs written");
+        Ok(summary)
+    };
+    if queue.is_empty() {
+        drop((journal, scope));
+        if shard.is_none() {
+            files::write_plan(&out_dir, plan)?;
+        }
+        return write_outputs(&results, &Served::default());
     }
-    tracing::debug!("outputs written");
+    let mut server = Coordinator::start(
+        ServerSetup {
+            opts,
+            plan,
+            plan_hash,
+            inputs,
+            queue,
+            results,
+            journal,
+            resume_hint: match shard {
+                Some(_) => "run the same command again to finish the shard (a requeued task does)",
+                None => "finish with --resume",
+            },
+        },
+        scope,
+    )?;
+    // While the workers start.
+    if shard.is_none() {
+        files::write_plan(&out_dir, plan)?;
+    }
+    let (serve_start, serve_cpu_start) = (Instant::now(), super::cpu_seconds().0);
+    let outcome = server.serve();
+    let served = Served {
+        seconds: serve_start.elapsed().as_secs_f64(),
+        cpu_seconds: super::cpu_seconds().0 - serve_cpu_start,
+        started: server.workers_started,
+        replaced: server.workers_replaced,
+        workers_seen: server.worker_records(),
+        traffic: server.traffic.clone(),
+    };
+    tracing::debug!("serving ended");
+    let summary = server.finish(outcome, |results| write_outputs(results, &served))?;
+    tracing::debug!("workers stopped");
     Ok(summary)
+}
+
+/// What serving did, for the records.
+#[derive(Default)]
+struct Served {
+    seconds: f64,
+    cpu_seconds: f64,
+    started: usize,
+    replaced: usize,
+    workers_seen: Vec<WorkerRecord>,
+    traffic: AdviceTraffic,
 }
 
 /// Says how long the sweep (or shard) will take, before it starts, when that is long.

@@ -37,8 +37,8 @@ pub struct MergeSummary {
 struct MergedExecution<'a> {
     merged: String,
     shards: usize,
-    /// Seconds the merge took, reading every journal and writing every file.
-    merge_seconds: f64,
+    /// Seconds the merge took to check and read every shard (before it wrote anything).
+    read_seconds: f64,
     shard: &'a [ShardManifest],
 }
 
@@ -159,6 +159,7 @@ pub fn merge(root: &Path) -> anyhow::Result<MergeSummary> {
     let start = Instant::now();
     let pinned = sharded(root)?;
     let plan = &pinned.plan;
+    tracing::debug!("inputs loaded");
     let mut out = OutputDir::check(root, Intent::Resume, "").map_err(input_error)?;
     let mut results = Results::new(plan);
     let mut problems = Vec::new();
@@ -170,7 +171,10 @@ pub fn merge(root: &Path) -> anyhow::Result<MergeSummary> {
     }
     for (index, share) in shares.iter().enumerate() {
         match read_shard(root, index, &pinned, share, &mut results, &mut locks) {
-            Ok(manifest) => records.push(manifest),
+            Ok(manifest) => {
+                tracing::debug!(index, "shard read");
+                records.push(manifest)
+            }
             Err(problem) => problems.push(problem),
         }
     }
@@ -182,6 +186,8 @@ pub fn merge(root: &Path) -> anyhow::Result<MergeSummary> {
         )));
     }
     debug_assert!(results.complete());
+    tracing::debug!(shards = pinned.shards, "every shard read");
+    let read_seconds = start.elapsed().as_secs_f64();
 
     out.claim("irlab merge").map_err(input_error)?;
     let stage = Stage::new(root)?;
@@ -189,7 +195,7 @@ pub fn merge(root: &Path) -> anyhow::Result<MergeSummary> {
     let execution = MergedExecution {
         merged: format!("irlab merge {}", root.display()),
         shards: pinned.shards,
-        merge_seconds: start.elapsed().as_secs_f64(),
+        read_seconds,
         shard: &records,
     };
     files::write_results(
@@ -203,6 +209,7 @@ pub fn merge(root: &Path) -> anyhow::Result<MergeSummary> {
     )?;
     stage.commit(root)?;
     drop(locks);
+    tracing::debug!("merged files in place");
     Ok(MergeSummary {
         shards: pinned.shards,
         points: plan.points.len(),

@@ -443,8 +443,14 @@ impl<'a> Coordinator<'a> {
         Ok(())
     }
 
-    /// Stops the workers and returns the results (or the error that ended the sweep).
-    pub(super) fn finish(mut self, ending: Ending) -> anyhow::Result<Results> {
+    /// Stops the workers; once they are told to and the journal is synced, a complete sweep's
+    /// results go to `write` while they exit. Returns what `write` returns, or the error that
+    /// ended the sweep.
+    pub(super) fn finish<T>(
+        mut self,
+        ending: Ending,
+        write: impl FnOnce(&Results) -> anyhow::Result<T>,
+    ) -> anyhow::Result<T> {
         self.progress.done();
         let stop = stop_assignment();
         for (_, request) in std::mem::take(&mut self.held) {
@@ -456,14 +462,21 @@ impl<'a> Coordinator<'a> {
                 super::workers::terminate(child.pid);
             }
         }
+        // Every job is in and none can come back: the results are final.
+        let written = match ending {
+            Ending::Complete => Some(
+                self.setup
+                    .journal
+                    .sync()
+                    .context("syncing the journal")
+                    .and_then(|()| write(&self.setup.results)),
+            ),
+            _ => None,
+        };
         // Answer whoever still asks, until every child has exited.
         let deadline = Instant::now() + GRACE;
         while !self.children.is_empty() && Instant::now() < deadline {
             if let Ok(Some(request)) = self.server.receive() {
-                let report = *request.user_header();
-                if report.kind == REPORT_DONE && matches!(ending, Ending::Complete) {
-                    let _ = self.complete(&report, request.payload());
-                }
                 let _ = respond(&request, stop);
                 let _ = self.wake_workers.notify();
             }
@@ -491,7 +504,7 @@ impl<'a> Coordinator<'a> {
         let results = setup.results;
         synced.context("syncing the journal")?;
         match ending {
-            Ending::Complete => Ok(results),
+            Ending::Complete => written.expect("written when complete"),
             Ending::Interrupted => Err(anyhow::Error::new(Interrupted(format!(
                 "sweep interrupted; {} of {} runs are done and journaled, {}",
                 results.runs_done, results.runs_wanted, setup.resume_hint
