@@ -504,11 +504,19 @@ fn shown(value: &Value) -> String {
 fn choice<'a>(name: &'static str, value: &'a Value, names: &[&str]) -> Result<&'a str, ParamError> {
     match value.as_str() {
         Some(s) if names.contains(&s) => Ok(s),
-        Some(s) => Err(ParamError::new(
-            name,
-            s,
-            format!("allowed: {}", names.join(", ")),
-        )),
+        Some(s) => {
+            let hint = names
+                .iter()
+                .min_by_key(|n| strsim::levenshtein(n, s))
+                .filter(|n| strsim::levenshtein(n, s) <= 3)
+                .map(|n| format!("did you mean {n}? "))
+                .unwrap_or_default();
+            Err(ParamError::new(
+                name,
+                s,
+                format!("{hint}allowed: {}", names.join(", ")),
+            ))
+        }
         None => Err(ParamError::new(
             name,
             shown(value),

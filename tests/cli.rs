@@ -258,6 +258,136 @@ fn bad_values_exit_with_code_2_and_one_line() {
             &["--method", "aff", "--max-steps", "-3"],
             &["--max-steps -3"],
         ),
+        (
+            &["--method", "irl", "--advice", "mistke"],
+            &["--advice mistke", "did you mean mistake?", "ask-uncertain"],
+        ),
+        (
+            &["--method", "aff", "--advice", "early"],
+            &["--advice early", "only to method irl"],
+        ),
+        (
+            &["--method", "irl", "--advice", "early", "--feedback", "0.5"],
+            &["--feedback 0.5", "random and advise", "--advice early"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "importance",
+                "--ask-threshold",
+                "0.1",
+            ],
+            &["--ask-threshold 0.1", "ask-uncertain"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "random",
+                "--threshold",
+                "0.1",
+            ],
+            &["--threshold 0.1", "importance"],
+        ),
+        (
+            &["--method", "irl", "--advice", "early", "--budget", "-1"],
+            &["--budget -1"],
+        ),
+        (
+            &["--method", "irl", "--advice", "early", "--follow", "1.5"],
+            &["--follow 1.5", "[0, 1]"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "early",
+                "--bad-advice",
+                "best",
+            ],
+            &["--bad-advice best", "worst, random"],
+        ),
+        (
+            &["--method", "irl", "--advice", "joint", "--threshold", "nan"],
+            &["--threshold NaN"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "advise",
+                "--assumed-consistency",
+                "0.4",
+            ],
+            &["--assumed-consistency 0.4", "(0.5, 1]"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "advise",
+                "--consistency",
+                "0.3",
+            ],
+            &["--assumed-consistency 0.3", "defaults to consistency"],
+        ),
+        (
+            &["--method", "irl", "--advice", "advise", "--budget", "5"],
+            &["--budget 5", "advise"],
+        ),
+        (
+            &["--method", "aff", "--exploration", "softmax", "--tau", "0"],
+            &["--tau 0", "[1e-30, 1e30]"],
+        ),
+        (
+            &[
+                "--method",
+                "aff",
+                "--exploration",
+                "softmax",
+                "--epsilon",
+                "0.1",
+            ],
+            &["--epsilon 0.1", "egreedy"],
+        ),
+        (
+            &["--method", "rl", "--exploration", "vdbe", "--tau", "0.5"],
+            &["--tau 0.5", "softmax"],
+        ),
+        (
+            &["--method", "rl", "--exploration", "greedy"],
+            &["--exploration greedy", "did you mean egreedy?"],
+        ),
+        (&["--method", "aff", "--sigma", "2"], &["--sigma 2", "vdbe"]),
+        (
+            &[
+                "--method",
+                "aff",
+                "--exploration",
+                "vdbe",
+                "--vdbe-epsilon0",
+                "2",
+            ],
+            &["--vdbe-epsilon0 2", "[0, 1]"],
+        ),
+        (
+            &["--method", "aff", "--eval-episodes", "3"],
+            &["--eval-episodes 3", "eval_every"],
+        ),
+        (
+            &["--method", "aff", "--eval-every", "5", "--episodes", "2"],
+            &["--eval-every 5", "larger than episodes"],
+        ),
+        (
+            &["--method", "aff", "--threshold-steps", "0"],
+            &["--threshold-steps 0", "positive"],
+        ),
     ];
     for (extra, expected) in cases {
         assert_bad_input(&base(extra), expected);

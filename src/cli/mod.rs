@@ -109,12 +109,22 @@ impl<S: ParamSet> SpecArgs<S> {
     }
 
     /// Sets every given parameter on `spec`; a bad value is an input error naming the flag.
+    /// A flag for a parameter the experiment does not use is refused, not ignored, even when
+    /// its value is the default.
     pub fn apply(&self, spec: &mut crate::params::ExperimentSpec) -> anyhow::Result<()> {
         for (name, text) in &self.given {
             spec.set_text(name, text).map_err(|e| match e {
                 crate::params::SetError::Value(e) => input_error(e.as_flag()),
                 other => input_error(other),
             })?;
+        }
+        for (name, text) in &self.given {
+            if let Err(why) = spec.applies(name) {
+                return Err(input_error(format!(
+                    "{} {text}: {why}",
+                    crate::params::flag(name)
+                )));
+            }
         }
         Ok(())
     }
