@@ -23,9 +23,8 @@ __all__ = ["run", "sweep", "Result", "SweepResult", "Question"]
 Question = _native.Question
 
 
-def _frame(columns):
-    """Typed columns from the library as a pandas DataFrame, or a dict of numpy arrays without
-    pandas. Column names and their order are the library's."""
+def _arrays(columns):
+    """Typed columns from the library as a dict of numpy arrays, in the library's order."""
     import numpy as np
 
     data = {}
@@ -36,6 +35,13 @@ def _frame(columns):
             data[name] = np.frombuffer(values, dtype=np.float64)
         else:
             data[name] = np.array(values, dtype=object)
+    return data
+
+
+def _frame(columns):
+    """Typed columns from the library as a pandas DataFrame, or a dict of numpy arrays without
+    pandas. Column names and their order are the library's."""
+    data = _arrays(columns)
     try:
         import pandas as pd
     except ImportError:
@@ -48,15 +54,21 @@ class Result:
 
     ``episodes``: one row per episode with the columns of ``episodes.csv``; ``runs``: every
     episode of every run with the columns of ``runs.csv`` (with ``per_run=True``, else None);
-    ``config``: the resolved parameters; ``summary``: env-steps, wall time and, for ``irl``,
-    the advice totals of ``run.toml``'s ``[advice]`` table.
+    ``config``: the resolved parameters; ``summary``: the experiment in a few numbers, the row of
+    ``summary.csv`` (``auc_reward``, ``auc_reward_ci95``, ``episode_to_threshold``, advice and
+    attention per run, ...) with env-steps, wall time and, for ``irl``, the advice totals of
+    ``run.toml``'s ``[advice]`` table (key ``advice``); ``evals``: the rows of ``evals.csv``
+    when the experiment has evaluation episodes (``eval_every``), else None.
     """
 
     def __init__(self, raw):
         self.episodes = _frame(raw["episodes"])
         self.runs = _frame(raw["runs"]) if "runs" in raw else None
         self.config = raw["config"]
-        self.summary = raw["summary"]
+        metrics = {k: (v[0].item() if v[0] is not None and hasattr(v[0], "item") else v[0])
+                   for k, v in _arrays(raw["metrics"]).items()}
+        self.summary = {**metrics, **raw["summary"]}
+        self.evals = _frame(raw["evals"]) if "evals" in raw else None
 
     def __repr__(self):
         c = self.config
@@ -117,12 +129,17 @@ def run(
 class SweepResult:
     """What ``irlab.sweep`` returns: ``episodes`` (the sweep's ``episodes.csv``: a ``point``
     column, then the columns of ``irlab run``'s), ``points`` (``points.csv``: each point's
-    parameters) and ``out``, the directory with every output of the sweep."""
+    parameters), ``summary`` (``summary.csv``: a row per point), ``evals`` (``evals.csv``, when
+    a point has evaluation episodes, else None) and ``out``, the directory with every output of
+    the sweep."""
 
     def __init__(self, out):
         self.out = os.fspath(out)
         self.episodes = _frame(_native.read_csv(os.path.join(self.out, "episodes.csv")))
         self.points = _frame(_native.read_csv(os.path.join(self.out, "points.csv")))
+        self.summary = _frame(_native.read_csv(os.path.join(self.out, "summary.csv")))
+        evals = os.path.join(self.out, "evals.csv")
+        self.evals = _frame(_native.read_csv(evals)) if os.path.exists(evals) else None
 
     def __repr__(self):
         return f"<irlab.SweepResult in {self.out}>"

@@ -556,15 +556,30 @@ fn run<'py>(
     if let Some(runs) = &runs_text {
         result.set_item("runs", columns(py, runs, "runs")?)?;
     }
+    let threshold_steps = point
+        .spec
+        .threshold_steps
+        .unwrap_or(irlab::params::defaults::THRESHOLD_STEPS);
+    let metrics = csv_text(
+        &results::SUMMARY_COLUMNS,
+        [tallies.summary(threshold_steps)],
+        |cells, row| results::summary_cells(cells, row, threshold_steps),
+    );
+    result.set_item("metrics", columns(py, &metrics, "summary")?)?;
+    if tallies.has_evaluations() {
+        let evals = csv_text(&results::EVAL_COLUMNS, tallies.eval_rows(), |cells, row| {
+            results::eval_cells(cells, row)
+        });
+        result.set_item("evals", columns(py, &evals, "evals")?)?;
+    }
     if let Some(out) = &out {
-        let write = |name: &str, text: &str| {
-            irlab::output::write_atomic(&out.join(name), text.as_bytes()).map_err(|e| {
-                PyRuntimeError::new_err(format!("writing {}: {e}", out.join(name).display()))
-            })
-        };
-        write("episodes.csv", &episodes)?;
+        // The files of `irlab run`, by the library's one writer.
+        results::write_experiment(out, &tallies, threshold_steps)
+            .map_err(|e| PyRuntimeError::new_err(format!("{e:#}")))?;
         if let Some(runs) = &runs_text {
-            write("runs.csv", runs)?;
+            irlab::output::write_atomic(&out.join("runs.csv"), runs.as_bytes()).map_err(|e| {
+                PyRuntimeError::new_err(format!("writing {}: {e}", out.join("runs.csv").display()))
+            })?;
         }
     }
 

@@ -17,6 +17,12 @@ CASES = [
     ("rl", {"reading": "authors"}),
     ("aff", {"q_init_max": 0.05, "failure_q": -0.2, "update": "q-learning", "affordances": "oracle"}),
     ("irl", {"reading": "authors", "feedback": 0.2}),
+    # Teaching strategies, exploration rules, Advise and evaluation episodes.
+    ("irl", {"advice": "mistake", "budget": 50, "threshold": 0.02}),
+    ("irl", {"advice": "ask-uncertain", "ask_threshold": 0.3, "follow": 0.5}),
+    ("irl", {"advice": "advise", "feedback": 0.4, "exploration": "softmax", "tau": 0.2}),
+    ("rl", {"exploration": "vdbe", "sigma": 0.5}),
+    ("aff", {"exploration": "vdbe-softmax", "eval_every": 20, "eval_episodes": 2}),
 ]
 
 
@@ -39,6 +45,15 @@ def test_run_equals_the_cli(tmp_path, irlab_bin, method, params):
     assert_same_frame(result.runs, read(out / "runs.csv"))
     assert result.config["method"] == method and result.config["runs"] == runs
     assert result.summary["env_steps"] == int(result.episodes["mean_steps"].sum() * runs + 0.5)
+    # The summary metrics are summary.csv's, and evals evals.csv's.
+    summary = read(out / "summary.csv")
+    for column in summary.columns:
+        got, want = result.summary[column], summary[column][0]
+        assert (got == want) or (got != got and want != want), column
+    if "eval_every" in params:
+        assert_same_frame(result.evals, read(out / "evals.csv"))
+    else:
+        assert result.evals is None and not (out / "evals.csv").exists()
 
 
 def test_out_gets_the_files_the_cli_writes(tmp_path, irlab_bin):
@@ -114,6 +129,8 @@ def test_sweep_equals_the_cli_sweep_and_each_point_equals_run(tmp_path, irlab_bi
     for result in (from_dict, from_file):
         assert_same_frame(result.episodes, expected)
         assert_same_frame(result.points, read(tmp_path / "cli" / "points.csv"))
+        assert_same_frame(result.summary, read(tmp_path / "cli" / "summary.csv"))
+        assert result.evals is None
     # Each point's rows are irlab.run's with its parameters.
     points = from_dict.points
     for point in range(len(points)):

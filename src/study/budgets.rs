@@ -375,23 +375,30 @@ fn findings(data: &SweepData) -> Vec<String> {
             }
         ));
     }
-    // Attention: what each unit of the teacher's attention bought at the shown budget.
-    let gains: Vec<(usize, f64)> = (0..STRATEGIES.len())
-        .filter(|&s| at(s, shown).attention > 0.0)
-        .map(|s| {
-            (
-                s,
-                (at(s, shown).auc_reward - aff.auc_reward) / at(s, shown).attention,
-            )
-        })
-        .collect();
-    if let Some(&(best, gain)) = gains.iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
-        out.push(format!(
-            "Per step of the teacher's attention, {} buys the most reward at a budget of {SHOWN_BUDGET}: {:.4} per step ({:.0} steps of attention per run).",
-            STRATEGIES[best].name(),
-            gain,
-            at(best, shown).attention
-        ));
+    // Attention: what each step of the teacher's attention bought, at the shown budget and
+    // with no budget at all.
+    for (b, what) in [
+        (shown, format!("at a budget of {SHOWN_BUDGET}")),
+        (BUDGETS.len(), "with an unlimited budget".to_string()),
+    ] {
+        let gains: Vec<(usize, f64)> = (0..STRATEGIES.len())
+            .filter(|&s| at(s, b).attention > 0.0)
+            .map(|s| {
+                (
+                    s,
+                    (at(s, b).auc_reward - aff.auc_reward) / at(s, b).attention,
+                )
+            })
+            .collect();
+        if let Some(&(best, gain)) = gains.iter().max_by(|a, b| a.1.total_cmp(&b.1)) {
+            out.push(format!(
+                "Per step of the teacher's attention, {} buys the most reward {what}: {:.4} per step ({:.0} steps of attention per run, auc_reward {}).",
+                STRATEGIES[best].name(),
+                gain,
+                at(best, b).attention,
+                with_ci(at(best, b).auc_reward, at(best, b).auc_reward_ci95)
+            ));
+        }
     }
     let spent: Vec<String> = (0..STRATEGIES.len())
         .map(|s| {
