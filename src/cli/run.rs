@@ -124,6 +124,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         if args.advice_timeout_ms == 0 {
             return Err(input_error("--advice-timeout-ms 0: must be at least 1"));
         }
+        // What the external engine steps depends on the parameters only: check it with the
+        // task's affordances, before any input is resolved.
+        let provisional = spec
+            .build(crate::affordances::Affordances::oracle(), None)
+            .map_err(|e| input_error(e.as_flag()))?;
+        crate::engine::external::supports(&provisional)
+            .map_err(|e| input_error(format!("--advisor external: {e}")))?;
     }
     let threads = args.threads.unwrap_or_else(default_threads);
     if threads == 0 {

@@ -152,6 +152,32 @@ struct Slot {
     idle: bool,
 }
 
+/// What this engine steps: the paper's strategy (`random`) with ε-greedy, without evaluation.
+/// `Err` says what it does not, for the front ends to refuse before any work.
+pub fn supports(exp: &Experiment) -> Result<(), String> {
+    let advice = exp.advice.as_ref().ok_or("external advice is for method irl")?;
+    if advice.strategy != super::Strategy::Random
+        || advice.budget.is_some()
+        || advice.follow != 1.0
+        || advice.bad_advice != super::BadAdvice::Worst
+    {
+        return Err(format!(
+            "external advisors answer the strategy random (with unlimited budget, follow 1 and bad advice worst); this experiment uses advice {}",
+            advice.strategy
+        ));
+    }
+    if !matches!(exp.exploration, super::Exploration::EGreedy { .. }) {
+        return Err(format!(
+            "with external advisors the student explores by egreedy; this experiment uses {}",
+            exp.exploration.name()
+        ));
+    }
+    if exp.evaluation.is_some() {
+        return Err("evaluation episodes (eval_every) are not run with external advisors".into());
+    }
+    Ok(())
+}
+
 /// Runs every run the queue hands out with questions going to `channel`.
 pub fn run<C: AdviceChannel>(
     exp: &Experiment,

@@ -580,6 +580,18 @@ impl Draft {
         self.spec.validate().map_err(|e: ParamError| {
             loc.error(at(&self.spans, e.name), format!("point {id}: {e}"))
         })?;
+        if external {
+            let provisional = self
+                .spec
+                .build(crate::affordances::Affordances::oracle(), None)
+                .map_err(|e| loc.error(at(&self.spans, e.name), format!("point {id}: {e}")))?;
+            crate::engine::external::supports(&provisional).map_err(|e| {
+                loc.error(
+                    at(&self.spans, "advisor"),
+                    format!("point {id}: advisor = \"external\": {e}"),
+                )
+            })?;
+        }
         let affordances = match self.spec.method {
             Method::Rl => None,
             _ => Some(
