@@ -639,16 +639,41 @@ fn bench_measures_every_kernel_on_the_same_work() {
 
 #[test]
 fn bench_runs_the_sweep_path_with_one_and_two_workers() {
-    let lines = bench_json(&["--workload", "sweep", "--sweep-points", "2"]);
+    let lines = bench_json(&[
+        "--workload",
+        "sweep",
+        "--sweep-points",
+        "2",
+        "--sweep-runs",
+        "100",
+    ]);
     let sweep: Vec<_> = lines.iter().filter(|m| m["workload"] == "sweep").collect();
-    assert_eq!(sweep.len(), 3, "{lines:?}");
-    let workers: Vec<_> = sweep.iter().filter_map(|m| m["workers"].as_u64()).collect();
-    assert_eq!(workers, [1, 2]);
+    // The engine alone, then the default split and whole points, each with 1 and 2 workers.
+    assert_eq!(sweep.len(), 5, "{lines:?}");
+    let cells: Vec<_> = sweep[1..]
+        .iter()
+        .map(|m| (m["impl"].as_str().unwrap(), m["workers"].as_u64().unwrap()))
+        .collect();
+    assert_eq!(
+        cells,
+        [
+            ("sweep", 1),
+            ("sweep", 2),
+            ("sweep, whole points", 1),
+            ("sweep, whole points", 2)
+        ]
+    );
     for m in &sweep {
         assert_eq!(m["steps"], sweep[0]["steps"], "{m}");
+        assert_eq!(m["runs"], 100, "{m}");
     }
-    assert!(sweep[1]["cpu_percent"].as_f64().unwrap() > 0.0);
+    // Whole points: one job per point; the default cuts the points finer for two workers.
+    assert_eq!(sweep[3]["jobs"], 2);
+    assert_eq!(sweep[4]["jobs"], 2);
+    assert!(sweep[2]["jobs"].as_u64().unwrap() > 2, "{:?}", sweep[2]);
+    assert!(sweep[2]["cpu_percent"].as_f64().unwrap() > 0.0);
     assert_bad_input(&["bench", "--repeat", "0"], &["--repeat"]);
+    assert_bad_input(&["bench", "--sweep-runs", "0"], &["--sweep-runs"]);
 }
 
 #[test]

@@ -259,4 +259,22 @@ fn a_sweep_runs_as_a_slurm_array_with_a_task_requeued_and_merges_to_the_same_byt
         assert!(log.contains("differs from the sweep file"), "{log}");
     }
     assert!(!bad.join("episodes.csv").exists());
+
+    // The cause fixed, the same directory submitted again with --resume runs and merges.
+    std::fs::write(&small, SMALL).unwrap();
+    let reference = dir.path().join("small-reference");
+    let o = sweep(&small, &reference, &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    submit(&cluster, &small, &bad, &["--resume"]);
+    let (array, merge) = submitted(&bad);
+    let jobs = format!("{array},{merge}");
+    cluster.wait(240, "the merge job after --resume", &jobs, &bad, || {
+        let s = cluster.state(&merge);
+        assert!(
+            !matches!(s.as_str(), "FAILED" | "CANCELLED" | "TIMEOUT"),
+            "the merge job ended {s}"
+        );
+        s == "COMPLETED"
+    });
+    assert_same_results(&bad, &reference);
 }
