@@ -39,19 +39,22 @@ def toml(path):
 def median(xs):
     return statistics.median(xs)
 
-# 1. The Slurm path against irlab sweep: 64 points × 1000 runs × 1000 episodes (≈ 5 s of engine
-#    work on one core), on the machine's two cores.
-file = sweep_file("slurm", 64, 1000)
+# 1. The Slurm path against irlab sweep: 96 points × 1000 runs × 1000 episodes (≈ 6 s of engine
+#    work on one core: the 1-worker sweep, within a few % of the engine alone, measures it), on
+#    the machine's two cores.
+points = 96
+file = sweep_file("slurm", points, 1000)
 rows = {}
 def add(key, **values):
     for k, v in values.items():
         rows.setdefault(key, {}).setdefault(k, []).append(v)
 
 for rep in range(repeat):
-    out = os.path.join(work, f"one-{rep}")
-    t = time.time()
-    run("sweep", file, "--out", out, "--workers", "2")
-    add("irlab sweep, 2 workers", total=time.time() - t)
+    for workers in (1, 2):
+        out = os.path.join(work, f"one-{workers}-{rep}")
+        t = time.time()
+        run("sweep", file, "--out", out, "--workers", str(workers))
+        add(f"irlab sweep, {workers} worker{'s' * (workers > 1)}", total=time.time() - t)
     for tasks in (2, 4):
         out = os.path.join(work, f"slurm-{tasks}-{rep}")
         t = time.time()
@@ -75,10 +78,10 @@ for rep in range(repeat):
             to_merge_end=done - max(ends),
             merge_read=merge_read)
         with open(os.path.join(out, "episodes.csv"), "rb") as a, \
-             open(os.path.join(work, f"one-{rep}", "episodes.csv"), "rb") as b:
+             open(os.path.join(work, f"one-2-{rep}", "episodes.csv"), "rb") as b:
             assert a.read() == b.read(), "the merged episodes.csv differs"
 
-print(f"### The Slurm path against irlab sweep (64 aff points × 1000 runs × 1000 episodes, medians of {repeat})\n")
+print(f"### The Slurm path against irlab sweep ({points} aff points × 1000 runs × 1000 episodes, medians of {repeat})\n")
 print("| path | total s | irlab slurm s | submit → first task s | shards s | last shard → merged s | merge: reading journals s |")
 print("|---|---:|---:|---:|---:|---:|---:|")
 for key, v in rows.items():

@@ -3,9 +3,10 @@
 //! an array computes the same split without talking to the others.
 //!
 //! **Cost.** A point's estimated cost is its runs × `run_cost`: episodes (with the greedy
-//! evaluation episodes) × the env-steps an episode of its method takes on average × a factor for
-//! costlier action choices. It is an estimate of env-steps, not a measurement; it only has to
-//! order points and balance many of them.
+//! evaluation episodes) × the env-steps an episode of its method takes on average (for `irl`, a
+//! function of how much of its advice is wrong: from 20 to `max_steps`) × a factor for costlier
+//! action choices. It is an estimate of env-steps, not a measurement; it only has to order
+//! points and balance many of them.
 //!
 //! **Shards** (`shares`). With N > 1 shards of a plan of total cost C, every point whose cost is
 //! above C / (4 N) is cut into equal run ranges of at most that cost (at least one run each),
@@ -41,11 +42,12 @@ pub const MAX_SHARDS: usize = 10_000;
 pub fn run_cost(point: &Point) -> u64 {
     let spec = &point.spec;
     // Mean env-steps per episode over 1000 episodes on this task (irlab bench: rl 11, aff 20;
-    // irl learns the short way sooner but its first episodes are long).
+    // irl learns the short way sooner but its first episodes are long, and wrong advice makes
+    // them far longer).
     let per_episode: u64 = match spec.method {
         Method::Rl => 12,
         Method::Aff => 20,
-        Method::Irl => 20,
+        Method::Irl => irl_episode_steps(spec),
     };
     let evaluated = match (spec.eval_every, spec.eval_episodes) {
         (Some(every), Some(episodes)) if every > 0 => {
@@ -62,6 +64,52 @@ pub fn run_cost(point: &Point) -> u64 {
         factor *= 50; // a round trip to another process for many actions
     }
     ((spec.episodes as u64 + evaluated) * per_episode * factor).max(1)
+}
+
+/// Mean env-steps per episode of `irl` under the paper's teacher (strategy `random`): a function
+/// of the share of steps with wrong advice, w = L̄ (1 − C), L̄ the mean of L over the episodes.
+/// Measured over L, C ∈ {0, ¼, ½, ¾, 1} (20 runs × 1000 episodes, default α, γ, ε): about 20
+/// env-steps at w = 0, 30 at ¼, 55 at ⅜, 130 at ½, 300 at 9⁄16, and from w ≈ ¾ on the agent never
+/// learns the task and nearly every episode ends at `max_steps` — 500 times the cost of w = 0,
+/// which a split that ignored it would put on one shard. Between these points it is
+/// interpolated geometrically; other strategies advise on fewer steps and keep 20.
+fn irl_episode_steps(spec: &crate::params::ExperimentSpec) -> u64 {
+    use crate::params::defaults;
+    if !matches!(spec.advice, None | Some(crate::engine::teach::Strategy::Random)) {
+        return 20;
+    }
+    let max_steps = spec.max_steps.max(1) as f64;
+    let feedback = spec.feedback.unwrap_or(defaults::FEEDBACK).clamp(0.0, 1.0);
+    let consistency = spec.consistency.unwrap_or(defaults::CONSISTENCY).clamp(0.0, 1.0);
+    let decay = spec.decay.unwrap_or(defaults::DECAY).clamp(0.0, 1.0);
+    let episodes = spec.episodes.max(1) as f64;
+    // L̄ = L (1 − η^E) / ((1 − η) E), and L itself without decay.
+    let mean_feedback = if decay < 1.0 {
+        feedback * (1.0 - decay.powf(episodes)) / ((1.0 - decay) * episodes)
+    } else {
+        feedback
+    };
+    let wrong = mean_feedback * (1.0 - consistency);
+    // (w, env-steps per episode); the last two in proportion to max_steps.
+    let knots = [
+        (0.0, 20.0),
+        (0.25, 30.0),
+        (0.375, 55.0),
+        (0.5, 130.0),
+        (0.5625, 300.0),
+        (0.75, 0.94 * max_steps),
+        (1.0, max_steps),
+    ];
+    let steps = knots
+        .windows(2)
+        .find(|k| wrong <= k[1].0)
+        .map_or(max_steps, |k| {
+            let ((w0, s0), (w1, s1)) = (k[0], k[1]);
+            let (s0, s1) = (f64::min(s0, max_steps), f64::max(f64::min(s1, max_steps), 1.0));
+            let t = (wrong - w0) / (w1 - w0);
+            s0.max(1.0) * (s1 / s0.max(1.0)).powf(t)
+        });
+    steps.clamp(1.0, max_steps).round() as u64
 }
 
 /// A piece of work with its cost per run.
@@ -277,6 +325,61 @@ mod tests {
             // The same plan gives the same split, every time.
             assert_eq!(shares, super::shares(&p, n));
         }
+    }
+
+    #[test]
+    fn irl_costs_follow_the_share_of_wrong_advice() {
+        let p = plan(
+            "name = \"s\"\nruns = 10\nepisodes = 1000\n[params]\nmethod = \"irl\"\n[grid]\nfeedback = [0.0, 0.5, 1.0]\nconsistency = [0.0, 0.5, 1.0]\n",
+        );
+        let cost = |l: f64, c: f64| {
+            let point = p
+                .points
+                .iter()
+                .find(|q| q.spec.feedback == Some(l) && q.spec.consistency == Some(c))
+                .unwrap();
+            run_cost(point) / 1000
+        };
+        // No advice, or always right: about aff's 20 env-steps per episode.
+        assert_eq!(cost(0.0, 0.0), 20);
+        assert_eq!(cost(1.0, 1.0), 20);
+        // Half the steps wrongly advised: several times more; always wrong: every episode is
+        // cut at max_steps.
+        assert_eq!(cost(1.0, 0.5), 130);
+        assert_eq!(cost(0.5, 0.0), 130);
+        assert_eq!(cost(1.0, 0.0), 10_000);
+        // Monotone in the share of wrong advice, and never above max_steps.
+        let mut last = 0;
+        for i in 0..=100 {
+            let l = i as f64 / 100.0;
+            let mut spec = p.points[0].spec.clone();
+            spec.feedback = Some(l);
+            spec.consistency = Some(0.0);
+            let steps = irl_episode_steps(&spec);
+            assert!(steps >= last && steps <= 10_000, "{l}: {steps}");
+            last = steps;
+        }
+        // With decay, L falls and so does the cost.
+        let mut spec = p.points[0].spec.clone();
+        spec.feedback = Some(1.0);
+        spec.consistency = Some(0.0);
+        spec.decay = Some(0.99);
+        assert!(irl_episode_steps(&spec) < 60, "{}", irl_episode_steps(&spec));
+        // Such a grid balances over shards by this estimate: no shard gets twice the mean.
+        let shares = shares(&p, 3);
+        let costs: Vec<u128> = shares
+            .iter()
+            .map(|s| {
+                s.iter()
+                    .map(|k| {
+                        (k.runs.end - k.runs.start) as u128
+                            * run_cost(&p.points[k.point as usize]) as u128
+                    })
+                    .sum()
+            })
+            .collect();
+        let mean = costs.iter().sum::<u128>() / 3;
+        assert!(costs.iter().all(|&c| c <= mean + mean / 4 + 1), "{costs:?}");
     }
 
     #[test]
