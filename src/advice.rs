@@ -1,12 +1,13 @@
 //! Advice over shared memory (the protocol is in `irlab_schemas::advice`): the apprentice's side,
 //! an `AdviceChannel` for the external-advice engine, and the advisor's side that
-//! `irlab advisor` and `irlab human-proxy` serve with. Also the frozen-trainer advisor of
-//! Algorithm 4 as an answering function.
+//! `irlab advisor` and `irlab human-proxy` serve with. Also the frozen-trainer teacher of
+//! Algorithm 4 and of the teaching strategies as an answering function.
 
+use crate::engine::Strategy;
 use crate::engine::external::{AdviceChannel, Stopped};
 use crate::ipc::{Ipc, MAX_WORKERS, Scope};
 use crate::rng::{Chance, high};
-use crate::task::ACTIONS;
+use crate::task::{ACTING_STATES, ACTIONS};
 use anyhow::anyhow;
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::pending_response::PendingResponse;
@@ -16,24 +17,36 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::request_response::PortFactory as RequestResponseFactory;
-use irlab_schemas::advice::{AdviceAnswer, AdviceQuery};
+use irlab_schemas::advice::{
+    ADVISE_ME, AdviceAnswer, AdviceQuery, CRITIQUE, MAY_DECLINE, NO_ADVICE, RIGHT, WRONG,
+};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rand_xoshiro::rand_core::{Rng, SeedableRng};
-use std::collections::{HashSet, VecDeque};
+use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 /// Apprentices (run threads, sweep workers) one experiment's advice service admits.
 const MAX_APPRENTICES: usize = MAX_WORKERS + 16;
 /// Advisors attached at once.
 pub const MAX_ADVISORS: usize = 8;
-/// Requests an apprentice keeps out; more questions wait for one to complete. One: iceoryx2
-/// sizes every client-server connection for the requests a client may keep out, and with 20 a
-/// client took 770 000 page faults to connect, more than the questions it saved.
-const REQUESTS_IN_FLIGHT: usize = 1;
+/// Requests an apprentice keeps out. Two let the advisor answer one while the apprentice steps
+/// the environments the other answered; iceoryx2 sizes every client-server connection for the
+/// requests a client may keep out, so each one more makes connecting slower (BENCHMARKS.md).
+pub const REQUESTS_IN_FLIGHT: usize = 2;
+/// How long an apprentice with nothing to step looks for answers before it sleeps: an advisor
+/// that is awake answers within a few microseconds, a sleeping one takes a wake-up.
+const SPIN: Duration = Duration::from_micros(20);
 /// How often an apprentice removes what crashed advisors left (so it sees who is there).
 const CLEANUP_EVERY: Duration = Duration::from_millis(250);
 /// Event id of both advice events.
 const EVENT: usize = 1;
+/// Answers an advisor's response holds without growing (a request holds at most one question
+/// per environment of the apprentice's batch).
+const RESPONSE_SLICE: usize = 1024;
+
+/// The experiment parameters that belong to the teacher: with an external advisor they are
+/// the advisor's own (`irlab advisor --consistency C --threshold t`), never the apprentice's.
+pub const TEACHER_PARAMS: &[&str] = &["consistency", "threshold", "bad_advice"];
 
 pub type AdviceService = RequestResponseFactory<Ipc, [AdviceQuery], (), [AdviceAnswer], ()>;
 type Pending = PendingResponse<Ipc, [AdviceQuery], (), [AdviceAnswer], ()>;
@@ -73,15 +86,18 @@ pub fn advisors_attached(service: &AdviceService) -> usize {
     service.dynamic_config().number_of_servers()
 }
 
-/// A request out and the questions in it still open.
+/// A request out: its questions (ids in increasing order) and how many are still open.
 struct Out {
     pending: Pending,
-    open: HashSet<u64>,
+    ids: Vec<u64>,
+    open: usize,
     /// An advisor took the request (a request shows as disconnected until one does).
     taken: bool,
 }
 
-/// The apprentice's end: sends questions, collects answers.
+/// The apprentice's end: sends questions, collects answers. Questions of one round go out at
+/// once when no request is out, else with the next request, which takes every question
+/// waiting; buffers are made once and reused, so nothing is allocated per question.
 pub struct AdviceClient<'n> {
     node: &'n Node<Ipc>,
     scope: &'n Scope,
@@ -90,8 +106,13 @@ pub struct AdviceClient<'n> {
     asked: Notifier<Ipc>,
     answered: Listener<Ipc>,
     out: Vec<Out>,
-    /// Questions waiting for a request to complete.
-    queued: VecDeque<AdviceQuery>,
+    /// Id lists of finished requests, for the next ones.
+    spare: Vec<Vec<u64>>,
+    /// Questions waiting for a request, ids in increasing order.
+    queued: Vec<AdviceQuery>,
+    requests: u64,
+    /// Questions waiting that make a request worth sending while another is out.
+    eager: usize,
     last_cleanup: Instant,
     /// With no advisor attached, let questions wait for their deadline (an advisor may come)
     /// instead of timing them out at once.
@@ -125,8 +146,13 @@ impl<'n> AdviceClient<'n> {
             client,
             asked,
             answered,
-            out: Vec::new(),
-            queued: VecDeque::new(),
+            out: Vec::with_capacity(REQUESTS_IN_FLIGHT),
+            spare: (0..REQUESTS_IN_FLIGHT)
+                .map(|_| Vec::with_capacity(batch.max(1)))
+                .collect(),
+            queued: Vec::with_capacity(batch.max(1)),
+            requests: 0,
+            eager: (batch / 8).max(1),
             last_cleanup: Instant::now(),
             wait_when_alone,
         })
@@ -136,40 +162,33 @@ impl<'n> AdviceClient<'n> {
         advisors_attached(&self.service)
     }
 
-    /// Sends queued questions while requests are free (and an advisor is there to take them).
-    fn flush(&mut self) {
-        if self.advisors() == 0 {
+    /// Sends every waiting question in one request, if a request is free (and an advisor is
+    /// there to take it).
+    fn send(&mut self) {
+        if self.queued.is_empty() || self.out.len() >= REQUESTS_IN_FLIGHT || self.advisors() == 0
+        {
             return;
         }
-        while !self.queued.is_empty() && self.out.len() < REQUESTS_IN_FLIGHT {
-            let n = self
-                .queued
-                .len()
-                .min(self.client.initial_max_slice_len().max(1) * 4);
-            let batch: Vec<AdviceQuery> = self.queued.drain(..n).collect();
-            let Ok(request) = self.client.loan_slice_uninit(batch.len()) else {
-                self.queued.extend(batch);
-                return;
-            };
-            match request.write_from_slice(&batch).send() {
-                Ok(pending) => {
-                    self.out.push(Out {
-                        pending,
-                        open: batch.iter().map(|q| q.id).collect(),
-                        taken: false,
-                    });
-                    let _ = self.asked.notify();
-                }
-                Err(_) => {
-                    self.queued.extend(batch);
-                    return;
-                }
-            }
-        }
+        let Ok(request) = self.client.loan_slice_uninit(self.queued.len()) else {
+            return;
+        };
+        let Ok(pending) = request.write_from_slice(&self.queued).send() else {
+            return;
+        };
+        let mut ids = self.spare.pop().unwrap_or_default();
+        ids.clear();
+        ids.extend(self.queued.iter().map(|q| q.id));
+        self.queued.clear();
+        self.out.push(Out {
+            pending,
+            open: ids.len(),
+            ids,
+            taken: false,
+        });
+        self.requests += 1;
+        let _ = self.asked.notify();
     }
-}
 
-impl AdviceClient<'_> {
     /// Now and then, removes what crashed advisors left, so that a dead one does not look
     /// attached.
     fn tidy_now_and_then(&mut self) {
@@ -178,16 +197,33 @@ impl AdviceClient<'_> {
             self.last_cleanup = Instant::now();
         }
     }
+
+    /// Drops requests whose questions are all closed.
+    fn release(&mut self) {
+        let mut i = 0;
+        while i < self.out.len() {
+            if self.out[i].open == 0 {
+                let out = self.out.swap_remove(i);
+                self.spare.push(out.ids);
+            } else {
+                i += 1;
+            }
+        }
+    }
 }
 
 impl AdviceChannel for AdviceClient<'_> {
     fn ask(&mut self, queries: &[AdviceQuery]) -> bool {
         self.tidy_now_and_then();
-        if self.advisors() == 0 && !self.wait_when_alone {
+        if !self.wait_when_alone && self.advisors() == 0 {
             return false;
         }
-        self.queued.extend(queries.iter().copied());
-        self.flush();
+        self.queued.extend_from_slice(queries);
+        // With no request out the advisor is idle: give it these now. With one out, send a
+        // second once enough questions wait, so that the advisor finds it when it is done.
+        if self.out.is_empty() || self.queued.len() >= self.eager {
+            self.send();
+        }
         true
     }
 
@@ -200,48 +236,65 @@ impl AdviceChannel for AdviceClient<'_> {
             let connected = out.pending.is_connected();
             while let Ok(Some(response)) = out.pending.receive() {
                 out.taken = true;
-                for answer in response.payload() {
-                    out.open.remove(&answer.id);
-                    answers.push(*answer);
-                }
+                answers.extend_from_slice(response.payload());
             }
             out.taken |= connected;
             if out.taken && !connected {
                 // Every advisor that took the request is gone: nobody will answer it.
-                abandoned.extend(out.open.drain());
+                abandoned.extend_from_slice(&out.ids);
+                out.open = 0;
             }
         }
-        if self.advisors() == 0 && !self.wait_when_alone {
+        if !self.wait_when_alone && self.advisors() == 0 {
             for out in &mut self.out {
-                abandoned.extend(out.open.drain());
+                abandoned.extend_from_slice(&out.ids);
+                out.open = 0;
             }
             abandoned.extend(self.queued.drain(..).map(|q| q.id));
         }
-        self.out.retain(|o| !o.open.is_empty());
-        self.flush();
+        self.release();
     }
 
     fn forget(&mut self, ids: &[u64]) {
-        for out in &mut self.out {
-            for id in ids {
-                out.open.remove(id);
+        for &id in ids {
+            if let Some(out) = self
+                .out
+                .iter_mut()
+                .find(|o| o.ids.first().is_some_and(|&f| f <= id) && o.ids.binary_search(&id).is_ok())
+            {
+                out.open -= 1;
+            } else if let Ok(at) = self.queued.binary_search_by_key(&id, |q| q.id) {
+                // Timed out before it was sent.
+                self.queued.remove(at);
             }
         }
-        self.queued.retain(|q| !ids.contains(&q.id));
-        self.out.retain(|o| !o.open.is_empty());
-        self.flush();
+        self.release();
     }
 
     fn wait(&mut self, until: Instant) -> Result<(), Stopped> {
+        self.send();
+        let spin_until = (Instant::now() + SPIN).min(until);
+        while Instant::now() < spin_until {
+            if self.out.iter().any(|o| o.pending.has_response()) {
+                return Ok(());
+            }
+            std::hint::spin_loop();
+        }
         // Wake at least every cleanup period, to notice advisors that died.
         let timeout = until
             .saturating_duration_since(Instant::now())
             .min(CLEANUP_EVERY);
-        let _ = self.answered.timed_wait(|_| {}, timeout);
+        if !self.out.iter().any(|o| o.pending.has_response()) {
+            let _ = self.answered.timed_wait(|_| {}, timeout);
+        }
         if !crate::ipc::wait(self.node, Duration::ZERO) {
             return Err(Stopped);
         }
         Ok(())
+    }
+
+    fn requests(&self) -> u64 {
+        self.requests
     }
 }
 
@@ -261,7 +314,7 @@ impl AdviceServer {
         let service = advice_service(&node)?;
         let server = service
             .server_builder()
-            .initial_max_slice_len(64)
+            .initial_max_slice_len(RESPONSE_SLICE)
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
             // Nor an apprentice that died with a full buffer the advisor.
             .backpressure_strategy(BackpressureStrategy::DiscardData)
@@ -282,9 +335,33 @@ impl AdviceServer {
         &self.node
     }
 
-    /// Waits up to `timeout` for questions; false once the process is asked to stop.
+    /// Waits up to `timeout` for questions, sleeping on the request event (after looking for
+    /// a moment without sleeping: an apprentice that just got answers asks again within
+    /// microseconds); false once the process is asked to stop.
     pub fn wait(&self, timeout: Duration) -> bool {
+        let spin_until = Instant::now() + SPIN.min(timeout);
+        while Instant::now() < spin_until {
+            if self.server.has_requests().unwrap_or(true) {
+                return crate::ipc::wait(&self.node, Duration::ZERO);
+            }
+            std::hint::spin_loop();
+        }
         let _ = self.requests.timed_wait(|_| {}, timeout);
+        crate::ipc::wait(&self.node, Duration::ZERO)
+    }
+
+    /// Waits for questions by looking for them without sleeping, up to `timeout`: for an
+    /// advisor that owns a core (`--poll`). False once the process is asked to stop.
+    pub fn poll(&self, timeout: Duration) -> bool {
+        let until = Instant::now() + timeout;
+        while Instant::now() < until {
+            if self.server.has_requests().unwrap_or(true) {
+                return true;
+            }
+            std::hint::spin_loop();
+        }
+        // Read the notifications that came meanwhile, and look for a signal.
+        let _ = self.requests.try_wait(|_| {});
         crate::ipc::wait(&self.node, Duration::ZERO)
     }
 
@@ -298,12 +375,23 @@ impl AdviceServer {
     /// Sends answers to (some of) the questions of `request`. False if the apprentice no longer
     /// listens (its questions timed out, or it is gone).
     pub fn answer(&self, request: &AdviceRequest, answers: &[AdviceAnswer]) -> bool {
-        if answers.is_empty() {
+        self.answer_with(request, answers.len(), |i| answers[i])
+    }
+
+    /// Answers `n` questions of `request` in one response, the `i`-th answer `answer(i)`,
+    /// written in place in shared memory. False if the apprentice no longer listens.
+    pub fn answer_with(
+        &self,
+        request: &AdviceRequest,
+        n: usize,
+        answer: impl FnMut(usize) -> AdviceAnswer,
+    ) -> bool {
+        if n == 0 {
             return request.is_connected();
         }
         let sent = request
-            .loan_slice_uninit(answers.len())
-            .map(|r| r.write_from_slice(answers).send().is_ok())
+            .loan_slice_uninit(n)
+            .map(|r| r.write_from_fn(answer).send().is_ok())
             .unwrap_or(false);
         if sent {
             let _ = self.answered.notify();
@@ -312,39 +400,158 @@ impl AdviceServer {
     }
 }
 
-/// Algorithm 4 as an advisor: the trainer's best afforded action with probability C, else the
-/// worst, from a seeded stream of its own (one draw per question, in arrival order).
+/// The trainer's view of one state under one set of afforded actions.
+#[derive(Debug, Clone, Copy, Default)]
+struct View {
+    best: u8,
+    worst: u8,
+    /// I_T(s) ≥ t over these actions.
+    important: bool,
+    /// There is something to advise (an acting state with an afforded action).
+    any: bool,
+}
+
+/// What an advisor remembers of one run: the budget it has left and, for `predictive`, the
+/// action it last saw executed in each state.
+#[derive(Debug, Clone, Copy)]
+struct RunMemory {
+    budget: Option<u64>,
+    last: [u8; ACTING_STATES],
+}
+
+/// Runs an advisor keeps memories of before it forgets the oldest half: runs in progress at
+/// once are at most the apprentices' batches, far fewer.
+const REMEMBERED_RUNS: usize = 1 << 20;
+
+/// The frozen trainer as an external teacher (Algorithm 4 and the teaching strategies on the
+/// advisor's side): the best afforded action with probability C, else the worst, from a seeded
+/// stream of its own (one draw per advice or label given, in arrival order). For questions that
+/// it may decline (`MAY_DECLINE`) it applies its strategy — `early` advises every step,
+/// `importance` where I_T(s) ≥ t, `mistake` there when the proposed action is not its best,
+/// `predictive` there when the action it last saw executed in the state (its own advice when
+/// it advised, else the proposed one) is not its best; `joint` answers a student's question
+/// only in an important state whose proposed action is not its best. Its budget is per
+/// (point, run). Critiques are labelled right iff the action taken is its best, flipped with
+/// probability 1 − C.
 pub struct TrainerAdvisor {
-    q: Vec<f32>,
+    /// The trainer's view of every (state, afforded set).
+    views: Box<[[View; 256]; ACTING_STATES]>,
+    strategy: Strategy,
+    budget: Option<u64>,
     consistency: Chance,
     rng: Xoshiro256PlusPlus,
+    /// Per (point, run), when the strategy needs memory; two generations, the older dropped
+    /// when the newer is full.
+    runs: [HashMap<(u32, u64), RunMemory>; 2],
 }
 
 impl TrainerAdvisor {
+    /// `q` is the trainer's table (46 × 8); `threshold` is t (unused by strategies without it).
     pub fn new(q: &[f32], consistency: f64, seed: u64) -> TrainerAdvisor {
+        TrainerAdvisor::with_strategy(q, consistency, seed, Strategy::Random, None, 0.0)
+    }
+
+    pub fn with_strategy(
+        q: &[f32],
+        consistency: f64,
+        seed: u64,
+        strategy: Strategy,
+        budget: Option<u64>,
+        threshold: f64,
+    ) -> TrainerAdvisor {
+        let mut views = Box::new([[View::default(); 256]; ACTING_STATES]);
+        for (s, row_views) in views.iter_mut().enumerate() {
+            let row = &q[s * ACTIONS..(s + 1) * ACTIONS];
+            for (mask, view) in row_views.iter_mut().enumerate() {
+                let mask = mask as u8;
+                let (best, worst) = crate::trainer::best_and_worst(row, mask);
+                *view = View {
+                    best,
+                    worst,
+                    important: crate::engine::teach::gap(row, mask) as f64 >= threshold,
+                    any: mask != 0,
+                };
+            }
+        }
         TrainerAdvisor {
-            q: q.to_vec(),
+            views,
+            strategy,
+            budget,
             consistency: Chance::new(consistency),
             rng: Xoshiro256PlusPlus::seed_from_u64(seed),
+            runs: [HashMap::new(), HashMap::new()],
         }
     }
 
     /// The best and worst action of `state` over the actions in `afforded` (as the built-in
     /// advisor chooses them); `None` if there is nothing to advise.
     pub fn best_and_worst(&self, state: u8, afforded: u8) -> Option<(u8, u8)> {
-        let row = self
-            .q
-            .get(state as usize * ACTIONS..(state as usize + 1) * ACTIONS)?;
-        (afforded != 0 && (state as usize) < crate::task::ACTING_STATES)
-            .then(|| crate::trainer::best_and_worst(row, afforded))
+        let v = self.views.get(state as usize)?[afforded as usize];
+        v.any.then_some((v.best, v.worst))
+    }
+
+    fn consistent(&mut self) -> bool {
+        self.consistency.hits(high(self.rng.next_u64()))
+    }
+
+    /// The memory of the run a query is from.
+    fn memory(&mut self, q: &AdviceQuery) -> &mut RunMemory {
+        let key = (q.point, q.run);
+        if !self.runs[0].contains_key(&key) {
+            let memory = self.runs[1].remove(&key).unwrap_or(RunMemory {
+                budget: self.budget,
+                last: [NO_ADVICE; ACTING_STATES],
+            });
+            if self.runs[0].len() >= REMEMBERED_RUNS {
+                self.runs[1] = std::mem::take(&mut self.runs[0]);
+            }
+            self.runs[0].insert(key, memory);
+        }
+        self.runs[0].get_mut(&key).expect("inserted")
     }
 
     pub fn answer(&mut self, query: &AdviceQuery) -> AdviceAnswer {
-        let Some((best, worst)) = self.best_and_worst(query.state, query.afforded) else {
-            return AdviceAnswer::new(query.id, irlab_schemas::advice::NO_ADVICE);
+        AdviceAnswer::new(query.id, self.decide(query))
+    }
+
+    fn decide(&mut self, q: &AdviceQuery) -> u8 {
+        let Some(&v) = self
+            .views
+            .get(q.state as usize)
+            .map(|views| &views[q.afforded as usize])
+            .filter(|v| v.any)
+        else {
+            return NO_ADVICE;
         };
-        let consistent = self.consistency.hits(high(self.rng.next_u64()));
-        AdviceAnswer::new(query.id, if consistent { best } else { worst })
+        if q.kind == CRITIQUE {
+            let right = (q.proposed == v.best) == self.consistent();
+            return if right { RIGHT } else { WRONG };
+        }
+        let mistake = v.important && q.proposed != v.best;
+        let strategy = self.strategy;
+        let wants = match (q.kind, strategy) {
+            (ADVISE_ME, Strategy::Joint) => mistake,
+            (MAY_DECLINE, Strategy::Importance) => v.important,
+            (MAY_DECLINE, Strategy::Mistake) => mistake,
+            (MAY_DECLINE, Strategy::Predictive) => {
+                let last = self.memory(q).last[q.state as usize];
+                v.important && last != v.best
+            }
+            _ => true,
+        };
+        let needs_memory = self.budget.is_some() || strategy == Strategy::Predictive;
+        let mut action = NO_ADVICE;
+        if wants && (!needs_memory || self.memory(q).budget != Some(0)) {
+            action = if self.consistent() { v.best } else { v.worst };
+            if needs_memory && let Some(left) = self.memory(q).budget.as_mut() {
+                *left -= 1;
+            }
+        }
+        if strategy == Strategy::Predictive && q.kind == MAY_DECLINE {
+            let seen = if action == NO_ADVICE { q.proposed } else { action };
+            self.memory(q).last[q.state as usize] = seen;
+        }
+        action
     }
 }
 
@@ -445,8 +652,7 @@ pub fn run_threads<S: crate::engine::Sink + Send>(
     for r in results {
         let (sink, t) = r?;
         sinks.push(sink);
-        traffic.latencies.merge(&t.latencies);
-        traffic.late_or_duplicate += t.late_or_duplicate;
+        traffic.merge(&t);
     }
     Ok((sinks, traffic))
 }

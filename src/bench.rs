@@ -327,83 +327,240 @@ pub fn sweep(points: usize, repetitions: usize) -> anyhow::Result<Vec<Measuremen
     Ok(out)
 }
 
-/// `irl` with an external advisor at zero latency (a simulated human-proxy process) against the
-/// built-in advisor on the same work, and the advice round-trip latency.
-pub fn advice(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
-    let dir = tempfile::tempdir()?;
-    let out = dir.path().join("advised");
-    std::fs::create_dir_all(&out)?;
-    let exe = std::env::current_exe()?;
-    let log = dir.path().join("proxy.jsonl");
-    let mut proxy = std::process::Command::new(&exe)
-        .args(["human-proxy", "--simulate", "--latency-ms", "0", "--log"])
-        .arg(&log)
+/// Runs of the `advice` workload (`irl`, L = 0.5, C = 1, 100 episodes each).
+pub const ADVICE_RUNS: u64 = 300;
+/// The apprentice's batch in the `advice` workload, and the most `--advice-batch` allows.
+pub const ADVICE_BATCH: usize = 256;
+pub const MAX_ADVICE_BATCH: usize = 65_536;
+
+/// One external advisor the `advice` workload measures: a name and its command line (the
+/// `--attach DIR` is added).
+struct Attached {
+    name: &'static str,
+    program: std::path::PathBuf,
+    args: Vec<std::ffi::OsString>,
+}
+
+/// The advisors of the `advice` workload: `irlab advisor` (sleeping on its WaitSet, and with
+/// `--poll`), `irlab human-proxy --simulate` at zero latency, and `scripts/advisor.py` when
+/// Python and its `iceoryx2` package are there.
+fn advisors(dir: &Path, exe: &Path) -> anyhow::Result<Vec<Attached>> {
+    let trainer = default_trainer()?;
+    let file = dir.join("trainer.bin");
+    trainer.save(&file)?;
+    // The table as `irlab trainer-table` prints it.
+    let mut csv = String::from("state,a0,a1,a2,a3,a4,a5,a6,a7\n");
+    let mut buffer = ryu::Buffer::new();
+    for (s, row) in trainer.q().chunks(crate::task::ACTIONS).enumerate() {
+        csv.push_str(&s.to_string());
+        for &v in row {
+            csv.push(',');
+            csv.push_str(buffer.format(v));
+        }
+        csv.push('\n');
+    }
+    let table = dir.join("trainer.csv");
+    std::fs::write(&table, csv)?;
+    let os = |v: &[&std::ffi::OsStr]| v.iter().map(|s| s.to_os_string()).collect::<Vec<_>>();
+    let mut all = vec![
+        Attached {
+            name: "irlab advisor",
+            program: exe.to_path_buf(),
+            args: os(&["advisor".as_ref(), "--trainer".as_ref(), file.as_os_str()]),
+        },
+        Attached {
+            name: "irlab advisor --poll",
+            program: exe.to_path_buf(),
+            args: os(&[
+                "advisor".as_ref(),
+                "--trainer".as_ref(),
+                file.as_os_str(),
+                "--poll".as_ref(),
+            ]),
+        },
+        Attached {
+            name: "human-proxy --simulate",
+            program: exe.to_path_buf(),
+            args: os(&[
+                "human-proxy".as_ref(),
+                "--simulate".as_ref(),
+                "--latency-ms".as_ref(),
+                "0".as_ref(),
+                "--trainer".as_ref(),
+                file.as_os_str(),
+                "--log".as_ref(),
+                dir.join("proxy.jsonl").as_os_str(),
+            ]),
+        },
+    ];
+    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/advisor.py");
+    let python = std::process::Command::new("python3")
+        .args(["-c", "import iceoryx2"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if script.is_file() && python {
+        all.push(Attached {
+            name: "scripts/advisor.py",
+            program: "python3".into(),
+            args: os(&[script.as_os_str(), "--q-csv".as_ref(), table.as_os_str()]),
+        });
+    } else {
+        eprintln!(
+            "bench advice: scripts/advisor.py not measured (needs python3 with `pip install iceoryx2==0.10.0` and the script at {})",
+            script.display()
+        );
+    }
+    Ok(all)
+}
+
+/// What one external run of the `advice` workload measured.
+struct AdvisedRun {
+    seconds: f64,
+    steps: u64,
+    questions: u64,
+    traffic: crate::engine::external::AdviceTraffic,
+    /// CPU seconds the advisor process used during the run.
+    advisor_cpu: f64,
+}
+
+/// Starts `advisor` attached to `out`, runs the external experiment once against it, stops it.
+fn advised_run(
+    advisor: &Attached,
+    out: &Path,
+    exp: &Experiment,
+    batch: usize,
+) -> anyhow::Result<AdvisedRun> {
+    std::fs::create_dir_all(out)?;
+    let mut child = std::process::Command::new(&advisor.program)
+        .args(&advisor.args)
         .arg("--attach")
-        .arg(&out)
+        .arg(out)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()?;
-    let scope = crate::ipc::Scope::enter(&out)?;
+    let stop = |child: &mut std::process::Child| {
+        // SAFETY: a plain signal to our own child, which we reap right after.
+        unsafe {
+            libc::kill(child.id() as libc::pid_t, libc::SIGTERM);
+        }
+        let _ = child.wait();
+    };
     let result = (|| {
-        crate::advice::require_advisor(&scope, true)?;
-        let builtin = experiment(Method::Irl, 100, Some(0.5))?;
-        let mut external = builtin.clone();
-        external.advice.as_mut().expect("irl").policy = None;
-        let runs = 100;
+        let scope = crate::ipc::Scope::enter(out)?;
+        let node = scope.node(&format!("irlab-bench-{}", std::process::id()))?;
+        let service = crate::advice::advice_service(&node)?;
+        let started = Instant::now();
+        while crate::advice::advisors_attached(&service) == 0 {
+            if child.try_wait()?.is_some() || started.elapsed() > Duration::from_secs(60) {
+                anyhow::bail!("{} did not attach", advisor.name);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
         let settings = crate::engine::external::ExternalAdvice {
             timeout: Duration::from_secs(60),
             point: 0,
         };
-        let (mut builtin_times, mut external_times) = (Vec::new(), Vec::new());
-        let (mut steps, mut latencies) = (0, crate::engine::external::Latencies::default());
-        let mut asked = 0;
-        for _ in 0..repetitions.max(1) {
-            let (s, t) = run_once(
-                &builtin,
-                runs,
-                Implementation::Batch(Kernel::detect()),
-                batch_default(),
-            );
-            builtin_times.push(t);
-            steps = s;
-            let start = Instant::now();
-            let (parts, traffic) = crate::advice::run_threads(
-                &scope,
-                &external,
-                0..runs,
-                1,
-                batch_default(),
-                &settings,
-                false,
-                || Tallies::new(external.episodes),
-            )?;
-            external_times.push(start.elapsed().as_secs_f64());
-            latencies.merge(&traffic.latencies);
-            asked = parts[0].episodes.iter().map(|t| t.asked).sum::<u64>();
-        }
-        let mut b = summarize("advice", "builtin", steps, builtin_times);
-        b.threads = Some(1);
-        let mut e = summarize(
-            "advice",
-            "external (simulated, 0 ms)",
-            steps,
-            external_times,
-        );
-        e.threads = Some(1);
-        let per_s = asked as f64 / e.seconds;
-        let e = e
-            .with("questions", asked)
-            .with("latency_p50_ms", latencies.quantile_ms(0.5))
-            .with("latency_p99_ms", latencies.quantile_ms(0.99))
-            .with("questions_per_s", per_s);
-        Ok(vec![b, e])
+        let cpu = || crate::ipc::process_cpu_ticks(child.id() as u64).unwrap_or(0);
+        let before = cpu();
+        let start = Instant::now();
+        let (parts, traffic) = crate::advice::run_threads(
+            &scope,
+            exp,
+            0..ADVICE_RUNS,
+            1,
+            batch,
+            &settings,
+            false,
+            || Tallies::new(exp.episodes),
+        )?;
+        let seconds = start.elapsed().as_secs_f64();
+        // SAFETY: sysconf has no preconditions.
+        let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
+        let advisor_cpu = (cpu() - before) as f64 / ticks;
+        let tallies = &parts[0];
+        Ok(AdvisedRun {
+            seconds,
+            steps: tallies.episodes.iter().map(|t| t.steps).sum(),
+            questions: tallies.episodes.iter().map(|t| t.asked).sum(),
+            traffic,
+            advisor_cpu,
+        })
     })();
-    // SAFETY: plain signal to our child.
-    unsafe {
-        libc::kill(proxy.id() as libc::pid_t, libc::SIGTERM);
-    }
-    let _ = proxy.wait();
+    stop(&mut child);
     result
+}
+
+/// `irl` (L = 0.5, C = 1, `ADVICE_RUNS` × 100 episodes, one apprentice thread) asking each
+/// attached advisor at zero latency, side by side with the built-in advisor on the same work,
+/// repetitions interleaved; with round-trip percentiles, requests and the advisor's CPU time.
+pub fn advice(repetitions: usize, batch: usize) -> anyhow::Result<Vec<Measurement>> {
+    let dir = tempfile::tempdir()?;
+    let exe = std::env::current_exe()?;
+    let advisors = advisors(dir.path(), &exe)?;
+    let builtin = experiment(Method::Irl, 100, Some(0.5))?;
+    let mut external = builtin.clone();
+    external.advice.as_mut().expect("irl").policy = None;
+    let mut builtin_times = Vec::new();
+    let mut steps = 0;
+    let mut runs: Vec<Vec<AdvisedRun>> = advisors.iter().map(|_| Vec::new()).collect();
+    for rep in 0..repetitions.max(1) {
+        let (s, t) = run_once(
+            &builtin,
+            ADVICE_RUNS,
+            Implementation::Batch(Kernel::detect()),
+            batch_default(),
+        );
+        builtin_times.push(t);
+        steps = s;
+        for (i, advisor) in advisors.iter().enumerate() {
+            let out = dir.path().join(format!("advised-{i}-{rep}"));
+            let run = advised_run(advisor, &out, &external, batch)?;
+            anyhow::ensure!(
+                run.steps == steps,
+                "{}: {} env-steps, the built-in advisor's run {steps}: an answer was lost",
+                advisor.name,
+                run.steps
+            );
+            runs[i].push(run);
+        }
+    }
+    let mut b = summarize("advice", "builtin", steps, builtin_times);
+    b.threads = Some(1);
+    let mut out = vec![b.with("batch", batch_default())];
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    for (advisor, runs) in advisors.iter().zip(runs) {
+        let mut latencies = crate::engine::external::Latencies::default();
+        for r in &runs {
+            latencies.merge(&r.traffic.latencies);
+        }
+        let questions = runs[0].questions;
+        let requests = median(runs.iter().map(|r| r.traffic.requests as f64).collect());
+        let sleeps = median(runs.iter().map(|r| r.traffic.sleeps as f64).collect());
+        let cpu = median(runs.iter().map(|r| r.advisor_cpu).collect());
+        let mut m = summarize(
+            "advice",
+            advisor.name,
+            steps,
+            runs.iter().map(|r| r.seconds).collect(),
+        );
+        m.threads = Some(1);
+        let per_s = questions as f64 / m.seconds;
+        out.push(
+            m.with("batch", batch)
+                .with("questions", questions)
+                .with("questions_per_s", per_s)
+                .with("latency_p50_ms", latencies.quantile_ms(0.5))
+                .with("latency_p99_ms", latencies.quantile_ms(0.99))
+                .with("requests", requests)
+                .with("questions_per_request", questions as f64 / requests.max(1.0))
+                .with("apprentice_sleeps", sleeps)
+                .with("advisor_cpu_us_per_question", cpu * 1e6 / questions as f64),
+        );
+    }
+    Ok(out)
 }
 
 /// How the kernel's cost grows with runs, episodes and batch size (`aff`, one thread).

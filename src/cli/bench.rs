@@ -19,6 +19,10 @@ pub struct BenchArgs {
     /// 2 s of engine work on one core).
     #[arg(long, default_value_t = 250)]
     pub sweep_points: usize,
+    /// Environments the apprentice of the advice workload steps in lockstep (at most one
+    /// question out each).
+    #[arg(long, default_value_t = crate::bench::ADVICE_BATCH)]
+    pub advice_batch: usize,
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -30,6 +34,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         return Err(super::input_error(format!(
             "--sweep-points {}: must be between 1 and {most}, the points a sweep may have",
             args.sweep_points
+        )));
+    }
+    if args.advice_batch == 0 || args.advice_batch > crate::bench::MAX_ADVICE_BATCH {
+        return Err(super::input_error(format!(
+            "--advice-batch {}: must be between 1 and {}",
+            args.advice_batch,
+            crate::bench::MAX_ADVICE_BATCH
         )));
     }
     let w = args.workload.as_str();
@@ -82,7 +93,7 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         show(bench::sweep(args.sweep_points, args.repeat)?, args.json)?;
     }
     if wants("advice") {
-        show(bench::advice(args.repeat)?, args.json)?;
+        show(bench::advice(args.repeat, args.advice_batch)?, args.json)?;
     }
     if wants("scaling") {
         show(bench::scaling(args.repeat)?, args.json)?;

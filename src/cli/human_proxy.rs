@@ -1,6 +1,8 @@
 //! `irlab human-proxy`: a person at a terminal acting as the trainer of a running experiment —
-//! or, with `--simulate`, a stand-in for one (consistency, response latency, attention lapses
-//! and fatigue) for tests and benchmarks. Every question and answer goes to a JSON-lines log.
+//! advising an action, or labelling the action taken right or wrong (critique, `--advice
+//! advise`) — or, with `--simulate`, a stand-in for one (consistency, response latency,
+//! attention lapses and fatigue) for tests and benchmarks. Every question and answer goes to a
+//! JSON-lines log.
 
 use super::input_error;
 use crate::advice::{AdviceRequest, AdviceServer, TrainerAdvisor};
@@ -8,7 +10,7 @@ use crate::inputs::{self, ResolvedAffordances, TrainerChoice};
 use crate::ipc::Scope;
 use crate::task::{self, Action};
 use crate::trainer::Trainer;
-use irlab_schemas::advice::{AdviceAnswer, AdviceQuery, NO_ADVICE};
+use irlab_schemas::advice::{AdviceAnswer, AdviceQuery, CRITIQUE, MAY_DECLINE, NO_ADVICE, RIGHT, WRONG};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rand_xoshiro::rand_core::{Rng, SeedableRng};
 use serde::Serialize;
@@ -65,9 +67,13 @@ struct LogLine<'a> {
     step: u32,
     state: u8,
     situation: String,
+    /// `advise me`, `may decline` or `critique`.
+    kind: &'a str,
+    /// The action about to be taken (with `critique`: the action taken).
     proposed: &'a str,
     afforded: Vec<&'a str>,
-    /// The advised action, `null` for "let it be"; absent if never answered.
+    /// The advised action (or `right`/`wrong` to a critique), `null` for "let it be"; absent
+    /// if never answered.
     #[serde(skip_serializing_if = "Option::is_none")]
     answer: Option<Option<&'a str>>,
     /// `answered`, `let it be`, `lapse`, or `dropped` (the apprentice stopped waiting).
@@ -98,7 +104,11 @@ impl Log {
         outcome: &str,
         since: Instant,
     ) -> anyhow::Result<()> {
-        let name = |a: u8| Action::ALL[a as usize].name();
+        let name = |a: u8| match a {
+            RIGHT => "right",
+            WRONG => "wrong",
+            a => Action::from_code(a).map_or("?", |a| a.name()),
+        };
         let line = LogLine {
             time: SystemTime::now()
                 .duration_since(SystemTime::UNIX_EPOCH)
@@ -110,6 +120,11 @@ impl Log {
             step: q.step,
             state: q.state,
             situation: task::describe_state(q.state),
+            kind: match q.kind {
+                CRITIQUE => "critique",
+                MAY_DECLINE => "may decline",
+                _ => "advise me",
+            },
             proposed: Action::from_code(q.proposed).map_or("?", |a| a.name()),
             afforded: afforded(q.afforded).into_iter().map(name).collect(),
             answer: match outcome {
@@ -121,6 +136,12 @@ impl Log {
         };
         serde_json::to_writer(&mut self.file, &line)?;
         self.file.write_all(b"\n")?;
+        Ok(())
+    }
+
+    /// Writes what is buffered: after every answer of a person, after every response of the
+    /// stand-in.
+    fn flush(&mut self) -> anyhow::Result<()> {
         self.file.flush()?;
         Ok(())
     }
@@ -274,6 +295,7 @@ fn simulate(
             let attention = (1.0 - args.lapse) * (-args.fatigue * seen as f64 / 1000.0).exp();
             if unit() >= attention {
                 log.write(&q.query, None, "lapse", q.arrived)?;
+                log.flush()?;
                 requests.answer(server, &q, None);
                 continue;
             }
@@ -305,8 +327,14 @@ fn simulate(
             let sent = requests.answer_many(server, index, &answers, questions.len());
             let outcome = if sent { "answered" } else { "dropped" };
             for (q, a) in questions.iter().zip(&answers) {
+                let outcome = if sent && a.action == NO_ADVICE {
+                    "let it be"
+                } else {
+                    outcome
+                };
                 log.write(&q.query, Some(a.action), outcome, q.arrived)?;
             }
+            log.flush()?;
         }
     }
 }
@@ -325,7 +353,7 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
     let mut out = std::io::stdout();
     writeln!(
         out,
-        "irlab human-proxy: advising {}. For each question type the number of an action to advise it, Enter to let the apprentice go on, q to quit.",
+        "irlab human-proxy: advising {}. For each question type the number of an action to advise it (or, when asked whether the action taken was right, y or n), Enter to let the apprentice go on, q to quit.",
         args.attach.display()
     )?;
     writeln!(out, "Waiting for questions …")?;
@@ -347,6 +375,7 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
             }
             let q = queue.pop_front().expect("a front question");
             log.write(&q.query, None, "dropped", q.arrived)?;
+            log.flush()?;
             if shown == Some(q.query.id) {
                 writeln!(out, "(the apprentice stopped waiting for that question)")?;
                 shown = None;
@@ -366,9 +395,13 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
             Err(mpsc::TryRecvError::Disconnected) => return Ok(()), // stdin closed
         };
         let line = line.trim();
+        let critique = q.query.kind == CRITIQUE;
         let choice = match line {
             "q" | "Q" => return Ok(()),
             "" => Some(None),
+            "y" | "Y" if critique => Some(Some(RIGHT)),
+            "n" | "N" if critique => Some(Some(WRONG)),
+            _ if critique => None,
             n => n
                 .parse::<usize>()
                 .ok()
@@ -376,11 +409,18 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
                 .map(|k| Some(actions[k - 1])),
         };
         let Some(action) = choice else {
-            writeln!(
-                out,
-                "'{line}' is not one of 1–{}; Enter lets it be, q quits.",
-                actions.len()
-            )?;
+            if critique {
+                writeln!(
+                    out,
+                    "'{line}' is neither y nor n; Enter gives no label, q quits."
+                )?;
+            } else {
+                writeln!(
+                    out,
+                    "'{line}' is not one of 1–{}; Enter lets it be, q quits.",
+                    actions.len()
+                )?;
+            }
             out.flush()?;
             continue;
         };
@@ -393,6 +433,7 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
             (true, Some(_)) => "answered",
         };
         log.write(&q.query, Some(answer), outcome, q.arrived)?;
+        log.flush()?;
         writeln!(out, "→ {outcome}")?;
         shown = None;
     }
@@ -416,7 +457,18 @@ fn show(
     )?;
     writeln!(out, "Situation: {situation}")?;
     let proposed = Action::from_code(q.proposed).map_or("?", |a| a.name());
+    if q.kind == CRITIQUE {
+        writeln!(out, "The apprentice did: {proposed}")?;
+        write!(
+            out,
+            "Was that right? y (right) or n (wrong), Enter for no label, q to quit: "
+        )?;
+        return out.flush();
+    }
     writeln!(out, "The apprentice is about to: {proposed}")?;
+    if q.kind == MAY_DECLINE {
+        writeln!(out, "(It did not ask: advise only if you want to.)")?;
+    }
     writeln!(out, "Afforded actions:")?;
     for (i, &a) in actions.iter().enumerate() {
         let name = Action::ALL[a as usize].name();

@@ -109,16 +109,18 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
                 spec.method
             )));
         }
-        if let Some(flag) = [
-            args.trainer.as_ref().map(|_| "--trainer"),
-            args.params.get("consistency").map(|_| "--consistency"),
-        ]
-        .into_iter()
-        .flatten()
-        .next()
+        if args.trainer.is_some() {
+            return Err(input_error(
+                "--trainer belongs to the built-in advisor; an external advisor has its own (irlab advisor --trainer FILE)",
+            ));
+        }
+        if let Some(name) = advice::TEACHER_PARAMS
+            .iter()
+            .find(|name| args.params.get(name).is_some())
         {
+            let flag = crate::params::flag(name);
             return Err(input_error(format!(
-                "{flag} belongs to the built-in advisor; an external advisor has its own (irlab advisor --trainer FILE --consistency C)"
+                "{flag} belongs to the built-in advisor; an external advisor has its own (irlab advisor {flag} …, or the person behind irlab human-proxy)"
             )));
         }
         if args.advice_timeout_ms == 0 {
@@ -315,12 +317,12 @@ pub fn warn_dead_ends(exp: &Experiment) {
     }
 }
 
-/// The parameters that decided the results, resolved. An external advisor's consistency is its
-/// own, not the run's.
+/// The parameters that decided the results, resolved. An external advisor's consistency (and
+/// the rest of `advice::TEACHER_PARAMS`) is its own, not the run's.
 fn recorded_params(spec: &ExperimentSpec, external: bool) -> toml::Table {
     spec.entries()
         .into_iter()
-        .filter(|(name, _)| !(external && *name == "consistency"))
+        .filter(|(name, _)| !(external && advice::TEACHER_PARAMS.contains(name)))
         .map(|(name, value)| (name.to_string(), value))
         .collect()
 }

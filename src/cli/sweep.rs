@@ -3,6 +3,7 @@
 use super::input_error;
 use crate::advice::{AdviceServer, TrainerAdvisor};
 use crate::advisor::{Publication, TrainerPublisher};
+use crate::engine::Strategy;
 use crate::engine::parallel::DEFAULT_BATCH;
 use crate::ipc::Scope;
 use crate::sweep::coordinator::{self, SweepOptions};
@@ -114,21 +115,60 @@ pub struct AdvisorArgs {
     /// The output directory of the experiment to advise (`irlab run` or `irlab sweep --out`).
     #[arg(long)]
     pub attach: PathBuf,
-    /// Consistency C: the best afforded action with probability C, else the worst.
+    /// Consistency C: the best afforded action with probability C, else the worst; critiques
+    /// are labelled truly with probability C.
     #[arg(long, default_value_t = 1.0, allow_negative_numbers = true)]
     pub consistency: f64,
     /// Seed of the advisor's own stream for the consistency coin.
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// The teaching strategy the apprentices use (`irlab run --advice`): for the
+    /// teacher-initiated ones (early, importance, mistake, predictive) and joint the advisor
+    /// decides when to advise; the others it answers whenever asked.
+    #[arg(long, default_value = "random")]
+    pub advice: String,
+    /// Advice per (point, run) [default: unlimited].
+    #[arg(long)]
+    pub budget: Option<u64>,
+    /// importance, mistake, predictive, joint: the importance threshold t, I_T(s) ≥ t.
+    #[arg(long, allow_negative_numbers = true)]
+    pub threshold: Option<f64>,
+    /// Look for questions without sleeping (for an advisor that owns a core): lower latency,
+    /// a core busy all the time.
+    #[arg(long)]
+    pub poll: bool,
 }
 
-/// `irlab advisor`: answers advice questions like Algorithm 4, and publishes the trainer table
-/// for a sweep's workers unless someone already does.
+/// `irlab advisor`: answers advice questions like Algorithm 4 and the teaching strategies, and
+/// publishes the trainer table for a sweep's workers unless someone already does.
 pub fn advisor(args: AdvisorArgs) -> anyhow::Result<()> {
     if !(0.0..=1.0).contains(&args.consistency) {
         return Err(input_error(format!(
             "--consistency {}: the consistency C must be in [0, 1]",
             args.consistency
+        )));
+    }
+    let strategy = Strategy::from_name(&args.advice).ok_or_else(|| {
+        input_error(format!(
+            "--advice {}: not a teaching strategy; allowed: {}",
+            args.advice,
+            crate::engine::teach::STRATEGIES.join(", ")
+        ))
+    })?;
+    if args.threshold.is_some() && !strategy.uses_threshold() {
+        return Err(input_error(format!(
+            "--threshold applies only to --advice importance, mistake, predictive and joint (this advisor is --advice {strategy})"
+        )));
+    }
+    if args.budget.is_some() && !strategy.advises() {
+        return Err(input_error(
+            "--budget applies only to the strategies that give advice, not to --advice advise",
+        ));
+    }
+    let threshold = args.threshold.unwrap_or(crate::params::defaults::THRESHOLD);
+    if !threshold.is_finite() {
+        return Err(input_error(format!(
+            "--threshold {threshold}: a threshold must be a finite number"
         )));
     }
     let trainer = Trainer::load(&args.trainer).map_err(input_error)?;
@@ -137,26 +177,48 @@ pub fn advisor(args: AdvisorArgs) -> anyhow::Result<()> {
     let scope = Scope::enter(&args.attach)?;
     let server = AdviceServer::attach(&scope, &format!("irlab-advisor-{}", std::process::id()))?;
     let publication = TrainerPublisher::publish(server.node(), &trainer)?;
-    let mut policy = TrainerAdvisor::new(trainer.q(), args.consistency, args.seed);
+    let mut policy = TrainerAdvisor::with_strategy(
+        trainer.q(),
+        args.consistency,
+        args.seed,
+        strategy,
+        args.budget,
+        threshold,
+    );
     eprintln!(
-        "advisor: trainer {:08x}, consistency {}, advising {} (Ctrl-C to stop)",
+        "advisor: trainer {:08x}, consistency {}, strategy {strategy}{}, advising {} (Ctrl-C to stop)",
         trainer.checksum(),
         args.consistency,
+        if args.poll { ", polling" } else { "" },
         args.attach.display()
     );
-    let mut answered = 0u64;
-    while server.wait(Duration::from_millis(100)) {
+    let (mut answered, mut requests) = (0u64, 0u64);
+    let tick = Duration::from_millis(100);
+    let mut last_update = std::time::Instant::now();
+    loop {
+        let go_on = if args.poll {
+            server.poll(Duration::from_millis(1))
+        } else {
+            server.wait(tick)
+        };
+        if !go_on {
+            break;
+        }
         while let Some(request) = server.receive()? {
-            let answers: Vec<_> = request.payload().iter().map(|q| policy.answer(q)).collect();
-            if server.answer(&request, &answers) {
-                answered += answers.len() as u64;
+            let queries = request.payload();
+            if server.answer_with(&request, queries.len(), |i| policy.answer(&queries[i])) {
+                answered += queries.len() as u64;
+                requests += 1;
             }
         }
-        if let Publication::Own(publisher) = &publication {
+        if let Publication::Own(publisher) = &publication
+            && last_update.elapsed() >= tick
+        {
             publisher.update_connections();
+            last_update = std::time::Instant::now();
         }
     }
     drop((publication, server, scope));
-    eprintln!("advisor: answered {answered} questions");
+    eprintln!("advisor: answered {answered} questions in {requests} responses");
     Ok(())
 }

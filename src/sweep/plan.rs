@@ -449,7 +449,10 @@ fn does_not_apply(key: &str, spec: &ExperimentSpec, external: bool) -> Option<St
             "trainer applies only to method irl (this point is {})",
             spec.method
         )),
-        "trainer" | "consistency" if external => Some(format!(
+        "trainer" if external => Some(format!(
+            "{key} belongs to the built-in advisor; an external advisor has its own"
+        )),
+        _ if external && crate::advice::TEACHER_PARAMS.contains(&key) => Some(format!(
             "{key} belongs to the built-in advisor; an external advisor has its own"
         )),
         "affordances" if spec.method == Method::Rl => {
@@ -668,9 +671,10 @@ impl Point {
             .collect();
         let external = matches!(self.advisor, Some(Advisor::External { .. }));
         if external {
-            // An external advisor's consistency is its own, not the point's.
+            // An external advisor's consistency (and threshold, bad advice) is its own, not
+            // the point's.
             for (name, text) in out.iter_mut() {
-                if *name == "consistency" {
+                if crate::advice::TEACHER_PARAMS.contains(name) {
                     text.clear();
                 }
             }
