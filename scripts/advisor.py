@@ -2,12 +2,20 @@
 """An external advisor for `irlab run --method irl --advisor external`, written in Python.
 
 It advises like irlab's frozen trainer with consistency C = 1 (the afforded action with the
-highest Q-value, ties to the lowest code), sharing only the advice protocol with irlab
+highest Q-value, ties to the lowest code) whenever asked or offered a step (it is the teacher of
+`early` for the strategies that let it decline), and labels a critique (`--advice advise`) right
+iff the action taken is that action. It shares only the advice protocol with irlab
 (`schemas/src/advice.rs`): in the experiment's iceoryx2 domain (see `scope_config`), the
 apprentice sends requests on the request-response service `irlab/advice`, each a slice of
-32-byte queries (one per environment asking in a step), and notifies `irlab/advice-request`;
-advisors answer with responses, slices of 16-byte answers naming their query by id (here one
-response per request), and notify `irlab/advice-answer`. Both events use event id 1.
+32-byte queries (every question it has open), and notifies `irlab/advice-request`; advisors
+answer with responses, slices of 16-byte answers naming their query by id (here one response
+per request), and notify `irlab/advice-answer`. Both events use event id 1.
+
+A request is answered without a Python loop over its questions: the queries are read in place
+as 32-bit words, each question's (state, proposed, afforded, kind) word is looked up in a table
+of answers filled as new words appear, and the answers are written in place with strided
+copies. So the cost per request is a few microseconds plus a few tens of nanoseconds per
+question.
 
 Usage: irlab trainer-table --trainer T > T.csv
        python3 scripts/advisor.py --attach DIR --q-csv T.csv     (stop: Ctrl-C or SIGTERM)
@@ -20,13 +28,19 @@ import glob
 import os
 import signal
 import sys
+import time
+from typing import Optional
 
 import iceoryx2 as iox2
 
-NO_ADVICE = 255  # the apprentice keeps its own action
+NO_ADVICE = 255  # the apprentice keeps its own action (or: no label)
+RIGHT, WRONG = 254, 253  # labels of a critique
+ADVISE_ME, MAY_DECLINE, CRITIQUE = 0, 1, 2  # what a query asks (its `kind`)
 # Service limits exactly as irlab creates them (src/advice.rs): an opener may ask for no more
 # than the creator, and this advisor may be the creator.
 APPRENTICES, ADVISORS = 64 + 16, 8
+REQUESTS_IN_FLIGHT = 2  # per apprentice (src/advice.rs); the service allows one more
+SPIN_S = 50e-6  # how long to look for the next request before sleeping
 NODES = APPRENTICES + ADVISORS + 8
 IPC = iox2.ServiceType.Ipc
 
@@ -42,7 +56,7 @@ class AdviceQuery(ctypes.Structure):
         ("state", ctypes.c_uint8),  # offset 28: Table II state number, 0..=44
         ("proposed", ctypes.c_uint8),  # offset 29: the action the apprentice would take
         ("afforded", ctypes.c_uint8),  # offset 30: bit a set iff action a may be taken
-        ("_pad", ctypes.c_uint8),  # offset 31: zero
+        ("kind", ctypes.c_uint8),  # offset 31: ADVISE_ME, MAY_DECLINE or CRITIQUE
     ]
     # The name irlab registers the type under; iceoryx2 refuses to connect under any other.
     type_name = staticmethod(lambda: "IrlabAdviceQuery")
@@ -52,7 +66,9 @@ class AdviceAnswer(ctypes.Structure):
     """An advisor's answer to one query (16 bytes)."""
     _fields_ = [
         ("id", ctypes.c_uint64),  # offset 0: the id of the query answered
-        ("action", ctypes.c_uint8),  # offset 8: an afforded action (Table III), or NO_ADVICE
+        # offset 8: an afforded action (Table III) or NO_ADVICE; to a critique RIGHT, WRONG or
+        # NO_ADVICE
+        ("action", ctypes.c_uint8),
         ("_pad", ctypes.c_uint8 * 7),  # offsets 9..16: zero
     ]
     type_name = staticmethod(lambda: "IrlabAdviceAnswer")
@@ -78,24 +94,55 @@ def scope_config(directory: str):
     return config
 
 
-def best(q: dict, state: int, afforded: int) -> int:
+def best(q: dict, state: int, afforded: int) -> Optional[int]:
     """The afforded action with the highest Q-value, ties to the lowest code."""
     allowed = [a for a in range(8) if afforded >> a & 1]
     if not allowed or state >= 45:  # nothing to choose from, or the final state
-        return NO_ADVICE
+        return None
     return max(allowed, key=lambda a: (q[state][a], -a))
 
 
-def answer(request, q: dict) -> int:
+def decide(q: dict, query: AdviceQuery) -> int:
+    """The answer to one query (the reference for `Answers`, which answers many at once)."""
+    action = best(q, query.state, query.afforded)
+    if action is None:
+        return NO_ADVICE
+    if query.kind == CRITIQUE:
+        return RIGHT if query.proposed == action else WRONG
+    return action
+
+
+class Answers(dict):
+    """Answers by a query's last 32-bit word (state | proposed << 8 | afforded << 16 |
+    kind << 24, little-endian), computed the first time a word is seen."""
+
+    def __init__(self, q: dict):
+        super().__init__()
+        self.q = q
+
+    def __missing__(self, word: int) -> int:
+        query = AdviceQuery(state=word & 0xFF, proposed=word >> 8 & 0xFF,
+                            afforded=word >> 16 & 0xFF, kind=word >> 24)
+        self[word] = answer = decide(self.q, query)
+        return answer
+
+
+def answer(request, answers: Answers) -> int:
     """Answers every query of `request` in one response; returns how many were sent."""
     # The element count is in the header: iceoryx2 0.10.0's `payload().len()` counts bytes, not
-    # elements (eclipse-iceoryx/iceoryx2#1533), so we view both slices as ctypes arrays.
+    # elements (eclipse-iceoryx/iceoryx2#1533).
     n = request.header.number_of_elements
-    queries = (AdviceQuery * n).from_address(request.payload_ptr)
+    queries = memoryview((ctypes.c_char * (32 * n)).from_address(request.payload_ptr)).cast("B")
     try:
+        codes = bytes(map(answers.__getitem__, queries.cast("I")[7::8].tolist()))
         response = request.loan_slice_uninit(n)
-        answers = (AdviceAnswer * n).from_address(response.payload_ptr)
-        answers[:] = [AdviceAnswer(x.id, best(q, x.state, x.afforded)) for x in queries]  # pad 0
+        out = memoryview((ctypes.c_char * (16 * n)).from_address(response.payload_ptr)).cast("B")
+        for k in range(8):  # the id, byte by byte (offsets 0..8 of both records)
+            out[k::16] = queries[k::32]
+        out[8::16] = codes
+        zeros = bytes(n)
+        for k in range(9, 16):  # the padding
+            out[k::16] = zeros
         response.assume_init().send()
         return n
     except (iox2.LoanError, iox2.SendError):
@@ -118,6 +165,7 @@ def tidy(config) -> None:
 
 
 def main() -> int:
+    assert sys.byteorder == "little", "the advice protocol is little-endian, read in place"
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--attach", required=True, help="the experiment's output directory")
     parser.add_argument("--q-csv", required=True, help="from `irlab trainer-table`")
@@ -125,6 +173,7 @@ def main() -> int:
     with open(args.q_csv) as f:  # a header, then rows `state,a0..a7`
         rows = [line.split(",") for line in f][1:]
     q = {int(row[0]): [float(v) for v in row[1:]] for row in rows}
+    answers = Answers(q)
     os.makedirs(args.attach, exist_ok=True)  # as `irlab advisor`: attach before the run starts
     config = scope_config(args.attach)
 
@@ -139,11 +188,11 @@ def main() -> int:
         node.service_builder(iox2.ServiceName.new("irlab/advice"))
         .request_response(iox2.Slice[AdviceQuery], iox2.Slice[AdviceAnswer])
         .max_clients(APPRENTICES).max_servers(ADVISORS).max_nodes(NODES)
-        .max_active_requests_per_client(2).max_response_buffer_size(4)
+        .max_active_requests_per_client(REQUESTS_IN_FLIGHT + 1).max_response_buffer_size(4)
         .enable_safe_overflow_for_requests(False).enable_safe_overflow_for_responses(False)
         .open_or_create()
     )
-    server = service.server_builder().initial_max_slice_len(64)
+    server = service.server_builder().initial_max_slice_len(1024)
     server = server.allocation_strategy(iox2.AllocationStrategy.PowerOfTwo).create()
     requests, answered = (
         node.service_builder(iox2.ServiceName.new(f"irlab/advice-{which}")).event()
@@ -157,10 +206,16 @@ def main() -> int:
     count = 0
     try:
         while True:
-            requests.timed_wait(iox2.Duration.from_millis(100))  # or wake now and then
+            # An apprentice that just got answers asks again within microseconds: look for a
+            # moment before sleeping on the request event (which wakes us now and then anyway).
+            spin_until = time.perf_counter() + SPIN_S
+            while not server.has_requests and time.perf_counter() < spin_until:
+                pass
+            if not server.has_requests:
+                requests.timed_wait(iox2.Duration.from_millis(100))
             node.wait(iox2.Duration.from_secs(0))  # raises once SIGINT or SIGTERM arrived
             while (request := server.receive()) is not None:
-                if sent := answer(request, q):
+                if sent := answer(request, answers):
                     answered.notify()
                     count += sent
     except (iox2.NodeWaitFailure, iox2.ListenerWaitError) as stop:  # SIGINT or SIGTERM

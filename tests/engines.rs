@@ -443,6 +443,90 @@ mod external {
         }
     }
 
+    /// The built-in teacher's strategy as an external advisor with C = 1: what `irlab advisor
+    /// --advice STRATEGY --budget N --threshold t` does.
+    fn teacher_of(exp: &irlab::engine::Experiment, threshold: f64) -> Local {
+        let advice = exp.advice.as_ref().unwrap();
+        let mut local = Local::new(1);
+        local.advisor = TrainerAdvisor::with_strategy(
+            trainer().q(),
+            1.0,
+            0,
+            advice.strategy,
+            advice.budget,
+            threshold,
+        );
+        local
+    }
+
+    /// A record without the external traffic counts (asked, answered, …), which the built-in
+    /// teacher does not have.
+    fn without_traffic(mut all: Everything) -> Everything {
+        for r in all.episodes.values_mut() {
+            r.advice = Default::default();
+        }
+        all
+    }
+
+    #[test]
+    fn the_student_side_of_every_strategy_and_exploration_gives_the_reference_bits() {
+        use irlab::engine::Strategy;
+        use irlab::engine::explore::ExplorationKind as E;
+        let threshold = 0.1;
+        let mut cases = Vec::new();
+        for strategy in Strategy::ALL {
+            for kind in E::ALL {
+                let advise = strategy == Strategy::Advise;
+                let spec = ExperimentSpec {
+                    method: Method::Irl,
+                    episodes: 30,
+                    advice: Some(strategy),
+                    exploration: Some(kind),
+                    feedback: strategy.uses_feedback().then_some(0.4),
+                    consistency: Some(1.0),
+                    threshold: strategy.uses_threshold().then_some(threshold),
+                    ask_threshold: strategy.uses_ask_threshold().then_some(0.2),
+                    assumed_consistency: advise.then_some(0.8),
+                    tau: (kind == E::Softmax).then_some(0.1),
+                    sigma: kind.is_vdbe().then_some(0.5),
+                    eval_every: Some(9),
+                    ..Default::default()
+                };
+                cases.push((format!("{strategy}, {}", kind.name()), spec.clone()));
+                // A budget that runs out mid-run, and advice not always followed (except for
+                // predictive, whose external teacher counts its own advice as executed: it
+                // cannot see that the student did not follow it).
+                if !advise && kind == E::EGreedy {
+                    let follow = (strategy != Strategy::Predictive).then_some(0.6);
+                    cases.push((
+                        format!("{strategy}, budget 40, follow {follow:?}"),
+                        ExperimentSpec {
+                            budget: Some(40),
+                            follow,
+                            ..spec
+                        },
+                    ));
+                }
+            }
+        }
+        for (name, spec) in cases {
+            let exp = experiment(spec);
+            let expected = reference_all(&exp, 0..24);
+            for batch in [1, 9] {
+                let mut channel = teacher_of(&exp, threshold);
+                let got = run_external_of(exp.clone(), &mut channel, batch, Duration::from_secs(3600));
+                let asked: u32 = got.episodes.values().map(|r| r.advice.asked).sum();
+                let answered: u32 = got.episodes.values().map(|r| r.advice.answered).sum();
+                assert_eq!(asked, answered, "{name}: every question is answered in time");
+                assert!(asked > 0, "{name}: questions were asked");
+                assert!(
+                    without_traffic(got) == without_traffic(expected.clone()),
+                    "{name}, batch {batch}"
+                );
+            }
+        }
+    }
+
     #[test]
     fn wrong_answers_are_refused_and_silence_times_out() {
         let mut wrong = Local::new(1);

@@ -66,12 +66,12 @@ struct LogLine<'a> {
     episode: u32,
     step: u32,
     state: u8,
-    situation: String,
+    situation: &'a str,
     /// `advise me`, `may decline` or `critique`.
     kind: &'a str,
     /// The action about to be taken (with `critique`: the action taken).
     proposed: &'a str,
-    afforded: Vec<&'a str>,
+    afforded: &'a [&'a str],
     /// The advised action (or `right`/`wrong` to a critique), `null` for "let it be"; absent
     /// if never answered.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -83,6 +83,8 @@ struct LogLine<'a> {
 
 struct Log {
     file: std::io::BufWriter<std::fs::File>,
+    /// Every state in words, made once.
+    situations: Vec<String>,
 }
 
 impl Log {
@@ -94,6 +96,7 @@ impl Log {
             .map_err(|e| input_error(format!("--log {}: {e}", path.display())))?;
         Ok(Log {
             file: std::io::BufWriter::new(file),
+            situations: (0..=u8::MAX).map(task::describe_state).collect(),
         })
     }
 
@@ -109,6 +112,12 @@ impl Log {
             WRONG => "wrong",
             a => Action::from_code(a).map_or("?", |a| a.name()),
         };
+        let mut names = [""; task::ACTIONS];
+        let mut count = 0;
+        for a in (0..task::ACTIONS as u8).filter(|a| q.afforded >> a & 1 == 1) {
+            names[count] = name(a);
+            count += 1;
+        }
         let line = LogLine {
             time: SystemTime::now()
                 .duration_since(SystemTime::UNIX_EPOCH)
@@ -119,14 +128,14 @@ impl Log {
             episode: q.episode,
             step: q.step,
             state: q.state,
-            situation: task::describe_state(q.state),
+            situation: &self.situations[q.state as usize],
             kind: match q.kind {
                 CRITIQUE => "critique",
                 MAY_DECLINE => "may decline",
                 _ => "advise me",
             },
             proposed: Action::from_code(q.proposed).map_or("?", |a| a.name()),
-            afforded: afforded(q.afforded).into_iter().map(name).collect(),
+            afforded: &names[..count],
             answer: match outcome {
                 "answered" | "let it be" => Some(answer.filter(|&a| a != NO_ADVICE).map(name)),
                 _ => None,
@@ -167,7 +176,12 @@ struct Requests {
 
 impl Requests {
     fn take_in(&mut self, request: AdviceRequest, into: &mut VecDeque<Question>) {
-        let index = self.held.len();
+        // The place of a request already finished, else a new one.
+        let index = self
+            .held
+            .iter()
+            .position(Option::is_none)
+            .unwrap_or(self.held.len());
         let now = Instant::now();
         for q in request.payload() {
             into.push_back(Question {
@@ -177,7 +191,11 @@ impl Requests {
             });
         }
         let open = request.payload().len();
-        self.held.push(Some((request, open)));
+        if index == self.held.len() {
+            self.held.push(Some((request, open)));
+        } else {
+            self.held[index] = Some((request, open));
+        }
     }
 
     fn connected(&self, index: usize) -> bool {
@@ -278,7 +296,47 @@ fn simulate(
         "human-proxy (simulated): consistency {}, latency {} ms ({}), lapse {}, fatigue {}",
         args.consistency, args.latency_ms, args.latency_dist, args.lapse, args.fatigue
     );
+    // At zero latency every request is answered at once, in one response.
+    let mut answers: Vec<AdviceAnswer> = Vec::new();
+    let mut lapsed: Vec<bool> = Vec::new();
     loop {
+        if args.latency_ms == 0.0 {
+            if !server.wait(Duration::from_millis(100)) {
+                return Ok(());
+            }
+            while let Some(request) = server.receive()? {
+                let arrived = Instant::now();
+                answers.clear();
+                lapsed.clear();
+                for q in request.payload() {
+                    seen += 1;
+                    let attention =
+                        (1.0 - args.lapse) * (-args.fatigue * seen as f64 / 1000.0).exp();
+                    let lapse = unit() >= attention;
+                    lapsed.push(lapse);
+                    if !lapse {
+                        answers.push(knowledge.answer(q));
+                    }
+                }
+                let sent = server.answer(&request, &answers);
+                let mut given = answers.iter();
+                for (q, &lapse) in request.payload().iter().zip(&lapsed) {
+                    if lapse {
+                        log.write(q, None, "lapse", arrived)?;
+                        continue;
+                    }
+                    let action = given.next().expect("an answer per question").action;
+                    let outcome = match (sent, action) {
+                        (false, _) => "dropped",
+                        (true, NO_ADVICE) => "let it be",
+                        (true, _) => "answered",
+                    };
+                    log.write(q, Some(action), outcome, arrived)?;
+                }
+                log.flush()?;
+            }
+            continue;
+        }
         let next_due = due.iter().map(|(t, _, _)| *t).min();
         let timeout = next_due.map_or(Duration::from_millis(100), |t| {
             t.saturating_duration_since(Instant::now())
