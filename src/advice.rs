@@ -15,6 +15,7 @@ use iceoryx2::port::client::Client;
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server;
+use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::request_response::PortFactory as RequestResponseFactory;
 use irlab_schemas::advice::{
@@ -169,8 +170,17 @@ impl<'n> AdviceClient<'n> {
         {
             return;
         }
-        let Ok(request) = self.client.loan_slice_uninit(self.queued.len()) else {
-            return;
+        let request = match self.client.loan_slice_uninit(self.queued.len()) {
+            Ok(request) => request,
+            Err(_) => {
+                // The memory of requests an advisor that died still held comes back once the
+                // connection to it is gone: look again (here, and every cleanup period).
+                let _ = self.client.update_connections();
+                let Ok(request) = self.client.loan_slice_uninit(self.queued.len()) else {
+                    return;
+                };
+                request
+            }
         };
         let Ok(pending) = request.write_from_slice(&self.queued).send() else {
             return;
@@ -194,6 +204,9 @@ impl<'n> AdviceClient<'n> {
     fn tidy_now_and_then(&mut self) {
         if self.last_cleanup.elapsed() >= CLEANUP_EVERY {
             self.scope.clean_dead_nodes();
+            // Takes back the memory of requests sent to advisors that died (another thread of
+            // the process may have cleaned them up).
+            let _ = self.client.update_connections();
             self.last_cleanup = Instant::now();
         }
     }

@@ -459,3 +459,94 @@ fn a_person_answers_three_questions_at_the_terminal() {
     let a = advice(&out);
     assert_eq!(int(&a, "asked"), int(&a, "answered") + int(&a, "timed_out"));
 }
+
+/// A million questions and more through two advisors, one killed halfway: the other answers
+/// every question (each once: the copy of the dead one never arrives, the second answer of a
+/// question is counted late), so nothing times out and the results are the built-in teacher's.
+#[test]
+fn under_load_no_answer_is_lost_when_one_of_two_advisors_is_killed() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = trainer(dir.path());
+    let out = dir.path().join("load");
+    let advisor = |seed: &str| {
+        spawn_irlab(&[
+            "advisor",
+            "--trainer",
+            t.to_str().unwrap(),
+            "--attach",
+            out.to_str().unwrap(),
+            "--seed",
+            seed,
+        ])
+    };
+    let doomed = advisor("1");
+    let survivor = advisor("2");
+    wait_until(60, "two advisors", || {
+        out.is_dir() && advisors_attached(&out) == 2
+    });
+    let common = [
+        "run",
+        "--method",
+        "irl",
+        "--feedback",
+        "1",
+        "--runs",
+        "5000",
+        "--episodes",
+        "100",
+        "--threads",
+        "2",
+    ];
+    let mut args = common.to_vec();
+    // No answer may miss its deadline, even on a loaded machine: the bytes need every one.
+    args.extend([
+        "--advisor",
+        "external",
+        "--advice-timeout-ms",
+        "600000",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let mut run = spawn_irlab(&args);
+    // Halfway, by the questions the advisors have seen (the surviving one's answers are
+    // counted by the apprentices only at the end, so go by time and check the run was going).
+    std::thread::sleep(std::time::Duration::from_millis(1500));
+    let running = run.try_wait().unwrap().is_none();
+    signal(doomed.id(), libc::SIGKILL);
+    let _ = finish(doomed, 10);
+    let o = finish(run, 600);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(running, "the run ended before the advisor was killed");
+    let by_survivor = answered_by(&stop(survivor));
+
+    let a = advice(&out);
+    let asked = int(&a, "asked");
+    assert!(asked >= 1_000_000, "only {asked} questions");
+    // Every question closed exactly once: answered in time, none timed out or refused.
+    assert_eq!(int(&a, "answered") + int(&a, "timed_out"), asked, "{a:?}");
+    assert_eq!(int(&a, "timed_out"), 0, "{a:?}");
+    assert_eq!(int(&a, "rejected"), 0, "{a:?}");
+    // Both answered; a question's second answer counts once, as late (or is not sent at all
+    // when the apprentice has already let go of the request).
+    assert!(by_survivor > 0 && by_survivor <= asked, "{by_survivor} of {a:?}");
+    assert!(int(&a, "late_or_duplicate") <= asked, "{a:?}");
+    let per_episode: u64 = rows(&out).iter().map(|r| r.advice_answered).sum();
+    assert_eq!(per_episode as i64, asked);
+
+    let builtin = dir.path().join("builtin");
+    let mut args = common.to_vec();
+    args.extend([
+        "--trainer",
+        t.to_str().unwrap(),
+        "--consistency",
+        "1",
+        "--out",
+        builtin.to_str().unwrap(),
+    ]);
+    let o = irlab(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        fs::read(out.join("episodes.csv")).unwrap() == fs::read(builtin.join("episodes.csv")).unwrap(),
+        "the results differ from the built-in teacher's"
+    );
+}
