@@ -59,12 +59,18 @@ fn name(text: &str) -> anyhow::Result<ServiceName> {
 
 /// The advice service of the experiment `node` belongs to.
 pub fn advice_service(node: &Node<Ipc>) -> anyhow::Result<AdviceService> {
+    advice_service_for(node, REQUESTS_IN_FLIGHT)
+}
+
+/// The advice service, made (if this node is the first) for apprentices keeping `in_flight`
+/// requests out.
+fn advice_service_for(node: &Node<Ipc>, in_flight: usize) -> anyhow::Result<AdviceService> {
     node.service_builder(&name("irlab/advice")?)
         .request_response::<[AdviceQuery], [AdviceAnswer]>()
         .max_clients(MAX_APPRENTICES)
         .max_servers(MAX_ADVISORS)
         .max_nodes(MAX_APPRENTICES + MAX_ADVISORS + 8)
-        .max_active_requests_per_client(REQUESTS_IN_FLIGHT + 1)
+        .max_active_requests_per_client(in_flight + 1)
         .max_response_buffer_size(4)
         .enable_safe_overflow_for_requests(false)
         .enable_safe_overflow_for_responses(false)
@@ -112,6 +118,8 @@ pub struct AdviceClient<'n> {
     /// Questions waiting for a request, ids in increasing order.
     queued: Vec<AdviceQuery>,
     requests: u64,
+    /// Requests kept out at most.
+    in_flight: usize,
     /// Questions waiting that make a request worth sending while another is out.
     eager: usize,
     last_cleanup: Instant,
@@ -127,12 +135,25 @@ impl<'n> AdviceClient<'n> {
         batch: usize,
         wait_when_alone: bool,
     ) -> anyhow::Result<Self> {
-        let service = advice_service(node)?;
+        Self::keeping_out(node, scope, batch, wait_when_alone, REQUESTS_IN_FLIGHT)
+    }
+
+    /// An apprentice's end that keeps up to `in_flight` requests out (the benchmark of the
+    /// connection cost; the service must be made by it, or for at least as many).
+    pub fn keeping_out(
+        node: &'n Node<Ipc>,
+        scope: &'n Scope,
+        batch: usize,
+        wait_when_alone: bool,
+        in_flight: usize,
+    ) -> anyhow::Result<Self> {
+        let in_flight = in_flight.max(1);
+        let service = advice_service_for(node, in_flight)?;
         let client = service
             .client_builder()
             .initial_max_slice_len(batch.max(1))
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
-            .max_active_requests(REQUESTS_IN_FLIGHT)
+            .max_active_requests(in_flight)
             // An advisor that died with a full buffer must not block the apprentice: the
             // question then times out.
             .backpressure_strategy(BackpressureStrategy::DiscardData)
@@ -147,12 +168,13 @@ impl<'n> AdviceClient<'n> {
             client,
             asked,
             answered,
-            out: Vec::with_capacity(REQUESTS_IN_FLIGHT),
-            spare: (0..REQUESTS_IN_FLIGHT)
+            out: Vec::with_capacity(in_flight),
+            spare: (0..in_flight)
                 .map(|_| Vec::with_capacity(batch.max(1)))
                 .collect(),
             queued: Vec::with_capacity(batch.max(1)),
             requests: 0,
+            in_flight,
             eager: (batch / 8).max(1),
             last_cleanup: Instant::now(),
             wait_when_alone,
@@ -166,8 +188,7 @@ impl<'n> AdviceClient<'n> {
     /// Sends every waiting question in one request, if a request is free (and an advisor is
     /// there to take it).
     fn send(&mut self) {
-        if self.queued.is_empty() || self.out.len() >= REQUESTS_IN_FLIGHT || self.advisors() == 0
-        {
+        if self.queued.is_empty() || self.out.len() >= self.in_flight || self.advisors() == 0 {
             return;
         }
         let request = match self.client.loan_slice_uninit(self.queued.len()) {
@@ -270,11 +291,9 @@ impl AdviceChannel for AdviceClient<'_> {
 
     fn forget(&mut self, ids: &[u64]) {
         for &id in ids {
-            if let Some(out) = self
-                .out
-                .iter_mut()
-                .find(|o| o.ids.first().is_some_and(|&f| f <= id) && o.ids.binary_search(&id).is_ok())
-            {
+            if let Some(out) = self.out.iter_mut().find(|o| {
+                o.ids.first().is_some_and(|&f| f <= id) && o.ids.binary_search(&id).is_ok()
+            }) {
                 out.open -= 1;
             } else if let Ok(at) = self.queued.binary_search_by_key(&id, |q| q.id) {
                 // Timed out before it was sent.
@@ -323,8 +342,14 @@ pub struct AdviceServer {
 impl AdviceServer {
     /// Attaches an advisor named `name` to the experiment of `scope`.
     pub fn attach(scope: &Scope, name: &str) -> anyhow::Result<AdviceServer> {
+        Self::attach_for(scope, name, REQUESTS_IN_FLIGHT)
+    }
+
+    /// Attaches an advisor to a service made for apprentices keeping `in_flight` requests out
+    /// (the benchmark of the connection cost; iceoryx2 refuses to open a service for more).
+    pub fn attach_for(scope: &Scope, name: &str, in_flight: usize) -> anyhow::Result<AdviceServer> {
         let node = scope.node(name)?;
-        let service = advice_service(&node)?;
+        let service = advice_service_for(&node, in_flight.max(1))?;
         let server = service
             .server_builder()
             .initial_max_slice_len(RESPONSE_SLICE)
@@ -561,7 +586,11 @@ impl TrainerAdvisor {
             }
         }
         if strategy == Strategy::Predictive && q.kind == MAY_DECLINE {
-            let seen = if action == NO_ADVICE { q.proposed } else { action };
+            let seen = if action == NO_ADVICE {
+                q.proposed
+            } else {
+                action
+            };
             self.memory(q).last[q.state as usize] = seen;
         }
         action

@@ -555,9 +555,153 @@ pub fn advice(repetitions: usize, batch: usize) -> anyhow::Result<Vec<Measuremen
                 .with("latency_p50_ms", latencies.quantile_ms(0.5))
                 .with("latency_p99_ms", latencies.quantile_ms(0.99))
                 .with("requests", requests)
-                .with("questions_per_request", questions as f64 / requests.max(1.0))
+                .with(
+                    "questions_per_request",
+                    questions as f64 / requests.max(1.0),
+                )
                 .with("apprentice_sleeps", sleeps)
                 .with("advisor_cpu_us_per_question", cpu * 1e6 / questions as f64),
+        );
+    }
+    Ok(out)
+}
+
+/// Minor page faults of this process so far.
+fn page_faults() -> u64 {
+    // SAFETY: rusage is a plain struct, for which all zeros is a valid value.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: getrusage writes that struct and nothing else.
+    unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) };
+    u.ru_minflt as u64
+}
+
+/// An advisor and an apprentice's end in this process and thread, connected (in a scope of
+/// their own, under `dir`).
+struct Loopback<'a> {
+    server: crate::advice::AdviceServer,
+    client: crate::advice::AdviceClient<'a>,
+    teacher: crate::advice::TrainerAdvisor,
+    next_id: u64,
+    answers: Vec<irlab_schemas::advice::AdviceAnswer>,
+    ids: Vec<u64>,
+}
+
+impl Loopback<'_> {
+    /// One request of `n` questions there and back: the advisor answers it in one response.
+    fn round_trip(&mut self, n: usize) -> anyhow::Result<()> {
+        use crate::engine::external::AdviceChannel;
+        let queries: Vec<_> = (0..n as u64)
+            .map(|i| irlab_schemas::advice::AdviceQuery {
+                id: self.next_id + i,
+                state: (i % 45) as u8,
+                afforded: crate::task::ORACLE_MASKS[(i % 45) as usize],
+                ..Default::default()
+            })
+            .collect();
+        self.next_id += n as u64;
+        anyhow::ensure!(self.client.ask(&queries), "no advisor");
+        self.answers.clear();
+        let mut abandoned = Vec::new();
+        let started = Instant::now();
+        while self.answers.len() < n {
+            while let Some(request) = self.server.receive()? {
+                let q = request.payload();
+                let teacher = &mut self.teacher;
+                self.server
+                    .answer_with(&request, q.len(), |i| teacher.answer(&q[i]));
+            }
+            self.client.collect(&mut self.answers, &mut abandoned);
+            // The advisor lets go of a request once it has answered it, which shows as
+            // abandoned; it is lost only if answers are then missing (they arrive before).
+            let lost = self.answers.len() < n && !abandoned.is_empty();
+            anyhow::ensure!(
+                !lost && started.elapsed() < Duration::from_secs(10),
+                "a loopback request was lost"
+            );
+        }
+        self.ids.clear();
+        self.ids.extend(queries.iter().map(|q| q.id));
+        self.client.forget(&self.ids);
+        Ok(())
+    }
+}
+
+/// What advice costs apart from waking up: connecting an apprentice that keeps 1, 2, 4 or 8
+/// requests out (time and page faults from its node to its first answer), and the round trip
+/// of one request of n questions with both ends in one thread (so without sleeps or wake-ups),
+/// from which the fixed cost per request and the cost per question follow.
+pub fn advice_costs(repetitions: usize, batch: usize) -> anyhow::Result<Vec<Measurement>> {
+    let teacher = default_trainer()?;
+    let dir = tempfile::tempdir()?;
+    let in_flights = [1usize, 2, 4, 8];
+    let mut startup: Vec<Vec<(f64, u64)>> = in_flights.iter().map(|_| Vec::new()).collect();
+    let sizes = [1usize, 16, 64, 256, 1024];
+    let mut trips: Vec<Vec<f64>> = sizes.iter().map(|_| Vec::new()).collect();
+    const TRIPS: usize = 2000;
+    for rep in 0..repetitions.max(1) {
+        for (k, &in_flight) in in_flights.iter().enumerate() {
+            let out = dir.path().join(format!("startup-{rep}-{in_flight}"));
+            std::fs::create_dir_all(&out)?;
+            let scope = crate::ipc::Scope::enter(&out)?;
+            let (faults, start) = (page_faults(), Instant::now());
+            let node = scope.node("irlab-bench-apprentice")?;
+            let client = crate::advice::AdviceClient::keeping_out(
+                &node,
+                &scope,
+                batch.max(1024),
+                false,
+                in_flight,
+            )?;
+            let server =
+                crate::advice::AdviceServer::attach_for(&scope, "irlab-bench-advisor", in_flight)?;
+            let mut lb = Loopback {
+                server,
+                client,
+                teacher: crate::advice::TrainerAdvisor::new(teacher.q(), 1.0, 1),
+                next_id: 0,
+                answers: Vec::new(),
+                ids: Vec::new(),
+            };
+            lb.round_trip(1)?;
+            startup[k].push((start.elapsed().as_secs_f64(), page_faults() - faults));
+            if in_flight == crate::advice::REQUESTS_IN_FLIGHT {
+                for (j, &n) in sizes.iter().enumerate() {
+                    lb.round_trip(n)?; // the first of a size may grow the memory
+                    let start = Instant::now();
+                    for _ in 0..TRIPS {
+                        lb.round_trip(n)?;
+                    }
+                    trips[j].push(start.elapsed().as_secs_f64() / TRIPS as f64);
+                }
+            }
+        }
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mut out = Vec::new();
+    for (&in_flight, s) in in_flights.iter().zip(startup) {
+        let seconds: Vec<f64> = s.iter().map(|(t, _)| *t).collect();
+        let faults = median(s.iter().map(|(_, f)| *f as f64).collect());
+        out.push(
+            summarize("advice-connect", "apprentice + advisor", 0, seconds)
+                .with("requests_in_flight", in_flight)
+                .with("page_faults", faults),
+        );
+    }
+    for (&n, t) in sizes.iter().zip(trips) {
+        let seconds = median(t);
+        out.push(
+            summarize(
+                "advice-round-trip",
+                "one thread, no wake-ups",
+                n as u64,
+                vec![seconds],
+            )
+            .with("questions_per_request", n)
+            .with("us_per_request", seconds * 1e6)
+            .with("ns_per_question", seconds * 1e9 / n as f64),
         );
     }
     Ok(out)

@@ -528,7 +528,10 @@ fn under_load_no_answer_is_lost_when_one_of_two_advisors_is_killed() {
     assert_eq!(int(&a, "rejected"), 0, "{a:?}");
     // Both answered; a question's second answer counts once, as late (or is not sent at all
     // when the apprentice has already let go of the request).
-    assert!(by_survivor > 0 && by_survivor <= asked, "{by_survivor} of {a:?}");
+    assert!(
+        by_survivor > 0 && by_survivor <= asked,
+        "{by_survivor} of {a:?}"
+    );
     assert!(int(&a, "late_or_duplicate") <= asked, "{a:?}");
     let per_episode: u64 = rows(&out).iter().map(|r| r.advice_answered).sum();
     assert_eq!(per_episode as i64, asked);
@@ -546,7 +549,8 @@ fn under_load_no_answer_is_lost_when_one_of_two_advisors_is_killed() {
     let o = irlab(&args);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(
-        fs::read(out.join("episodes.csv")).unwrap() == fs::read(builtin.join("episodes.csv")).unwrap(),
+        fs::read(out.join("episodes.csv")).unwrap()
+            == fs::read(builtin.join("episodes.csv")).unwrap(),
         "the results differ from the built-in teacher's"
     );
 }

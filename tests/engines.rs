@@ -514,10 +514,14 @@ mod external {
             let expected = reference_all(&exp, 0..24);
             for batch in [1, 9] {
                 let mut channel = teacher_of(&exp, threshold);
-                let got = run_external_of(exp.clone(), &mut channel, batch, Duration::from_secs(3600));
+                let got =
+                    run_external_of(exp.clone(), &mut channel, batch, Duration::from_secs(3600));
                 let asked: u32 = got.episodes.values().map(|r| r.advice.asked).sum();
                 let answered: u32 = got.episodes.values().map(|r| r.advice.answered).sum();
-                assert_eq!(asked, answered, "{name}: every question is answered in time");
+                assert_eq!(
+                    asked, answered,
+                    "{name}: every question is answered in time"
+                );
                 assert!(asked > 0, "{name}: questions were asked");
                 assert!(
                     without_traffic(got) == without_traffic(expected.clone()),

@@ -136,7 +136,9 @@ fn same_bits_as_the_builtin(dir: &Path, name: &str, experiment: &[&str]) -> i64 
                 header
                     .iter()
                     .zip(r.iter())
-                    .filter(|(h, _)| !h.starts_with("advice_asked") && !h.starts_with("advice_answered"))
+                    .filter(|(h, _)| {
+                        !h.starts_with("advice_asked") && !h.starts_with("advice_answered")
+                    })
                     .map(|(_, v)| v.to_string())
                     .collect()
             })
@@ -174,7 +176,16 @@ fn same_bits_as_the_builtin(dir: &Path, name: &str, experiment: &[&str]) -> i64 
 fn the_python_advisor_gives_the_same_bits_as_the_builtin_trainer() {
     require_python();
     let dir = tempfile::tempdir().unwrap();
-    let experiment = ["--method", "irl", "--advice", "random", "--runs", "20", "--episodes", "20"];
+    let experiment = [
+        "--method",
+        "irl",
+        "--advice",
+        "random",
+        "--runs",
+        "20",
+        "--episodes",
+        "20",
+    ];
     same_bits_as_the_builtin(dir.path(), "random", &experiment);
 }
 
@@ -186,12 +197,30 @@ fn the_python_advisor_critiques_and_teaches_early_like_the_builtin_trainer() {
     require_python();
     let dir = tempfile::tempdir().unwrap();
     let advise = [
-        "--method", "irl", "--advice", "advise", "--feedback", "0.5", "--assumed-consistency",
-        "0.9", "--runs", "20", "--episodes", "20",
+        "--method",
+        "irl",
+        "--advice",
+        "advise",
+        "--feedback",
+        "0.5",
+        "--assumed-consistency",
+        "0.9",
+        "--runs",
+        "20",
+        "--episodes",
+        "20",
     ];
     same_bits_as_the_builtin(dir.path(), "advise", &advise);
     let early = [
-        "--method", "irl", "--advice", "early", "--budget", "40", "--runs", "20", "--episodes",
+        "--method",
+        "irl",
+        "--advice",
+        "early",
+        "--budget",
+        "40",
+        "--runs",
+        "20",
+        "--episodes",
         "20",
     ];
     same_bits_as_the_builtin(dir.path(), "early", &early);

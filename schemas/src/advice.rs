@@ -128,7 +128,10 @@ mod tests {
         );
         assert_eq!(size_of::<AdviceAnswer>(), 16);
         assert_eq!(
-            [offset_of!(AdviceAnswer, id), offset_of!(AdviceAnswer, action)],
+            [
+                offset_of!(AdviceAnswer, id),
+                offset_of!(AdviceAnswer, action)
+            ],
             [0, 8]
         );
     }

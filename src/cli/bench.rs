@@ -93,6 +93,10 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         show(bench::sweep(args.sweep_points, args.repeat)?, args.json)?;
     }
     if wants("advice") {
+        show(
+            bench::advice_costs(args.repeat, args.advice_batch)?,
+            args.json,
+        )?;
         show(bench::advice(args.repeat, args.advice_batch)?, args.json)?;
     }
     if wants("scaling") {

@@ -10,7 +10,9 @@ use crate::inputs::{self, ResolvedAffordances, TrainerChoice};
 use crate::ipc::Scope;
 use crate::task::{self, Action};
 use crate::trainer::Trainer;
-use irlab_schemas::advice::{AdviceAnswer, AdviceQuery, CRITIQUE, MAY_DECLINE, NO_ADVICE, RIGHT, WRONG};
+use irlab_schemas::advice::{
+    AdviceAnswer, AdviceQuery, CRITIQUE, MAY_DECLINE, NO_ADVICE, RIGHT, WRONG,
+};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rand_xoshiro::rand_core::{Rng, SeedableRng};
 use serde::Serialize;
