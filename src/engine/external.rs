@@ -155,7 +155,10 @@ struct Slot {
 /// What this engine steps: the paper's strategy (`random`) with ε-greedy, without evaluation.
 /// `Err` says what it does not, for the front ends to refuse before any work.
 pub fn supports(exp: &Experiment) -> Result<(), String> {
-    let advice = exp.advice.as_ref().ok_or("external advice is for method irl")?;
+    let advice = exp
+        .advice
+        .as_ref()
+        .ok_or("external advice is for method irl")?;
     if advice.strategy != super::Strategy::Random
         || advice.budget.is_some()
         || advice.follow != 1.0
