@@ -12,6 +12,7 @@
 //!   answer `NO_ADVICE`); each is a step of the teacher's attention;
 //! - `advise`: `CRITIQUE` of the action taken when the L coin comes up; `RIGHT`/`WRONG` move
 //!   Δ(s, a) by one.
+//!
 //! Advice received with an action spends one unit of the apprentice's budget, and is followed
 //! with probability F (`follow`) on the step's z draw.
 //!
@@ -694,7 +695,7 @@ impl Engine<'_> {
         let eval = self
             .s
             .evaluation
-            .filter(|e| (slot.episode + 1) % e.every == 0)
+            .filter(|e| (slot.episode + 1).is_multiple_of(e.every))
             .map(|e| evaluate(t, &slot.q, e.episodes));
         if let Some(e) = &eval {
             slot.total.eval_reward_centi += e.reward_centi;
