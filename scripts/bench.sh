@@ -81,16 +81,40 @@ if sweep:
 
 advice = [m for m in rows if m["workload"] == "advice"]
 if advice:
-    out.append("### Advice: built-in advisor against an attached one (irl, one thread)")
+    out.append("### Advice: built-in advisor against attached ones (irl, one apprentice thread)")
     out.append("")
-    out.append("| advisor | env-steps | median s | M env-steps/s | questions | questions/s | latency p50 ms | p99 ms |")
-    out.append("|---|---:|---:|---:|---:|---:|---:|---:|")
+    out.append("| advisor | env-steps | median s | M env-steps/s | questions | questions/s | "
+               "latency p50 ms | p99 ms | questions per request | advisor CPU µs per question |")
+    out.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for m in advice:
         def cell(key, fmt):
             return fmt.format(m[key]) if m.get(key) is not None else ""
         out.append(f"| {m['impl']} | {m['steps']} | {m['seconds']:.4f} | {m['msteps_per_s']:.2f} | "
                    f"{cell('questions', '{}')} | {cell('questions_per_s', '{:.0f}')} | "
-                   f"{cell('latency_p50_ms', '{:.3f}')} | {cell('latency_p99_ms', '{:.3f}')} |")
+                   f"{cell('latency_p50_ms', '{:.3f}')} | {cell('latency_p99_ms', '{:.3f}')} | "
+                   f"{cell('questions_per_request', '{:.1f}')} | "
+                   f"{cell('advisor_cpu_us_per_question', '{:.3f}')} |")
+    out.append("")
+
+connect = [m for m in rows if m["workload"] == "advice-connect"]
+if connect:
+    out.append("### Advice: connecting an apprentice and an advisor")
+    out.append("")
+    out.append("| requests in flight | median s | page faults |")
+    out.append("|---:|---:|---:|")
+    for m in connect:
+        out.append(f"| {m['requests_in_flight']} | {m['seconds']:.4f} | {m['page_faults']:.0f} |")
+    out.append("")
+
+trips = [m for m in rows if m["workload"] == "advice-round-trip"]
+if trips:
+    out.append("### Advice: one request there and back, both ends in one thread (no wake-ups)")
+    out.append("")
+    out.append("| questions per request | µs per request | ns per question |")
+    out.append("|---:|---:|---:|")
+    for m in trips:
+        out.append(f"| {m['questions_per_request']} | {m['us_per_request']:.2f} | "
+                   f"{m['ns_per_question']:.1f} |")
     out.append("")
 
 scaling = [m for m in rows if m["workload"] == "scaling"]

@@ -56,11 +56,13 @@ fn start_advisor(dir: &Path, table: &Path) -> (Child, KillOnDrop, std::thread::J
     (child, guard, log)
 }
 
-/// The trainer file and its table as CSV, in `dir`.
+/// The trainer file and its table as CSV, in `dir` (trained once per directory).
 fn trainer_and_table(dir: &Path) -> (std::path::PathBuf, std::path::PathBuf) {
     let trainer = dir.join("trainer.bin");
-    let o = irlab(&["train-trainer", "--out", trainer.to_str().unwrap()]);
-    assert!(o.status.success(), "{}", stderr(&o));
+    if !trainer.exists() {
+        let o = irlab(&["train-trainer", "--out", trainer.to_str().unwrap()]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
     let o = irlab(&["trainer-table", "--trainer", trainer.to_str().unwrap()]);
     assert!(o.status.success(), "{}", stderr(&o));
     let table = dir.join("trainer.csv");
