@@ -537,6 +537,10 @@ fn env_lists_every_pair_as_csv() {
     );
     assert!(rows.contains(&"0,0,1,get sponge,"));
     assert!(rows.contains(&"4,4,-1,go home,the cup carried home is lost"));
+    // A reason with a comma is quoted, so every row has five fields.
+    assert!(rows.contains(&"2,0,-1,get sponge,\"the sponge is stored at home, not here\""));
+    let mut reader = csv::Reader::from_reader(text.as_bytes());
+    assert!(reader.records().all(|r| r.unwrap().len() == 5));
     let o = irlab(&["env"]);
     let text = String::from_utf8(o.stdout).unwrap();
     assert!(text.contains("both sides dirty; cup on the left side; hand at home holding nothing"));

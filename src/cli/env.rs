@@ -13,15 +13,20 @@ pub struct EnvArgs {
 pub fn run(args: EnvArgs) -> anyhow::Result<()> {
     let mut out = std::io::stdout().lock();
     if args.format == "csv" {
-        writeln!(out, "state,action,next_state,action_name,failure")?;
+        // Failure reasons hold commas: the csv writer quotes them.
+        let mut csv = csv::Writer::from_writer(out);
+        csv.write_record(["state", "action", "next_state", "action_name", "failure"])?;
         for s in 0..ACTING_STATES as u8 {
             for a in Action::ALL {
-                match task::transition(s, a) {
-                    Ok(n) => writeln!(out, "{s},{},{n},{},", a.code(), a.name())?,
-                    Err(f) => writeln!(out, "{s},{},-1,{},{f}", a.code(), a.name())?,
-                }
+                let (next, failure) = match task::transition(s, a) {
+                    Ok(n) => (n.to_string(), String::new()),
+                    Err(f) => ("-1".to_string(), f.to_string()),
+                };
+                let code = a.code().to_string();
+                csv.write_record([&s.to_string(), &code, &next, a.name(), &failure])?;
             }
         }
+        csv.flush()?;
         return Ok(());
     }
     writeln!(out, "States (Table II numbering; 0 is initial, 45 final):")?;
