@@ -62,7 +62,7 @@ pub struct Point {
     pub affordances: Option<AffordanceChoice>,
     /// `irl` only: who advises.
     pub advisor: Option<Advisor>,
-    /// Keys of [params] and [grid] that apply to this point (the others were left out).
+    /// Keys of `[params]` and `[grid]` that apply to this point (the others were left out).
     pub applied_shared: Vec<&'static str>,
 }
 
