@@ -22,6 +22,10 @@ pub struct BenchArgs {
     /// Runs of every point of the sweep workload.
     #[arg(long, default_value_t = 100)]
     pub sweep_runs: u64,
+    /// Environments the apprentice of the advice workload steps in lockstep (at most one
+    /// question out each).
+    #[arg(long, default_value_t = crate::bench::ADVICE_BATCH)]
+    pub advice_batch: usize,
 }
 
 pub fn run(args: BenchArgs) -> anyhow::Result<()> {
@@ -41,6 +45,13 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         return Err(super::input_error(format!(
             "--sweep-runs {}: must be between 1 and {MOST_RUNS}",
             args.sweep_runs
+        )));
+    }
+    if args.advice_batch == 0 || args.advice_batch > crate::bench::MAX_ADVICE_BATCH {
+        return Err(super::input_error(format!(
+            "--advice-batch {}: must be between 1 and {}",
+            args.advice_batch,
+            crate::bench::MAX_ADVICE_BATCH
         )));
     }
     let w = args.workload.as_str();
@@ -96,7 +107,11 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
         )?;
     }
     if wants("advice") {
-        show(bench::advice(args.repeat)?, args.json)?;
+        show(
+            bench::advice_costs(args.repeat, args.advice_batch)?,
+            args.json,
+        )?;
+        show(bench::advice(args.repeat, args.advice_batch)?, args.json)?;
     }
     if wants("scaling") {
         show(bench::scaling(args.repeat)?, args.json)?;

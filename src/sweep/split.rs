@@ -75,12 +75,18 @@ pub fn run_cost(point: &Point) -> u64 {
 /// interpolated geometrically; other strategies advise on fewer steps and keep 20.
 fn irl_episode_steps(spec: &crate::params::ExperimentSpec) -> u64 {
     use crate::params::defaults;
-    if !matches!(spec.advice, None | Some(crate::engine::teach::Strategy::Random)) {
+    if !matches!(
+        spec.advice,
+        None | Some(crate::engine::teach::Strategy::Random)
+    ) {
         return 20;
     }
     let max_steps = spec.max_steps.max(1) as f64;
     let feedback = spec.feedback.unwrap_or(defaults::FEEDBACK).clamp(0.0, 1.0);
-    let consistency = spec.consistency.unwrap_or(defaults::CONSISTENCY).clamp(0.0, 1.0);
+    let consistency = spec
+        .consistency
+        .unwrap_or(defaults::CONSISTENCY)
+        .clamp(0.0, 1.0);
     let decay = spec.decay.unwrap_or(defaults::DECAY).clamp(0.0, 1.0);
     let episodes = spec.episodes.max(1) as f64;
     // L̄ = L (1 − η^E) / ((1 − η) E), and L itself without decay.
@@ -105,9 +111,9 @@ fn irl_episode_steps(spec: &crate::params::ExperimentSpec) -> u64 {
         .find(|k| wrong <= k[1].0)
         .map_or(max_steps, |k| {
             let ((w0, s0), (w1, s1)) = (k[0], k[1]);
-            let (s0, s1) = (f64::min(s0, max_steps), f64::max(f64::min(s1, max_steps), 1.0));
-            let t = (wrong - w0) / (w1 - w0);
-            s0.max(1.0) * (s1 / s0.max(1.0)).powf(t)
+            // max_steps ≥ 1, so both are at least 1.
+            let (s0, s1) = (s0.min(max_steps), s1.min(max_steps));
+            s0 * (s1 / s0).powf((wrong - w0) / (w1 - w0))
         });
     steps.clamp(1.0, max_steps).round() as u64
 }
@@ -364,8 +370,12 @@ mod tests {
         spec.feedback = Some(1.0);
         spec.consistency = Some(0.0);
         spec.decay = Some(0.99);
-        assert!(irl_episode_steps(&spec) < 60, "{}", irl_episode_steps(&spec));
-        // Such a grid balances over shards by this estimate: no shard gets twice the mean.
+        assert!(
+            irl_episode_steps(&spec) < 60,
+            "{}",
+            irl_episode_steps(&spec)
+        );
+        // Such a grid balances over shards by this estimate: no shard above 1.25 × the mean.
         let shares = shares(&p, 3);
         let costs: Vec<u128> = shares
             .iter()
