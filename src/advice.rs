@@ -120,6 +120,8 @@ pub struct AdviceClient<'n> {
     requests: u64,
     /// Requests kept out at most.
     in_flight: usize,
+    /// Advisors attached when last looked.
+    advisors_seen: usize,
     /// Questions waiting that make a request worth sending while another is out.
     eager: usize,
     last_cleanup: Instant,
@@ -161,6 +163,7 @@ impl<'n> AdviceClient<'n> {
             .map_err(|e| anyhow!("cannot ask for advice: {e:?}"))?;
         let asked = crate::ipc::notifier(&event(node, "request")?, EVENT)?;
         let answered = crate::ipc::listener(&event(node, "answer")?)?;
+        let advisors_seen = advisors_attached(&service);
         Ok(AdviceClient {
             node,
             scope,
@@ -175,6 +178,7 @@ impl<'n> AdviceClient<'n> {
             queued: Vec::with_capacity(batch.max(1)),
             requests: 0,
             in_flight,
+            advisors_seen,
             eager: (batch / 8).max(1),
             last_cleanup: Instant::now(),
             wait_when_alone,
@@ -252,7 +256,18 @@ impl AdviceChannel for AdviceClient<'_> {
         if !self.wait_when_alone && self.advisors() == 0 {
             return false;
         }
+        // Ids stay in increasing order (`forget` searches them); questions asked again are
+        // older than those waiting.
+        let in_order = queries.is_sorted_by_key(|q| q.id)
+            && self
+                .queued
+                .last()
+                .zip(queries.first())
+                .is_none_or(|(last, first)| last.id < first.id);
         self.queued.extend_from_slice(queries);
+        if !in_order {
+            self.queued.sort_unstable_by_key(|q| q.id);
+        }
         // With no request out the advisor is idle: give it these now. With one out, send a
         // second once enough questions wait, so that the advisor finds it when it is done.
         if self.out.is_empty() || self.queued.len() >= self.eager {
@@ -263,6 +278,13 @@ impl AdviceChannel for AdviceClient<'_> {
 
     fn collect(&mut self, answers: &mut Vec<AdviceAnswer>, abandoned: &mut Vec<u64>) {
         self.tidy_now_and_then();
+        // An advisor left (or died and was cleaned up). Its requests may be held by no one
+        // else: an advisor that lags behind with a full buffer misses requests (DiscardData),
+        // and one that never received a request still shows as holding it. So every request
+        // out is given up, and the apprentice asks its open questions again.
+        let advisors = self.advisors();
+        let one_left = advisors < self.advisors_seen;
+        self.advisors_seen = advisors;
         for out in &mut self.out {
             // Whether the advisors still hold the request, asked before taking the answers: an
             // advisor sends its last answers and then lets go, so answers sent before it let
@@ -273,7 +295,7 @@ impl AdviceChannel for AdviceClient<'_> {
                 answers.extend_from_slice(response.payload());
             }
             out.taken |= connected;
-            if out.taken && !connected {
+            if (out.taken && !connected) || one_left {
                 // Every advisor that took the request is gone: nobody will answer it.
                 abandoned.extend_from_slice(&out.ids);
                 out.open = 0;
@@ -287,6 +309,10 @@ impl AdviceChannel for AdviceClient<'_> {
             abandoned.extend(self.queued.drain(..).map(|q| q.id));
         }
         self.release();
+    }
+
+    fn can_ask_again(&self) -> bool {
+        self.wait_when_alone || self.advisors() > 0
     }
 
     fn forget(&mut self, ids: &[u64]) {

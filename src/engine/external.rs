@@ -41,9 +41,15 @@ pub trait AdviceChannel {
     /// Takes the questions of one round of stepping (the channel sends them now, or with the
     /// next request); false if no advisor is attached (the questions then time out at once).
     fn ask(&mut self, queries: &[AdviceQuery]) -> bool;
-    /// Appends the answers that have arrived since the last call, and the questions no advisor
-    /// will answer any more (the advisors left): they time out at once.
+    /// Appends the answers that have arrived since the last call, and the questions of
+    /// requests that no advisor may answer any more (the advisors that took them left): those
+    /// still open are asked again if `can_ask_again`, else they time out at once.
     fn collect(&mut self, answers: &mut Vec<AdviceAnswer>, abandoned: &mut Vec<u64>);
+    /// Whether a question whose request was abandoned can be asked again (an advisor is
+    /// attached, or one may come).
+    fn can_ask_again(&self) -> bool {
+        false
+    }
     /// These questions are closed (answered, or timed out): answers to them are no longer
     /// wanted. Every question asked is closed exactly once.
     fn forget(&mut self, ids: &[u64]);
@@ -62,6 +68,9 @@ impl<T: AdviceChannel + ?Sized> AdviceChannel for &mut T {
     }
     fn collect(&mut self, answers: &mut Vec<AdviceAnswer>, abandoned: &mut Vec<u64>) {
         (**self).collect(answers, abandoned)
+    }
+    fn can_ask_again(&self) -> bool {
+        (**self).can_ask_again()
     }
     fn forget(&mut self, ids: &[u64]) {
         (**self).forget(ids)
@@ -478,17 +487,6 @@ impl Engine<'_> {
         }
         let id = self.next_seq << self.shift | b as u64;
         self.next_seq += 1;
-        self.queries.push(AdviceQuery {
-            id,
-            run: slot.run,
-            point: self.external.point,
-            episode: slot.episode,
-            step: slot.steps + 1,
-            state: next,
-            proposed: own,
-            afforded: t.mask[next as usize],
-            kind,
-        });
         let deadline = now + self.external.timeout;
         slot.waiting = Some(Waiting {
             id,
@@ -500,9 +498,27 @@ impl Engine<'_> {
             deadline,
             asked_at: now,
         });
+        self.queries.push(self.query(b));
         self.open += 1;
         if self.next_deadline.is_none_or(|d| deadline < d) {
             self.next_deadline = Some(deadline);
+        }
+    }
+
+    /// The question slot `b` has open.
+    fn query(&self, b: usize) -> AdviceQuery {
+        let slot = &self.slots[b];
+        let w = slot.waiting.expect("an open question");
+        AdviceQuery {
+            id: w.id,
+            run: slot.run,
+            point: self.external.point,
+            episode: slot.episode,
+            step: slot.steps + 1,
+            state: w.next,
+            proposed: w.own,
+            afforded: self.t.mask[w.next as usize],
+            kind: w.kind,
         }
     }
 
@@ -542,12 +558,30 @@ impl Engine<'_> {
             self.resolve(answer.id, Some(answer.action), queue, sink);
         }
         self.answers.clear();
-        // After the answers: a request whose advisor answered and let go shows as abandoned.
+        // After the answers: a request whose advisor answered and let go shows as abandoned,
+        // and its questions are closed by now. Those still open lost their advisor: they are
+        // asked again (with their first deadline), or time out now if no one can be asked.
+        let again = channel.can_ask_again();
         for i in 0..self.abandoned.len() {
             let id = self.abandoned[i];
-            self.resolve(id, None, queue, sink);
+            match self.open_slot(id) {
+                Some(b) if again => {
+                    let query = self.query(b);
+                    self.queries.push(query);
+                }
+                _ => self.resolve(id, None, queue, sink),
+            }
         }
         self.abandoned.clear();
+        if !self.queries.is_empty() {
+            if !channel.ask(&self.queries) {
+                for i in 0..self.queries.len() {
+                    let id = self.queries[i].id;
+                    self.resolve(id, None, queue, sink);
+                }
+            }
+            self.queries.clear();
+        }
         if !self.closed.is_empty() {
             channel.forget(&self.closed);
             self.closed.clear();
