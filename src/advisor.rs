@@ -4,8 +4,8 @@
 
 use crate::ipc::{self, Ipc, TrainerService};
 use crate::trainer::Trainer;
-use anyhow::anyhow;
-use iceoryx2::port::publisher::Publisher;
+use anyhow::{anyhow, bail};
+use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use irlab_schemas::ipc::TrainerHeader;
@@ -35,14 +35,22 @@ impl TrainerPublisher {
             return Ok(Publication::Elsewhere);
         }
         let q = trainer.q();
-        let publisher = service
+        let publisher = match service
             .publisher_builder()
             .initial_max_slice_len(q.len())
             .allocation_strategy(AllocationStrategy::Static)
             // One sample in use plus one spare, however many workers subscribe.
             .override_sample_preallocation(|_| 2)
             .create()
-            .map_err(|e| anyhow!("cannot publish the trainer table {checksum:08x}: {e:?}"))?;
+        {
+            Ok(publisher) => publisher,
+            // Another process made its publisher since the look above (two advisors starting
+            // at once): it publishes the same table.
+            Err(PublisherCreateError::ExceedsMaxSupportedPublishers) => {
+                return Ok(Publication::Elsewhere);
+            }
+            Err(e) => bail!("cannot publish the trainer table {checksum:08x}: {e:?}"),
+        };
         let mut sample = publisher
             .loan_slice_uninit(q.len())
             .map_err(|e| anyhow!("cannot loan shared memory for the trainer table: {e:?}"))?;
