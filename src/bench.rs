@@ -8,8 +8,8 @@
 //! memory an environment takes (`memory_per_environment`, printed with every workload).
 
 use crate::affordances::Affordances;
-use crate::engine::batch::{self, Chunk};
-use crate::engine::kernel::{Kernel, LANES};
+use crate::engine::batch;
+use crate::engine::kernel::Kernel;
 use crate::engine::parallel::RangeQueue;
 use crate::engine::{Experiment, Method, reference};
 use crate::params::ExperimentSpec;
@@ -441,16 +441,19 @@ pub fn scaling(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
     Ok(out)
 }
 
-/// Bytes each environment of the batch engine holds: Q-table, random stream, the rest.
+/// Bytes each environment of the batch engine holds (the `aff` layout: rows of 4 slots):
+/// Q-table, random stream, the rest (lane fields, the block's draws and room for its records).
 pub fn memory_per_environment() -> serde_json::Value {
-    let chunk = std::mem::size_of::<Chunk>();
-    let q = crate::engine::Q_ROWS * crate::task::ACTIONS * 4;
+    let (q, total) = batch::bytes_per_environment(4, false);
+    let (q_rl, total_rl) = batch::bytes_per_environment(8, false);
     serde_json::json!({
         "workload": "memory",
         "q_table_bytes": q,
         "rng_bytes": 32,
-        "other_bytes": chunk / LANES - q - 32,
-        "bytes_per_environment": chunk / LANES,
-        "bytes_for_1m_environments": (chunk / LANES) * 1_000_000,
+        "other_bytes": total - q - 32,
+        "bytes_per_environment": total,
+        "bytes_for_1m_environments": total * 1_000_000,
+        "q_table_bytes_rl": q_rl,
+        "bytes_per_environment_rl": total_rl,
     })
 }

@@ -1,121 +1,162 @@
-//! The struct-of-arrays batch engine: one thread steps B independent environments in lockstep.
+//! The batch engine: one thread steps many independent environments in lockstep, in chunks of
+//! lanes that a vector kernel steps together (`engine::kernel`).
 //!
-//! Each slot holds one run: its current state, pending action, step count, episode index,
-//! random stream and its Q-table. A slot whose episode ends starts the next one in place; a slot
-//! whose run has finished all episodes takes the next run from the queue, or leaves the batch
-//! when the queue is empty. After set-up the stepping loop does not allocate.
-//!
-//! Slots come in chunks of `LANES`: a chunk holds each field of its slots as an array (its
-//! random streams word by word, its states, actions, step counts, … and their Q-tables), so one
-//! pointer reaches everything a step touches and the streams of a chunk advance together in
-//! vector registers. Slots are independent, so the dependency chains of many environments
-//! overlap. The action choice has no data-dependent branch: the greedy action is a vector max
-//! and compare over the 8 Q-values of a row, the ε coin and the random afforded action are
-//! arithmetic; only the end of an episode branches. A `Kernel` picked at run time for the
-//! processor (AVX-512, AVX2, or plain Rust) supplies the vector parts; every kernel gives the
-//! same bits as the scalar reference.
+//! Each lane holds one run: its compact Q-table, random stream, pending pair, step count and
+//! episode. Chunks are stepped a block at a time, two chunks together (`kernel::step`); episode
+//! ends stay inside the vector loop. After a block this module hands the compress-stored episode
+//! records to the sink and, when the block ended early, does in plain code what the vector loop
+//! leaves out: a truncated episode (whose next first action takes fresh draws), a run's end (its
+//! table goes to the sink, the lane takes the next run from the queue or goes idle). Once the
+//! queue is empty, idle lanes are squeezed out so that fewer chunks step. After set-up the
+//! stepping does not allocate.
 
-use super::kernel::{Kernel, KernelOps, LANES, WideTables};
-use super::{
-    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_ROWS, Sink, TABLE_STATES, Tables, Update,
-    initial_q, sarsa,
-};
-use crate::rng::{self, high, low, pick_index, xoshiro_next};
-use crate::task::{ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
+use super::kernel::layout::{Layout, ROWS, cell};
+use super::kernel::simd::Simd;
+use super::kernel::{Kernel, layout::BLOCK};
+use super::{AdviceCounts, EpisodeRecord, Experiment, Outcome, Sink, Tables};
+use crate::rng::{self, xoshiro_next};
+use crate::task::{ACTIONS, REGULAR_STATES};
 
 /// Where a batch gets its runs from.
 pub trait RunQueue {
     fn next_run(&self) -> Option<u64>;
 }
 
-/// One row of a Q-table: the 8 action values of a state, one 256-bit vector.
-#[derive(Debug, Clone, Copy, Default)]
-#[repr(C, align(32))]
-pub struct QRow(pub [f32; ACTIONS]);
-
-/// `LANES` slots, field by field.
+/// `L` values of one field of a chunk's lanes, aligned for vector loads.
+#[derive(Debug, Clone, Copy, PartialEq)]
 #[repr(C, align(64))]
-pub struct Chunk {
-    /// xoshiro256++ state, word by word.
-    pub rng: [[u64; LANES]; 4],
-    /// This pass's draws: `x` for every slot, and `y` for `irl`.
-    pub x: [u64; LANES],
-    pub y: [u64; LANES],
-    pub(super) steps: [u32; LANES],
-    pub(super) episode: [u32; LANES],
-    pub(super) advised: [u32; LANES],
-    /// The current state and pending action as one index, `state * 8 + action`: the flat
-    /// position of Q(s, a) in the slot's table.
-    pub(super) pair: [u16; LANES],
-    /// No run in this slot: it is skipped (and leaves the batch at the end of the pass).
-    pub(super) idle: [bool; LANES],
-    pub(super) run: [u64; LANES],
-    pub(super) q: [[QRow; Q_ROWS]; LANES],
+pub struct Row<T, const L: usize>(pub [T; L]);
+
+/// Episode records of a block, field by field: one per episode that ended in the vector loop.
+pub struct Records {
+    pub(crate) steps: Box<[u32]>,
+    /// The lane number, and the kind of stop (`cell::RECORD_KIND`).
+    pub(crate) meta: Box<[u32]>,
+    pub(crate) advised: Box<[u32]>,
+    pub(crate) len: usize,
 }
 
-impl Chunk {
-    fn new() -> Box<Chunk> {
+/// `L` lanes, field by field.
+pub struct Chunk<const L: usize> {
+    /// xoshiro256++ state word by word: where each lane's stream stands.
+    pub(crate) rng: [[u64; L]; 4],
+    /// The pending pair, as a cell `state * stride + slot` of the lane's table.
+    pub(crate) cell: Row<u32, L>,
+    /// Q of the pending pair, read when its action was chosen.
+    pub(crate) q_sa: Row<f32, L>,
+    pub(crate) steps: Row<u32, L>,
+    /// Episodes the lane's run has finished.
+    pub(crate) episode: Row<u32, L>,
+    pub(crate) advised: Row<u32, L>,
+    /// Lanes with a run (bit k: lane k).
+    pub(crate) active: u32,
+    pub(crate) run: [u64; L],
+    /// Episodes of the lane's run reported to the sink.
+    pub(crate) reported: [u32; L],
+    /// This block's draws: for step i, draw d: high halves at `2 (k i + d)`, low at the next.
+    pub(crate) draws: Box<[Row<u32, L>]>,
+    pub(crate) records: Records,
+    /// The lanes' tables, one after another (`Layout::table_len` floats each).
+    pub(crate) q: Box<[Row<f32, 16>]>,
+}
+
+impl<const L: usize> Chunk<L> {
+    fn new(layout: &Layout) -> Box<Chunk<L>> {
+        let records = BLOCK * L + L;
+        let q_len = L * layout.table_len();
+        assert!(q_len % 16 == 0 && L <= 16, "a chunk is at most 16 lanes of whole rows");
         Box::new(Chunk {
-            rng: [[0; LANES]; 4],
-            x: [0; LANES],
-            y: [0; LANES],
-            steps: [0; LANES],
-            episode: [0; LANES],
-            advised: [0; LANES],
-            pair: [0; LANES],
-            idle: [true; LANES],
-            run: [0; LANES],
-            q: [[QRow::default(); Q_ROWS]; LANES],
+            rng: [[0; L]; 4],
+            cell: Row([0; L]),
+            q_sa: Row([0.0; L]),
+            steps: Row([0; L]),
+            episode: Row([0; L]),
+            advised: Row([0; L]),
+            active: 0,
+            run: [0; L],
+            reported: [0; L],
+            draws: vec![Row([0; L]); 2 * BLOCK * layout.draws_per_choice()].into_boxed_slice(),
+            records: Records {
+                steps: vec![0; records].into_boxed_slice(),
+                meta: vec![0; records].into_boxed_slice(),
+                advised: vec![0; records].into_boxed_slice(),
+                len: 0,
+            },
+            q: vec![Row([0.0; 16]); q_len / 16].into_boxed_slice(),
         })
     }
 
-    fn stream(&self, lane: usize) -> [u64; 4] {
-        std::array::from_fn(|w| self.rng[w][lane])
+    /// Every lane's table, one after another.
+    fn tables(&mut self) -> &mut [f32] {
+        // SAFETY: `Row<f32, 16>` is `repr(C)` around `[f32; 16]` and exactly 64 bytes, so the
+        // rows are contiguous floats.
+        unsafe {
+            std::slice::from_raw_parts_mut(self.q.as_mut_ptr().cast::<f32>(), self.q.len() * 16)
+        }
     }
 
-    fn set_stream(&mut self, lane: usize, state: [u64; 4]) {
-        for (w, value) in state.into_iter().enumerate() {
-            self.rng[w][lane] = value;
+    /// Lane `k`'s table, of `len` floats.
+    fn table(&mut self, k: usize, len: usize) -> &mut [f32] {
+        &mut self.tables()[k * len..(k + 1) * len]
+    }
+
+    /// Lane `k`'s fields, its table apart.
+    fn lane(&self, k: usize) -> Lane {
+        Lane {
+            words: self.stream(k),
+            cell: self.cell.0[k],
+            q_sa: self.q_sa.0[k],
+            steps: self.steps.0[k],
+            episode: self.episode.0[k],
+            advised: self.advised.0[k],
+            run: self.run[k],
+            reported: self.reported[k],
+        }
+    }
+
+    /// Puts `lane` into lane `k`, which then has a run.
+    fn set_lane(&mut self, k: usize, lane: Lane) {
+        self.set_stream(k, lane.words);
+        self.cell.0[k] = lane.cell;
+        self.q_sa.0[k] = lane.q_sa;
+        self.steps.0[k] = lane.steps;
+        self.episode.0[k] = lane.episode;
+        self.advised.0[k] = lane.advised;
+        self.run[k] = lane.run;
+        self.reported[k] = lane.reported;
+        self.active |= 1 << k;
+    }
+
+    fn stream(&self, k: usize) -> [u64; 4] {
+        std::array::from_fn(|w| self.rng[w][k])
+    }
+
+    fn set_stream(&mut self, k: usize, words: [u64; 4]) {
+        for (w, value) in words.into_iter().enumerate() {
+            self.rng[w][k] = value;
         }
     }
 }
 
-/// One slot taken out of its chunk.
-struct Slot {
-    stream: [u64; 4],
+/// One lane's fields taken out of its chunk (to move it).
+struct Lane {
+    words: [u64; 4],
+    cell: u32,
+    q_sa: f32,
     steps: u32,
     episode: u32,
     advised: u32,
-    pair: u16,
-    idle: bool,
     run: u64,
-    q: [QRow; Q_ROWS],
+    reported: u32,
 }
 
-impl Chunk {
-    fn take(&self, k: usize) -> Slot {
-        Slot {
-            stream: self.stream(k),
-            steps: self.steps[k],
-            episode: self.episode[k],
-            advised: self.advised[k],
-            pair: self.pair[k],
-            idle: self.idle[k],
-            run: self.run[k],
-            q: self.q[k],
-        }
-    }
-
-    fn put(&mut self, k: usize, slot: Slot) {
-        self.set_stream(k, slot.stream);
-        self.steps[k] = slot.steps;
-        self.episode[k] = slot.episode;
-        self.advised[k] = slot.advised;
-        self.pair[k] = slot.pair;
-        self.idle[k] = slot.idle;
-        self.run[k] = slot.run;
-        self.q[k] = slot.q;
-    }
+/// Bytes one environment of the batch engine holds with `kernel`'s chunks for an experiment
+/// whose rows are `stride` floats: its table, stream, lane fields, draws and record room.
+pub fn bytes_per_environment(stride: usize, advice: bool) -> (usize, usize) {
+    let q = ROWS * stride * 4;
+    let draws = 2 * BLOCK * (1 + advice as usize) * 4;
+    let lane = 4 * 8 + 5 * 4 + 8 + 4 + 3 * 4 * (BLOCK + 1);
+    (q, q + draws + lane)
 }
 
 /// Runs every run the queue hands out, `batch` at a time, with the best kernel this processor
@@ -137,355 +178,250 @@ pub fn run_with(
         exp.advice.as_ref().is_none_or(|a| a.policy.is_some()),
         "the batch engine advises with the built-in trainer; external advice runs in engine::external"
     );
-    let tables = Tables::new(exp);
-    let wide = WideTables::new(&tables);
-    let capacity = batch.max(1);
-    let mut engine = Batch {
-        t: &tables,
-        wide: &wide,
-        dead_ends: exp.dead_ends(),
-        chunks: (0..capacity.div_ceil(LANES))
-            .map(|_| Chunk::new())
-            .collect(),
-        len: 0,
-        idle: 0,
-        finished: Vec::with_capacity(REGULAR_STATES * ACTIONS),
-    };
-    while engine.len < capacity {
-        let Some(run) = queue.next_run() else { break };
-        let b = engine.len;
-        engine.len += 1;
-        engine.start_run(b / LANES, b % LANES, run);
-    }
-    engine.chunks.truncate(engine.len.div_ceil(LANES));
-    let irl = tables.advice.is_some();
-    while engine.len > 0 {
-        // SAFETY: `is_available` checked that the processor has the kernel's instructions.
-        unsafe {
-            match (kernel, irl) {
-                (Kernel::Portable, false) => engine.pass_portable::<false>(queue, sink),
-                (Kernel::Portable, true) => engine.pass_portable::<true>(queue, sink),
-                #[cfg(target_arch = "x86_64")]
-                (Kernel::Avx2, false) => engine.pass_avx2::<false>(queue, sink),
-                #[cfg(target_arch = "x86_64")]
-                (Kernel::Avx2, true) => engine.pass_avx2::<true>(queue, sink),
-                #[cfg(target_arch = "x86_64")]
-                (Kernel::Avx512, false) => engine.pass_avx512::<false>(queue, sink),
-                #[cfg(target_arch = "x86_64")]
-                (Kernel::Avx512, true) => engine.pass_avx512::<true>(queue, sink),
-                #[cfg(not(target_arch = "x86_64"))]
-                _ => unreachable!("only the portable kernel exists here"),
-            }
+    match kernel {
+        Kernel::Portable => drive::<_, 8>(super::kernel::Portable, exp, batch, queue, sink),
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2 => {
+            let v = super::kernel::Avx2::detect().expect("checked available");
+            drive(v, exp, batch, queue, sink)
         }
-        engine.compact();
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512 => {
+            let v = super::kernel::Avx512::detect().expect("checked available");
+            drive(v, exp, batch, queue, sink)
+        }
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: `is_available` checked that the processor has the instructions.
+        Kernel::Avx512V1 => unsafe { super::kernel::v1::run(exp, batch, queue, sink) },
+        #[cfg(not(target_arch = "x86_64"))]
+        _ => unreachable!("only the portable kernel exists here"),
     }
 }
 
-struct Batch<'t> {
-    t: &'t Tables,
-    wide: &'t WideTables,
-    dead_ends: Vec<u8>,
-    chunks: Vec<Box<Chunk>>,
-    /// Slots in use: the first `len` lanes of the chunks, in order.
-    len: usize,
-    /// Slots among them that went idle this pass.
-    idle: usize,
-    /// A finished run's table, flattened for the sink (allocated once).
+/// Picks the monomorphised engine for the experiment's row width and advice.
+fn drive<V: Simd<L>, const L: usize>(
+    v: V,
+    exp: &Experiment,
+    batch: usize,
+    queue: &impl RunQueue,
+    sink: &mut impl Sink,
+) {
+    let layout = Layout::new(&Tables::new(exp));
+    match (layout.slots, layout.advice.is_some()) {
+        (3, false) => Batch::<V, L, 3, false>::new(v, &layout).run(batch, queue, sink),
+        (3, true) => Batch::<V, L, 3, true>::new(v, &layout).run(batch, queue, sink),
+        (4, false) => Batch::<V, L, 4, false>::new(v, &layout).run(batch, queue, sink),
+        (4, true) => Batch::<V, L, 4, true>::new(v, &layout).run(batch, queue, sink),
+        (8, false) => Batch::<V, L, 8, false>::new(v, &layout).run(batch, queue, sink),
+        (8, true) => Batch::<V, L, 8, true>::new(v, &layout).run(batch, queue, sink),
+        (slots, _) => unreachable!("rows of {slots} slots"),
+    }
+}
+
+struct Batch<'l, V, const L: usize, const S: usize, const ADVICE: bool> {
+    v: V,
+    layout: &'l Layout,
+    chunks: Vec<Box<Chunk<L>>>,
+    /// The queue has run dry: lanes that finish go idle.
+    dry: bool,
+    /// A finished run's table for the sink (allocated once).
     finished: Vec<f32>,
 }
 
-/// `if pick { a } else { b }` without a branch.
-#[inline(always)]
-fn select(pick: bool, a: u8, b: u8) -> u8 {
-    b ^ ((a ^ b) & 0u8.wrapping_sub(pick as u8))
-}
+impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'l, V, L, S, ADVICE> {
+    fn new(v: V, layout: &'l Layout) -> Self {
+        Batch {
+            v,
+            layout,
+            chunks: Vec::new(),
+            dry: false,
+            finished: vec![0.0; REGULAR_STATES * ACTIONS],
+        }
+    }
 
-impl Batch<'_> {
-    /// Puts run `run` into lane `k` of chunk `c`: fresh Q-table, first episode, first action.
-    fn start_run(&mut self, c: usize, k: usize, run: u64) {
-        let mut words = rng::run_stream_words(self.t.seed, run);
-        let chunk = &mut self.chunks[c];
-        let q = &mut chunk.q[k];
-        for row in q.iter_mut().take(ACTING_STATES) {
-            for value in row.0.iter_mut() {
-                *value = initial_q(xoshiro_next(&mut words), self.t.q_init_max);
+    fn run(mut self, batch: usize, queue: &impl RunQueue, sink: &mut impl Sink) {
+        let capacity = batch.max(1);
+        let mut len = 0;
+        while len < capacity {
+            let Some(run) = queue.next_run() else {
+                self.dry = true;
+                break;
+            };
+            if len % L == 0 {
+                self.chunks.push(Chunk::new(self.layout));
             }
+            self.start_run(len / L, len % L, run);
+            len += 1;
         }
-        // Actions not afforded are never chosen nor updated: −∞ keeps them out of every argmax
-        // without masking. Their drawn values are restored for `run_finished`.
-        for (row, &mask) in q.iter_mut().zip(&self.t.mask).take(ACTING_STATES) {
-            for (a, value) in row.0.iter_mut().enumerate() {
-                if mask >> a & 1 == 0 {
-                    *value = f32::NEG_INFINITY;
-                }
-            }
-        }
-        for row in &mut q[ACTING_STATES..] {
-            *row = QRow::default();
-        }
-        for &s in &self.dead_ends {
-            q[s as usize] = QRow::default();
-        }
-        chunk.set_stream(k, words);
-        chunk.run[k] = run;
-        chunk.episode[k] = 0;
-        chunk.idle[k] = false;
-        let x = self.fresh_choice_draw(c, k);
-        self.start_episode(c, k, x);
-    }
-
-    /// The draws of an action choice outside the lockstep step: `x`, and for `irl` the unused `y`.
-    fn fresh_choice_draw(&mut self, c: usize, k: usize) -> u64 {
-        let chunk = &mut self.chunks[c];
-        let mut words = chunk.stream(k);
-        let x = xoshiro_next(&mut words);
-        if self.t.advice.is_some() {
-            xoshiro_next(&mut words);
-        }
-        chunk.set_stream(k, words);
-        x
-    }
-
-    fn start_episode(&mut self, c: usize, k: usize, x: u64) {
-        let chunk = &mut self.chunks[c];
-        chunk.steps[k] = 0;
-        chunk.advised[k] = 0;
-        let action = self
-            .t
-            .choose(&chunk.q[k][INITIAL as usize].0, INITIAL as usize, x);
-        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
-    }
-
-    unsafe fn pass_portable<const IRL: bool>(
-        &mut self,
-        queue: &impl RunQueue,
-        sink: &mut impl Sink,
-    ) {
-        self.pass::<super::kernel::Portable, IRL>(queue, sink);
-    }
-
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    unsafe fn pass_avx2<const IRL: bool>(&mut self, queue: &impl RunQueue, sink: &mut impl Sink) {
-        self.pass::<super::kernel::Avx2, IRL>(queue, sink);
-    }
-
-    /// One lockstep step of every slot, a chunk at a time across lanes.
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512dq,avx512vl")]
-    unsafe fn pass_avx512<const IRL: bool>(&mut self, queue: &impl RunQueue, sink: &mut impl Sink) {
-        // Step 4 chunks, then end their lanes' episodes: one 64-bit mask of ended lanes per
-        // group keeps the data-dependent loop (and its mispredicted exit) out of the stepping.
-        for group in (0..self.chunks.len()).step_by(4) {
-            let chunks = group..(group + 4).min(self.chunks.len());
-            let mut ended = 0u64;
-            for c in chunks {
-                // SAFETY: the processor has the instructions; every pair's state has a Q row.
-                let lanes = unsafe {
-                    super::kernel::Avx512::step_chunk::<IRL>(self.t, self.wide, &mut self.chunks[c])
+        while !self.chunks.is_empty() {
+            let mut g = 0;
+            while g < self.chunks.len() {
+                let rare = match &mut self.chunks[g..] {
+                    [a, b, ..] => self.v.block::<2, S, ADVICE>(self.layout, [a, b]),
+                    [a] => self.v.block::<1, S, ADVICE>(self.layout, [a]),
+                    [] => unreachable!(),
                 };
-                ended |= (lanes as u64) << ((c - group) * LANES);
-            }
-            while ended != 0 {
-                let bit = ended.trailing_zeros() as usize;
-                ended &= ended - 1;
-                let (c, lane) = (group + bit / LANES, bit % LANES);
-                let x = self.chunks[c].x[lane];
-                self.end_episode::<super::kernel::Avx2>(c, lane, x, queue, sink);
-            }
-        }
-    }
-
-    /// One lockstep step of every slot in the batch, chunk by chunk.
-    #[inline(always)]
-    fn pass<K: KernelOps, const IRL: bool>(&mut self, queue: &impl RunQueue, sink: &mut impl Sink) {
-        for c in 0..self.chunks.len() {
-            {
-                let chunk = &mut *self.chunks[c];
-                // SAFETY: the batch runs this kernel only where its instructions exist.
-                unsafe {
-                    K::draw_chunk(&mut chunk.rng, &mut chunk.x);
-                    if IRL {
-                        K::draw_chunk(&mut chunk.rng, &mut chunk.y);
+                for c in g..(g + 2).min(self.chunks.len()) {
+                    self.drain(c, sink);
+                    if rare {
+                        self.slow_path(c, queue, sink);
                     }
                 }
+                g += 2;
             }
-            let mut k = 0;
-            while k < LANES {
-                let chunk = &mut *self.chunks[c];
-                let Some(lane) = step_lanes::<K, IRL>(self.t, chunk, k) else {
-                    break;
-                };
-                let x = chunk.x[lane];
-                self.end_episode::<K>(c, lane, x, queue, sink);
-                k = lane + 1;
+            if self.dry {
+                self.compact();
             }
         }
     }
 
-    /// Reports the episode of lane `k` of chunk `c` and starts what comes next: the next
-    /// episode, or (`run_over`) the next run. `K` supplies the greedy choice of the first
-    /// action.
-    #[inline(always)]
-    fn end_episode<K: KernelOps>(
-        &mut self,
-        c: usize,
-        k: usize,
-        x: u64,
-        queue: &impl RunQueue,
-        sink: &mut impl Sink,
-    ) {
-        let t = self.t;
+    /// Hands the block's records of chunk `c` to the sink.
+    fn drain(&mut self, c: usize, sink: &mut impl Sink) {
         let chunk = &mut *self.chunks[c];
-        let state = (chunk.pair[k] / ACTIONS as u16) as u8;
-        let stop = t.stop[state as usize];
-        let outcome = match state {
-            FINAL => Outcome::Success,
-            FAILED => Outcome::Failure,
-            _ => Outcome::Truncated,
-        };
-        sink.episode(
-            chunk.run[k],
-            chunk.episode[k],
-            EpisodeRecord {
-                steps: chunk.steps[k],
-                outcome,
-                advised: chunk.advised[k],
-                advice: AdviceCounts::builtin(chunk.advised[k]),
-            },
-        );
-        chunk.episode[k] += 1;
-        if chunk.episode[k] == t.episodes {
-            self.run_over(c, k, queue, sink);
-            return;
+        let r = &chunk.records;
+        for i in 0..r.len {
+            let lane = (r.meta[i] & 15) as usize;
+            let outcome = match (r.meta[i] & cell::RECORD_KIND) >> cell::RECORD_KIND_SHIFT {
+                1 => Outcome::Success,
+                2 => Outcome::Failure,
+                _ => Outcome::Truncated,
+            };
+            let advised = if ADVICE { r.advised[i] } else { 0 };
+            sink.episode(
+                chunk.run[lane],
+                chunk.reported[lane],
+                EpisodeRecord {
+                    steps: r.steps[i],
+                    outcome,
+                    advised,
+                    advice: AdviceCounts::builtin(advised),
+                },
+            );
+            chunk.reported[lane] += 1;
         }
-        // Entering a stop state chose no next action, so this step's draw is the first
-        // action's; after a truncation the next action was used, so draw anew.
-        let x = if stop {
-            x
-        } else {
-            self.fresh_choice_draw(c, k)
-        };
-        let chunk = &mut *self.chunks[c];
-        chunk.steps[k] = 0;
-        chunk.advised[k] = 0;
-        let row = &chunk.q[k][INITIAL as usize];
-        let random =
-            t.actions[INITIAL as usize][pick_index(low(x), t.count[INITIAL as usize]) as usize];
-        // SAFETY: the batch runs this kernel only where its instructions exist.
-        let greedy = unsafe { K::greedy(row, t.mask[INITIAL as usize]) };
-        let action = select(t.explore.hits(high(x)), random, greedy);
-        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
+        chunk.records.len = 0;
     }
 
-    /// A run finished all its episodes: report its table, then start the next run in the slot,
-    /// or leave it idle (it leaves the batch after the pass).
+    /// The lanes of chunk `c` whose episode was truncated or whose run is over.
+    fn slow_path(&mut self, c: usize, queue: &impl RunQueue, sink: &mut impl Sink) {
+        let layout = self.layout;
+        let mut lanes = self.chunks[c].active;
+        while lanes != 0 {
+            let k = lanes.trailing_zeros() as usize;
+            lanes &= lanes - 1;
+            let chunk = &mut *self.chunks[c];
+            if chunk.steps.0[k] == layout.max_steps {
+                let advised = if ADVICE { chunk.advised.0[k] } else { 0 };
+                sink.episode(
+                    chunk.run[k],
+                    chunk.reported[k],
+                    EpisodeRecord {
+                        steps: chunk.steps.0[k],
+                        outcome: Outcome::Truncated,
+                        advised,
+                        advice: AdviceCounts::builtin(advised),
+                    },
+                );
+                chunk.reported[k] += 1;
+                chunk.episode.0[k] += 1;
+                if chunk.episode.0[k] < layout.episodes {
+                    // The truncated episode chose a next action; the new one draws afresh.
+                    let mut words = chunk.stream(k);
+                    self.start_episode(c, k, &mut words);
+                    self.chunks[c].set_stream(k, words);
+                }
+            }
+            if self.chunks[c].episode.0[k] == layout.episodes {
+                self.run_over(c, k, queue, sink);
+            }
+        }
+    }
+
+    /// The first action of an episode of lane `k` of chunk `c`, from the next draws of `words`.
+    fn start_episode(&mut self, c: usize, k: usize, words: &mut [u64; 4]) {
+        let layout = self.layout;
+        let x = xoshiro_next(words);
+        if ADVICE {
+            xoshiro_next(words); // y: a first action is never advised
+        }
+        let chunk = &mut *self.chunks[c];
+        let q = chunk.table(k, layout.table_len());
+        let slot = layout.first_choice(&q[..layout.stride], x);
+        chunk.q_sa.0[k] = q[slot];
+        chunk.cell.0[k] = slot as u32;
+        chunk.steps.0[k] = 0;
+        chunk.advised.0[k] = 0;
+    }
+
+    /// Puts run `run` into lane `k` of chunk `c`: fresh table, first episode, first action.
+    fn start_run(&mut self, c: usize, k: usize, run: u64) {
+        let layout = self.layout;
+        let mut words = rng::run_stream_words(layout.seed, run);
+        let chunk = &mut *self.chunks[c];
+        layout.init_table(&mut words, chunk.table(k, layout.table_len()));
+        chunk.run[k] = run;
+        chunk.episode.0[k] = 0;
+        chunk.reported[k] = 0;
+        chunk.active |= 1 << k;
+        self.start_episode(c, k, &mut words);
+        self.chunks[c].set_stream(k, words);
+    }
+
+    /// Lane `k` of chunk `c` finished its run: its table goes to the sink, and the lane takes
+    /// the next run, or goes idle (stepping on to no effect until `compact` removes it).
     #[cold]
     #[inline(never)]
     fn run_over(&mut self, c: usize, k: usize, queue: &impl RunQueue, sink: &mut impl Sink) {
-        let chunk = &mut self.chunks[c];
-        self.finished.clear();
-        self.finished
-            .extend(chunk.q[k][..REGULAR_STATES].iter().flat_map(|r| r.0));
-        // The −∞ of actions not afforded were never touched: put back their drawn values.
-        let mut words = rng::run_stream_words(self.t.seed, chunk.run[k]);
-        for value in self.finished.iter_mut().take(ACTING_STATES * ACTIONS) {
-            let drawn = initial_q(xoshiro_next(&mut words), self.t.q_init_max);
-            if *value == f32::NEG_INFINITY {
-                *value = drawn;
-            }
-        }
-        sink.run_finished(chunk.run[k], &self.finished);
+        let layout = self.layout;
+        let chunk = &mut *self.chunks[c];
+        let run = chunk.run[k];
+        layout.full_table(run, chunk.table(k, layout.table_len()), &mut self.finished);
+        sink.run_finished(run, &self.finished);
         match queue.next_run() {
-            Some(run) => self.start_run(c, k, run),
+            Some(next) => self.start_run(c, k, next),
             None => {
-                self.chunks[c].idle[k] = true;
-                self.idle += 1;
+                self.dry = true;
+                self.chunks[c].active &= !(1 << k);
             }
         }
     }
 
-    /// Closes the gaps that idle slots left, keeping the others in order.
+    /// Once no run is left to start: moves the lanes that still have runs to the front, so that
+    /// as few chunks as possible step, and drops the empty ones.
     fn compact(&mut self) {
-        if self.idle == 0 {
+        let active: u32 = self.chunks.iter().map(|c| c.active.count_ones()).sum();
+        let needed = (active as usize).div_ceil(L);
+        if needed == self.chunks.len() {
             return;
         }
-        let mut kept = 0;
-        for b in 0..self.len {
-            let at = (b / LANES, b % LANES);
-            if !self.chunks[at.0].idle[at.1] {
-                if kept != b {
-                    let slot = self.chunks[at.0].take(at.1);
-                    self.chunks[kept / LANES].put(kept % LANES, slot);
+        let len = self.layout.table_len();
+        let mut to = 0;
+        for c in 0..self.chunks.len() {
+            for k in 0..L {
+                if self.chunks[c].active >> k & 1 == 0 {
+                    continue;
                 }
-                kept += 1;
+                // Lanes only move towards the front, into idle lanes or ones already moved.
+                let (tc, tk) = (to / L, to % L);
+                to += 1;
+                if (tc, tk) == (c, k) {
+                    continue;
+                }
+                if tc == c {
+                    let chunk = &mut *self.chunks[c];
+                    chunk.tables().copy_within(k * len..(k + 1) * len, tk * len);
+                    let lane = chunk.lane(k);
+                    chunk.set_lane(tk, lane);
+                    chunk.active &= !(1 << k);
+                } else {
+                    let (front, back) = self.chunks.split_at_mut(c);
+                    let (src, dst) = (&mut *back[0], &mut *front[tc]);
+                    dst.table(tk, len).copy_from_slice(src.table(k, len));
+                    dst.set_lane(tk, src.lane(k));
+                    src.active &= !(1 << k);
+                }
             }
         }
-        for b in kept..self.len {
-            self.chunks[b / LANES].idle[b % LANES] = true;
-        }
-        self.len = kept;
-        self.idle = 0;
-        self.chunks.truncate(kept.div_ceil(LANES));
+        self.chunks.truncate(needed);
     }
-}
-
-/// Steps lanes `from..` of a chunk one environment after another; stops at the first whose
-/// episode ends and returns it.
-#[inline(always)]
-fn step_lanes<K: KernelOps, const IRL: bool>(
-    t: &Tables,
-    chunk: &mut Chunk,
-    from: usize,
-) -> Option<usize> {
-    for k in from..LANES {
-        if chunk.idle[k] {
-            continue;
-        }
-        let x = chunk.x[k];
-        let pair = chunk.pair[k] as usize & (TABLE_STATES * ACTIONS - 1);
-        let next = t.next[pair];
-        let r = t.reward[next as usize];
-        let stop = t.stop[next as usize];
-        let q = &mut chunk.q[k];
-        // SAFETY: every state in `t.next` is below Q_ROWS (asserted by `Tables::new`), and the
-        // current state comes from there or is the initial state.
-        let next_row = unsafe { q.get_unchecked(next as usize) };
-        // SAFETY: the batch runs this kernel only where its instructions exist.
-        let greedy = unsafe { K::greedy(next_row, t.mask[next as usize]) };
-        let pick = pick_index(low(x), t.count[next as usize]) as usize;
-        let random = t.actions[next as usize][pick & 7];
-        let mut next_action = select(t.explore.hits(high(x)), random, greedy) & 7;
-        if IRL && let Some(advice) = t.advice.as_ref() {
-            let y = chunk.y[k];
-            let asked = advice.feedback[chunk.episode[k] as usize].hits(high(y)) & !stop;
-            let advised = select(
-                advice.consistency.hits(low(y)),
-                advice.best[next as usize],
-                advice.worst[next as usize],
-            );
-            next_action = select(asked, advised, next_action) & 7;
-            chunk.advised[k] += asked as u32;
-        }
-        // As in the reference, the next action and its value come from before the update. The
-        // greedy action's value is the maximum over the allowed actions (the others hold −∞).
-        let q_next = match t.update {
-            Update::Sarsa => next_row.0[next_action as usize],
-            Update::QLearning => next_row.0[greedy as usize & 7],
-        };
-        // SAFETY: a table is Q_ROWS rows of 8 f32 without padding (`QRow` is `repr(C)`), and
-        // `pair` = state × 8 + action with the state below Q_ROWS, as above.
-        let cell = unsafe { &mut *q.as_mut_ptr().cast::<f32>().add(pair) };
-        let updated = sarsa(*cell, r + t.gamma * q_next, t.alpha);
-        *cell = match t.failure_q {
-            Some(value) if next == FAILED => value,
-            _ => updated,
-        };
-        chunk.pair[k] = next as u16 * ACTIONS as u16 + next_action as u16;
-        chunk.steps[k] += 1;
-        if stop | (chunk.steps[k] == t.max_steps) {
-            return Some(k);
-        }
-    }
-    None
 }

@@ -1,158 +1,365 @@
-//! The vector parts of the batch engine, per processor.
+//! `avx512-v1`: the batch engine and AVX-512 kernel of the release before the compact layout,
+//! kept for one release so that `irlab bench` measures the new kernel against it in one run
+//! (`IRLAB_KERNEL=avx512-v1` selects it). It supports what it supported then — every method and
+//! rule of today's experiments — and gives the bits of the reference like every kernel.
 //!
-//! Two shapes of kernel step the slots of a chunk (`LANES` environments):
-//! - **per environment** (`Avx2`, `Portable`): one slot after another; the greedy choice is a
-//!   vector max and compare over the 8 Q-values of the slot's row (one 256-bit vector), and
-//!   the chunk's random streams advance together;
-//! - **across environments** (`Avx512`): the whole chunk in 512-bit registers, one lane per
-//!   environment — the transition is gathered, the per-state tables are permuted out of
-//!   registers, the next state's Q rows are loaded one per lane and transposed, the greedy
-//!   choice is a tree of lane-wise compares over the 8 actions, the update is scattered back.
-//!
-//! Both give exactly the bits of the scalar reference: the same integer decisions on the same
-//! draws, the same f32 operations in the same order. The batch engine stores −∞ for actions
-//! that are not afforded, so no kernel needs the affordance mask to take an argmax.
+//! Layout: a chunk of 16 slots holds every field as an array; each slot's Q-table has rows of 8
+//! (−∞ for actions not afforded). A pass steps every chunk once: the transition is gathered by
+//! pair, the next state's rows are loaded one per lane and transposed, the greedy choice is a
+//! tree of lane-wise compares, the update is scattered; episode ends leave the vector code.
 
-use super::batch::{Chunk, QRow};
-use super::{Q_ROWS, Tables};
-use crate::rng::xoshiro_next;
-use crate::task::ACTIONS;
+use super::super::batch::RunQueue;
+use super::super::{
+    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_ROWS, Sink, Tables, initial_q,
+};
+use crate::rng::{self, high, low, pick_index, xoshiro_next};
+use crate::task::{ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
 
 /// Environments in a chunk.
-pub const LANES: usize = 16;
+const LANES: usize = 16;
 
-/// What a per-environment kernel provides to the batch engine.
-pub trait KernelOps {
-    /// The greedy action of `row`, whose actions not afforded hold −∞ (the lowest code among
-    /// equal maxima; 0 for a row of zeros), as `engine::greedy` over the afforded actions.
-    ///
-    /// # Safety
-    /// The processor must have the kernel's instructions.
-    unsafe fn greedy(row: &QRow, mask: u8) -> u8;
+/// One row of a Q-table: the 8 action values of a state, one 256-bit vector.
+#[derive(Debug, Clone, Copy, Default)]
+#[repr(C, align(32))]
+struct QRow(pub [f32; ACTIONS]);
 
-    /// Advances the `LANES` xoshiro256++ streams of a chunk (`words[w][lane]`) by one draw
-    /// each, into `out`.
-    ///
-    /// # Safety
-    /// The processor must have the kernel's instructions.
-    unsafe fn draw_chunk(words: &mut [[u64; LANES]; 4], out: &mut [u64; LANES]);
+/// `LANES` slots, field by field.
+#[repr(C, align(64))]
+struct Chunk {
+    /// xoshiro256++ state, word by word.
+    rng: [[u64; LANES]; 4],
+    /// This pass's draws: `x` for every slot, and `y` for `irl`.
+    x: [u64; LANES],
+    y: [u64; LANES],
+    steps: [u32; LANES],
+    episode: [u32; LANES],
+    advised: [u32; LANES],
+    /// The current state and pending action as one index, `state * 8 + action`: the flat
+    /// position of Q(s, a) in the slot's table.
+    pair: [u16; LANES],
+    /// No run in this slot: it is skipped (and leaves the batch at the end of the pass).
+    idle: [bool; LANES],
+    run: [u64; LANES],
+    q: [[QRow; Q_ROWS]; LANES],
 }
 
-/// The kernels, best first.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Kernel {
-    /// AVX-512 (F, BW, DQ, VL): a chunk of 16 environments at once, across lanes.
-    Avx512,
-    /// AVX2: one environment after another, its Q row as one vector.
-    Avx2,
-    /// Plain Rust.
-    Portable,
-}
-
-impl Kernel {
-    pub const ALL: [Kernel; 3] = [Kernel::Avx512, Kernel::Avx2, Kernel::Portable];
-
-    pub const fn name(self) -> &'static str {
-        match self {
-            Kernel::Avx512 => "avx512",
-            Kernel::Avx2 => "avx2",
-            Kernel::Portable => "portable",
-        }
-    }
-
-    pub fn is_available(self) -> bool {
-        match self {
-            Kernel::Portable => true,
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => std::arch::is_x86_feature_detected!("avx2"),
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 => {
-                std::arch::is_x86_feature_detected!("avx2")
-                    && std::arch::is_x86_feature_detected!("avx512f")
-                    && std::arch::is_x86_feature_detected!("avx512bw")
-                    && std::arch::is_x86_feature_detected!("avx512dq")
-                    && std::arch::is_x86_feature_detected!("avx512vl")
-            }
-            #[cfg(not(target_arch = "x86_64"))]
-            _ => false,
-        }
-    }
-
-    /// The kernel to step with: the one `IRLAB_KERNEL` names (for comparisons), else the best
-    /// this processor can run. The command line checks `IRLAB_KERNEL` first (`requested`), so
-    /// a bad value never gets this far.
-    pub fn detect() -> Kernel {
-        Kernel::requested().ok().flatten().unwrap_or_else(|| {
-            Kernel::ALL
-                .into_iter()
-                .find(|k| k.is_available())
-                .unwrap_or(Kernel::Portable)
+impl Chunk {
+    fn new() -> Box<Chunk> {
+        Box::new(Chunk {
+            rng: [[0; LANES]; 4],
+            x: [0; LANES],
+            y: [0; LANES],
+            steps: [0; LANES],
+            episode: [0; LANES],
+            advised: [0; LANES],
+            pair: [0; LANES],
+            idle: [true; LANES],
+            run: [0; LANES],
+            q: [[QRow::default(); Q_ROWS]; LANES],
         })
     }
 
-    /// The kernel `IRLAB_KERNEL` names, checked; `None` when it is not set.
-    pub fn requested() -> Result<Option<Kernel>, String> {
-        let Some(wanted) = std::env::var_os("IRLAB_KERNEL") else {
-            return Ok(None);
-        };
-        let wanted = wanted.to_string_lossy();
-        let names = |kernels: Vec<Kernel>| {
-            kernels
-                .iter()
-                .map(|k| k.name())
-                .collect::<Vec<_>>()
-                .join(", ")
-        };
-        let Some(kernel) = Kernel::ALL.into_iter().find(|k| k.name() == wanted) else {
-            return Err(format!(
-                "IRLAB_KERNEL={wanted}: no such kernel (allowed: {})",
-                names(Kernel::ALL.to_vec())
-            ));
-        };
-        if !kernel.is_available() {
-            return Err(format!(
-                "IRLAB_KERNEL={wanted}: this processor cannot run it (it can run: {})",
-                names(Kernel::available())
-            ));
-        }
-        Ok(Some(kernel))
+    fn stream(&self, lane: usize) -> [u64; 4] {
+        std::array::from_fn(|w| self.rng[w][lane])
     }
 
-    /// Every kernel this processor can run.
-    pub fn available() -> Vec<Kernel> {
-        Kernel::ALL
-            .into_iter()
-            .filter(|k| k.is_available())
-            .collect()
+    fn set_stream(&mut self, lane: usize, state: [u64; 4]) {
+        for (w, value) in state.into_iter().enumerate() {
+            self.rng[w][lane] = value;
+        }
     }
 }
 
-/// Plain Rust: the reference greedy choice, and one stream after another.
-pub struct Portable;
+/// One slot taken out of its chunk.
+struct Slot {
+    stream: [u64; 4],
+    steps: u32,
+    episode: u32,
+    advised: u32,
+    pair: u16,
+    idle: bool,
+    run: u64,
+    q: [QRow; Q_ROWS],
+}
 
-impl KernelOps for Portable {
-    #[inline(always)]
-    unsafe fn greedy(row: &QRow, mask: u8) -> u8 {
-        super::greedy(&row.0, mask)
+impl Chunk {
+    fn take(&self, k: usize) -> Slot {
+        Slot {
+            stream: self.stream(k),
+            steps: self.steps[k],
+            episode: self.episode[k],
+            advised: self.advised[k],
+            pair: self.pair[k],
+            idle: self.idle[k],
+            run: self.run[k],
+            q: self.q[k],
+        }
     }
 
-    #[inline(always)]
-    unsafe fn draw_chunk(words: &mut [[u64; LANES]; 4], out: &mut [u64; LANES]) {
-        for (k, x) in out.iter_mut().enumerate() {
-            let mut s = std::array::from_fn(|w| words[w][k]);
-            *x = xoshiro_next(&mut s);
-            for (w, value) in s.into_iter().enumerate() {
-                words[w][k] = value;
+    fn put(&mut self, k: usize, slot: Slot) {
+        self.set_stream(k, slot.stream);
+        self.steps[k] = slot.steps;
+        self.episode[k] = slot.episode;
+        self.advised[k] = slot.advised;
+        self.pair[k] = slot.pair;
+        self.idle[k] = slot.idle;
+        self.run[k] = slot.run;
+        self.q[k] = slot.q;
+    }
+}
+
+/// Runs every run the queue hands out, `batch` at a time, and reports to `sink`.
+///
+/// # Safety
+/// The processor must have AVX-512 F, BW, DQ, VL and AVX2 (`Kernel::Avx512V1.is_available()`).
+pub unsafe fn run(exp: &Experiment, batch: usize, queue: &impl RunQueue, sink: &mut impl Sink) {
+    let tables = Tables::new(exp);
+    let wide = WideTables::new(&tables);
+    let capacity = batch.max(1);
+    let mut engine = Batch {
+        t: &tables,
+        wide: &wide,
+        dead_ends: exp.dead_ends(),
+        chunks: (0..capacity.div_ceil(LANES))
+            .map(|_| Chunk::new())
+            .collect(),
+        len: 0,
+        idle: 0,
+        finished: Vec::with_capacity(REGULAR_STATES * ACTIONS),
+    };
+    while engine.len < capacity {
+        let Some(run) = queue.next_run() else { break };
+        let b = engine.len;
+        engine.len += 1;
+        engine.start_run(b / LANES, b % LANES, run);
+    }
+    engine.chunks.truncate(engine.len.div_ceil(LANES));
+    let irl = tables.advice.is_some();
+    while engine.len > 0 {
+        // SAFETY: the caller guarantees that the processor has the instructions.
+        unsafe {
+            if irl {
+                engine.pass_avx512::<true>(queue, sink);
+            } else {
+                engine.pass_avx512::<false>(queue, sink);
+            }
+        }
+        engine.compact();
+    }
+}
+
+struct Batch<'t> {
+    t: &'t Tables,
+    wide: &'t WideTables,
+    dead_ends: Vec<u8>,
+    chunks: Vec<Box<Chunk>>,
+    /// Slots in use: the first `len` lanes of the chunks, in order.
+    len: usize,
+    /// Slots among them that went idle this pass.
+    idle: usize,
+    /// A finished run's table, flattened for the sink (allocated once).
+    finished: Vec<f32>,
+}
+
+/// `if pick { a } else { b }` without a branch.
+#[inline(always)]
+fn select(pick: bool, a: u8, b: u8) -> u8 {
+    b ^ ((a ^ b) & 0u8.wrapping_sub(pick as u8))
+}
+
+impl Batch<'_> {
+    /// Puts run `run` into lane `k` of chunk `c`: fresh Q-table, first episode, first action.
+    fn start_run(&mut self, c: usize, k: usize, run: u64) {
+        let mut words = rng::run_stream_words(self.t.seed, run);
+        let chunk = &mut self.chunks[c];
+        let q = &mut chunk.q[k];
+        for row in q.iter_mut().take(ACTING_STATES) {
+            for value in row.0.iter_mut() {
+                *value = initial_q(xoshiro_next(&mut words), self.t.q_init_max);
+            }
+        }
+        // Actions not afforded are never chosen nor updated: −∞ keeps them out of every argmax
+        // without masking. Their drawn values are restored for `run_finished`.
+        for (row, &mask) in q.iter_mut().zip(&self.t.mask).take(ACTING_STATES) {
+            for (a, value) in row.0.iter_mut().enumerate() {
+                if mask >> a & 1 == 0 {
+                    *value = f32::NEG_INFINITY;
+                }
+            }
+        }
+        for row in &mut q[ACTING_STATES..] {
+            *row = QRow::default();
+        }
+        for &s in &self.dead_ends {
+            q[s as usize] = QRow::default();
+        }
+        chunk.set_stream(k, words);
+        chunk.run[k] = run;
+        chunk.episode[k] = 0;
+        chunk.idle[k] = false;
+        let x = self.fresh_choice_draw(c, k);
+        self.start_episode(c, k, x);
+    }
+
+    /// The draws of an action choice outside the lockstep step: `x`, and for `irl` the unused `y`.
+    fn fresh_choice_draw(&mut self, c: usize, k: usize) -> u64 {
+        let chunk = &mut self.chunks[c];
+        let mut words = chunk.stream(k);
+        let x = xoshiro_next(&mut words);
+        if self.t.advice.is_some() {
+            xoshiro_next(&mut words);
+        }
+        chunk.set_stream(k, words);
+        x
+    }
+
+    fn start_episode(&mut self, c: usize, k: usize, x: u64) {
+        let chunk = &mut self.chunks[c];
+        chunk.steps[k] = 0;
+        chunk.advised[k] = 0;
+        let action = self
+            .t
+            .choose(&chunk.q[k][INITIAL as usize].0, INITIAL as usize, x);
+        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
+    }
+
+    /// One lockstep step of every slot, a chunk at a time across lanes.
+    #[target_feature(enable = "avx2,avx512f,avx512bw,avx512dq,avx512vl")]
+    unsafe fn pass_avx512<const IRL: bool>(&mut self, queue: &impl RunQueue, sink: &mut impl Sink) {
+        // Step 4 chunks, then end their lanes' episodes: one 64-bit mask of ended lanes per
+        // group keeps the data-dependent loop (and its mispredicted exit) out of the stepping.
+        for group in (0..self.chunks.len()).step_by(4) {
+            let chunks = group..(group + 4).min(self.chunks.len());
+            let mut ended = 0u64;
+            for c in chunks {
+                // SAFETY: the processor has the instructions; every pair's state has a Q row.
+                let lanes = unsafe {
+                    x86::step_chunk::<IRL>(self.t, self.wide, &mut self.chunks[c])
+                };
+                ended |= (lanes as u64) << ((c - group) * LANES);
+            }
+            while ended != 0 {
+                let bit = ended.trailing_zeros() as usize;
+                ended &= ended - 1;
+                let (c, lane) = (group + bit / LANES, bit % LANES);
+                let x = self.chunks[c].x[lane];
+                self.end_episode(c, lane, x, queue, sink);
             }
         }
     }
+
+    /// Reports the episode of lane `k` of chunk `c` and starts what comes next: the next
+    /// episode, or (`run_over`) the next run.
+    #[inline(always)]
+    fn end_episode(
+        &mut self,
+        c: usize,
+        k: usize,
+        x: u64,
+        queue: &impl RunQueue,
+        sink: &mut impl Sink,
+    ) {
+        let t = self.t;
+        let chunk = &mut *self.chunks[c];
+        let state = (chunk.pair[k] / ACTIONS as u16) as u8;
+        let stop = t.stop[state as usize];
+        let outcome = match state {
+            FINAL => Outcome::Success,
+            FAILED => Outcome::Failure,
+            _ => Outcome::Truncated,
+        };
+        sink.episode(
+            chunk.run[k],
+            chunk.episode[k],
+            EpisodeRecord {
+                steps: chunk.steps[k],
+                outcome,
+                advised: chunk.advised[k],
+                advice: AdviceCounts::builtin(chunk.advised[k]),
+            },
+        );
+        chunk.episode[k] += 1;
+        if chunk.episode[k] == t.episodes {
+            self.run_over(c, k, queue, sink);
+            return;
+        }
+        // Entering a stop state chose no next action, so this step's draw is the first
+        // action's; after a truncation the next action was used, so draw anew.
+        let x = if stop {
+            x
+        } else {
+            self.fresh_choice_draw(c, k)
+        };
+        let chunk = &mut *self.chunks[c];
+        chunk.steps[k] = 0;
+        chunk.advised[k] = 0;
+        let row = &chunk.q[k][INITIAL as usize];
+        let random =
+            t.actions[INITIAL as usize][pick_index(low(x), t.count[INITIAL as usize]) as usize];
+        // SAFETY: this engine runs only where AVX2 exists.
+        let greedy = unsafe { x86::greedy(row) };
+        let action = select(t.explore.hits(high(x)), random, greedy);
+        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
+    }
+
+    /// A run finished all its episodes: report its table, then start the next run in the slot,
+    /// or leave it idle (it leaves the batch after the pass).
+    #[cold]
+    #[inline(never)]
+    fn run_over(&mut self, c: usize, k: usize, queue: &impl RunQueue, sink: &mut impl Sink) {
+        let chunk = &mut self.chunks[c];
+        self.finished.clear();
+        self.finished
+            .extend(chunk.q[k][..REGULAR_STATES].iter().flat_map(|r| r.0));
+        // The −∞ of actions not afforded were never touched: put back their drawn values.
+        let mut words = rng::run_stream_words(self.t.seed, chunk.run[k]);
+        for value in self.finished.iter_mut().take(ACTING_STATES * ACTIONS) {
+            let drawn = initial_q(xoshiro_next(&mut words), self.t.q_init_max);
+            if *value == f32::NEG_INFINITY {
+                *value = drawn;
+            }
+        }
+        sink.run_finished(chunk.run[k], &self.finished);
+        match queue.next_run() {
+            Some(run) => self.start_run(c, k, run),
+            None => {
+                self.chunks[c].idle[k] = true;
+                self.idle += 1;
+            }
+        }
+    }
+
+    /// Closes the gaps that idle slots left, keeping the others in order.
+    fn compact(&mut self) {
+        if self.idle == 0 {
+            return;
+        }
+        let mut kept = 0;
+        for b in 0..self.len {
+            let at = (b / LANES, b % LANES);
+            if !self.chunks[at.0].idle[at.1] {
+                if kept != b {
+                    let slot = self.chunks[at.0].take(at.1);
+                    self.chunks[kept / LANES].put(kept % LANES, slot);
+                }
+                kept += 1;
+            }
+        }
+        for b in kept..self.len {
+            self.chunks[b / LANES].idle[b % LANES] = true;
+        }
+        self.len = kept;
+        self.idle = 0;
+        self.chunks.truncate(kept.div_ceil(LANES));
+    }
 }
+
 
 /// The tables of `Tables` widened to 32-bit entries for gathers, indexed by the pair
 /// `state * 8 + action` where the step starts, and the per-state ones that the kernel keeps in
 /// registers (`Q_ROWS` entries).
 #[derive(Debug, Clone)]
-pub struct WideTables {
+struct WideTables {
     /// Per pair: the next state, bit 8 if it stops the episode, its number of afforded
     /// actions from bit 16.
     trans: Box<[u32; PAIR_SLOTS]>,
@@ -170,7 +377,7 @@ pub struct WideTables {
 const PAIR_SLOTS: usize = 512;
 
 impl WideTables {
-    pub fn new(t: &Tables) -> WideTables {
+    fn new(t: &Tables) -> WideTables {
         let mut trans = Box::new([0u32; PAIR_SLOTS]);
         for pair in 0..Q_ROWS * ACTIONS {
             let next = t.next[pair] as usize;
@@ -203,12 +410,8 @@ impl WideTables {
     }
 }
 
-#[cfg(target_arch = "x86_64")]
-pub use x86::{Avx2, Avx512};
-
-#[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{Chunk, KernelOps, LANES, Q_ROWS, QRow, Tables, WideTables};
+    use super::{Chunk, LANES, Q_ROWS, QRow, Tables, WideTables};
     use crate::task::ACTIONS;
     use std::arch::x86_64::*;
 
@@ -222,53 +425,16 @@ mod x86 {
         }
     }
 
+    /// The greedy action of `row`, whose actions not afforded hold −∞ (the lowest code among
+    /// equal maxima).
     #[inline(always)]
-    unsafe fn rotl_256<const L: i32, const R: i32>(v: __m256i) -> __m256i {
-        unsafe { _mm256_or_si256(_mm256_slli_epi64::<L>(v), _mm256_srli_epi64::<R>(v)) }
-    }
-
-    pub struct Avx2;
-
-    impl KernelOps for Avx2 {
-        #[inline(always)]
-        unsafe fn greedy(row: &QRow, _mask: u8) -> u8 {
-            unsafe {
-                let q = _mm256_load_ps(row.0.as_ptr());
-                let hits = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(q, max_all(q))) as u32;
-                hits.trailing_zeros() as u8
-            }
-        }
-
-        #[inline(always)]
-        unsafe fn draw_chunk(words: &mut [[u64; LANES]; 4], out: &mut [u64; LANES]) {
-            for quarter in (0..LANES).step_by(4) {
-                let [p0, p1, p2, p3] = words.each_mut().map(|w| w[quarter..].as_mut_ptr());
-                // SAFETY: each pointer reaches 4 words of its lane array.
-                unsafe {
-                    let mut s0 = _mm256_loadu_si256(p0.cast());
-                    let mut s1 = _mm256_loadu_si256(p1.cast());
-                    let mut s2 = _mm256_loadu_si256(p2.cast());
-                    let mut s3 = _mm256_loadu_si256(p3.cast());
-                    let result = _mm256_add_epi64(rotl_256::<23, 41>(_mm256_add_epi64(s0, s3)), s0);
-                    let t = _mm256_slli_epi64::<17>(s1);
-                    s2 = _mm256_xor_si256(s2, s0);
-                    s3 = _mm256_xor_si256(s3, s1);
-                    s1 = _mm256_xor_si256(s1, s2);
-                    s0 = _mm256_xor_si256(s0, s3);
-                    s2 = _mm256_xor_si256(s2, t);
-                    s3 = rotl_256::<45, 19>(s3);
-                    _mm256_storeu_si256(p0.cast(), s0);
-                    _mm256_storeu_si256(p1.cast(), s1);
-                    _mm256_storeu_si256(p2.cast(), s2);
-                    _mm256_storeu_si256(p3.cast(), s3);
-                    _mm256_storeu_si256(out[quarter..].as_mut_ptr().cast(), result);
-                }
-            }
+    pub(super) unsafe fn greedy(row: &QRow) -> u8 {
+        unsafe {
+            let q = _mm256_load_ps(row.0.as_ptr());
+            let hits = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(q, max_all(q))) as u32;
+            hits.trailing_zeros() as u8
         }
     }
-
-    /// The whole chunk in 512-bit registers.
-    pub struct Avx512;
 
     /// One draw of 8 streams (words `half..half + 8`), xoshiro256++ in 64-bit lanes.
     #[inline(always)]
@@ -418,7 +584,6 @@ mod x86 {
         }
     }
 
-    impl Avx512 {
         /// Steps every lane of the chunk once (idle ones too, to no effect) and returns the
         /// lanes whose episode ended; `chunk.x` holds each lane's draw of this step.
         ///
@@ -426,7 +591,7 @@ mod x86 {
         /// The processor must have AVX-512 F, BW, DQ and VL; every state in the chunk's pairs
         /// must have a Q row (as `Tables::new` guarantees for the states it produces).
         #[inline(always)]
-        pub unsafe fn step_chunk<const IRL: bool>(
+        pub(super) unsafe fn step_chunk<const IRL: bool>(
             t: &Tables,
             w: &WideTables,
             chunk: &mut Chunk,
@@ -544,8 +709,8 @@ mod x86 {
                 }
                 // Q-learning bootstraps from the row's maximum: the greedy tree's value.
                 let q_next = match t.update {
-                    super::super::Update::Sarsa => chosen[0],
-                    super::super::Update::QLearning => best[0],
+                    crate::engine::Update::Sarsa => chosen[0],
+                    crate::engine::Update::QLearning => best[0],
                 };
 
                 // SARSA: q += α (r + γ q' − q), the operations of the reference in order.
@@ -588,82 +753,3 @@ mod x86 {
             }
         }
     }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    fn greedy_of(kernel: Kernel, row: &QRow, mask: u8) -> Option<u8> {
-        // SAFETY: only available kernels are asked.
-        unsafe {
-            match kernel {
-                Kernel::Portable => Some(Portable::greedy(row, mask)),
-                #[cfg(target_arch = "x86_64")]
-                Kernel::Avx2 => Some(Avx2::greedy(row, mask)),
-                _ => None,
-            }
-        }
-    }
-
-    #[test]
-    fn per_environment_kernels_agree_with_the_reference_greedy() {
-        let mut rng = crate::rng::run_stream(5, 5);
-        for trial in 0..20_000u32 {
-            let mask = match trial % 3 {
-                0 => 0xff,
-                1 => (trial % 256) as u8,
-                _ => 0,
-            };
-            // Coarse values make ties frequent; actions not afforded hold −∞, and a row
-            // without any afforded action is all zeros, as the batch engine keeps them.
-            let row = QRow(std::array::from_fn(|a| {
-                if mask == 0 {
-                    0.0
-                } else if mask >> a & 1 == 0 {
-                    f32::NEG_INFINITY
-                } else {
-                    (crate::rng::draw(&mut rng) % 4) as f32 * 0.25
-                }
-            }));
-            let expected = crate::engine::greedy(&row.0, mask);
-            for kernel in Kernel::available() {
-                if let Some(got) = greedy_of(kernel, &row, mask) {
-                    assert_eq!(got, expected, "{kernel:?} on {row:?} mask {mask:08b}");
-                }
-            }
-        }
-    }
-
-    #[test]
-    fn chunk_draws_advance_the_streams_as_the_generator_does() {
-        type Draw = fn(&mut [[u64; LANES]; 4], &mut [u64; LANES]);
-        let draws: Vec<Draw> = {
-            let mut v: Vec<Draw> = vec![|w, o| unsafe { Portable::draw_chunk(w, o) }];
-            #[cfg(target_arch = "x86_64")]
-            if Kernel::Avx2.is_available() {
-                v.push(|w, o| unsafe { Avx2::draw_chunk(w, o) });
-            }
-            v
-        };
-        for draw in draws {
-            let mut generators: Vec<_> = (0..LANES as u64)
-                .map(|run| crate::rng::run_stream(3, run))
-                .collect();
-            let mut words = [[0u64; LANES]; 4];
-            for (lane, g) in generators.iter().enumerate() {
-                let bytes = g.state();
-                for (w, word) in words.iter_mut().enumerate() {
-                    word[lane] = u64::from_le_bytes(bytes[8 * w..8 * w + 8].try_into().unwrap());
-                }
-            }
-            for _ in 0..100 {
-                let mut out = [0; LANES];
-                draw(&mut words, &mut out);
-                for (k, x) in out.iter().enumerate() {
-                    assert_eq!(*x, crate::rng::draw(&mut generators[k]));
-                }
-            }
-        }
-    }
-}

@@ -1,0 +1,385 @@
+//! The AVX2 backend: 8 lanes in 256-bit registers, masks as vectors of all-ones lanes. Rows are
+//! read with 4 × 64-bit gathers split into slots by shuffles; AVX2 has neither scatter nor
+//! compress, so updates are stored lane by lane and records compressed through a permute table.
+
+use super::layout::Layout;
+use super::simd::Simd;
+use super::step;
+use crate::engine::batch::{Chunk, Row};
+use std::arch::x86_64::*;
+
+/// AVX2 (with POPCNT, BMI1, BMI2): a value proves the processor has them.
+#[derive(Debug, Clone, Copy)]
+pub struct Avx2(());
+
+impl Avx2 {
+    pub fn detect() -> Option<Avx2> {
+        let has = std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("popcnt")
+            && std::arch::is_x86_feature_detected!("bmi1")
+            && std::arch::is_x86_feature_detected!("bmi2");
+        has.then_some(Avx2(()))
+    }
+}
+
+const L: usize = 8;
+
+/// For each 8-bit mask, the lanes it selects in order (then zeros): the permute that compresses.
+static COMPRESS: [[u32; L]; 256] = {
+    let mut table = [[0u32; L]; 256];
+    let mut m = 0;
+    while m < 256 {
+        let (mut k, mut n) = (0, 0);
+        while k < L {
+            if m >> k & 1 == 1 {
+                table[m][n] = k as u32;
+                n += 1;
+            }
+            k += 1;
+        }
+        m += 1;
+    }
+    table
+};
+
+#[inline(always)]
+fn sign() -> __m256i {
+    // SAFETY: `Avx2` exists only where the instructions do (as in every function below).
+    unsafe { _mm256_set1_epi32(i32::MIN) }
+}
+
+#[inline(always)]
+fn rotl<const K: i32, const R: i32>(x: __m256i) -> __m256i {
+    // SAFETY: see `sign`.
+    unsafe { _mm256_or_si256(_mm256_slli_epi64::<K>(x), _mm256_srli_epi64::<R>(x)) }
+}
+
+/// One xoshiro256++ draw of 4 streams held in registers.
+#[inline(always)]
+fn xoshiro4(s: &mut [__m256i; 4]) -> __m256i {
+    // SAFETY: see `sign`.
+    unsafe {
+        let result = _mm256_add_epi64(rotl::<23, 41>(_mm256_add_epi64(s[0], s[3])), s[0]);
+        let t = _mm256_slli_epi64::<17>(s[1]);
+        s[2] = _mm256_xor_si256(s[2], s[0]);
+        s[3] = _mm256_xor_si256(s[3], s[1]);
+        s[1] = _mm256_xor_si256(s[1], s[2]);
+        s[0] = _mm256_xor_si256(s[0], s[3]);
+        s[2] = _mm256_xor_si256(s[2], t);
+        s[3] = rotl::<45, 19>(s[3]);
+        result
+    }
+}
+
+/// The streams in registers as the draws' 32-bit halves need them: lanes 0, 1, 4, 5 in the
+/// first set, 2, 3, 6, 7 in the second (then one shuffle puts 8 halves in lane order).
+#[inline(always)]
+fn load_streams(words: &[[u64; L]; 4]) -> [[__m256i; 4]; 2] {
+    // (Loops, not closures: a closure would not be compiled with the instructions.)
+    // SAFETY: see `sign`; each word array holds 8 lanes.
+    unsafe {
+        let mut s = [[_mm256_setzero_si256(); 4]; 2];
+        for w in 0..4 {
+            let lo = _mm256_loadu_si256(words[w][..4].as_ptr().cast());
+            let hi = _mm256_loadu_si256(words[w][4..].as_ptr().cast());
+            s[0][w] = _mm256_permute2x128_si256::<0x20>(lo, hi);
+            s[1][w] = _mm256_permute2x128_si256::<0x31>(lo, hi);
+        }
+        s
+    }
+}
+
+#[inline(always)]
+fn store_streams(words: &mut [[u64; L]; 4], s: [[__m256i; 4]; 2]) {
+    for w in 0..4 {
+        // SAFETY: see `sign`; each word array holds 8 lanes.
+        unsafe {
+            let (a, b) = (s[0][w], s[1][w]);
+            _mm256_storeu_si256(
+                words[w][..4].as_mut_ptr().cast(),
+                _mm256_permute2x128_si256::<0x20>(a, b),
+            );
+            _mm256_storeu_si256(
+                words[w][4..].as_mut_ptr().cast(),
+                _mm256_permute2x128_si256::<0x31>(a, b),
+            );
+        }
+    }
+}
+
+impl Simd<L> for Avx2 {
+    type U = __m256i;
+    type F = __m256;
+    type M = __m256i;
+
+    #[inline(always)]
+    fn splat_u(self, v: u32) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_set1_epi32(v as i32) }
+    }
+    #[inline(always)]
+    fn splat_f(self, v: f32) -> __m256 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_set1_ps(v) }
+    }
+    #[inline(always)]
+    fn lane_ids(self) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7) }
+    }
+    #[inline(always)]
+    fn load_u(self, a: &Row<u32, L>) -> __m256i {
+        // SAFETY: see `sign`; 8 values.
+        unsafe { _mm256_loadu_si256(a.0.as_ptr().cast()) }
+    }
+    #[inline(always)]
+    fn store_u(self, a: &mut Row<u32, L>, v: __m256i) {
+        // SAFETY: see `sign`; 8 values.
+        unsafe { _mm256_storeu_si256(a.0.as_mut_ptr().cast(), v) }
+    }
+    #[inline(always)]
+    fn load_f(self, a: &Row<f32, L>) -> __m256 {
+        // SAFETY: see `sign`; 8 values.
+        unsafe { _mm256_loadu_ps(a.0.as_ptr()) }
+    }
+    #[inline(always)]
+    fn store_f(self, a: &mut Row<f32, L>, v: __m256) {
+        // SAFETY: see `sign`; 8 values.
+        unsafe { _mm256_storeu_ps(a.0.as_mut_ptr(), v) }
+    }
+
+    #[inline(always)]
+    fn add_u(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_add_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn and_u(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_and_si256(a, b) }
+    }
+    #[inline(always)]
+    fn or_u(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_or_si256(a, b) }
+    }
+    #[inline(always)]
+    fn shr_u(self, a: __m256i, n: u32) -> __m256i {
+        // SAFETY: see `sign`. A constant count becomes an immediate shift.
+        unsafe { _mm256_srl_epi32(a, _mm_cvtsi32_si128(n as i32)) }
+    }
+    #[inline(always)]
+    fn inc_where(self, a: __m256i, m: __m256i) -> __m256i {
+        // SAFETY: see `sign`. A true lane is −1.
+        unsafe { _mm256_sub_epi32(a, m) }
+    }
+    #[inline(always)]
+    fn keep_u(self, m: __m256i, a: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_and_si256(m, a) }
+    }
+    #[inline(always)]
+    fn mul_hi_u(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe {
+            let even = _mm256_mul_epu32(a, b);
+            let odd = _mm256_mul_epu32(_mm256_srli_epi64::<32>(a), _mm256_srli_epi64::<32>(b));
+            _mm256_blend_epi32::<0xaa>(_mm256_srli_epi64::<32>(even), odd)
+        }
+    }
+
+    #[inline(always)]
+    fn test_u(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`. `b` has no bit 31, so a nonzero `a & b` is positive.
+        unsafe { _mm256_cmpgt_epi32(_mm256_and_si256(a, b), _mm256_setzero_si256()) }
+    }
+    #[inline(always)]
+    fn eq_u(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_cmpeq_epi32(a, b) }
+    }
+    #[inline(always)]
+    fn lt_u(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`. Unsigned order is signed order with the top bit flipped.
+        unsafe { _mm256_cmpgt_epi32(_mm256_xor_si256(b, sign()), _mm256_xor_si256(a, sign())) }
+    }
+    #[inline(always)]
+    fn le_u_where(self, m: __m256i, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe {
+            let gt = _mm256_cmpgt_epi32(_mm256_xor_si256(a, sign()), _mm256_xor_si256(b, sign()));
+            _mm256_andnot_si256(gt, m)
+        }
+    }
+    #[inline(always)]
+    fn select_u(self, m: __m256i, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_blendv_epi8(a, b, m) }
+    }
+
+    #[inline(always)]
+    fn add_f(self, a: __m256, b: __m256) -> __m256 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_add_ps(a, b) }
+    }
+    #[inline(always)]
+    fn sub_f(self, a: __m256, b: __m256) -> __m256 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_sub_ps(a, b) }
+    }
+    #[inline(always)]
+    fn mul_f(self, a: __m256, b: __m256) -> __m256 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_mul_ps(a, b) }
+    }
+    #[inline(always)]
+    fn gt_f(self, a: __m256, b: __m256) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_castps_si256(_mm256_cmp_ps::<_CMP_GT_OQ>(a, b)) }
+    }
+    #[inline(always)]
+    fn select_f(self, m: __m256i, a: __m256, b: __m256) -> __m256 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_blendv_ps(a, b, _mm256_castsi256_ps(m)) }
+    }
+    #[inline(always)]
+    fn lookup_f(self, table: __m256, idx: __m256i) -> __m256 {
+        // SAFETY: see `sign`. The permute reads bits 0–2.
+        unsafe { _mm256_permutevar8x32_ps(table, idx) }
+    }
+    #[inline(always)]
+    fn lookup_table(self, t: [f32; 8]) -> __m256 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_loadu_ps(t.as_ptr()) }
+    }
+
+    #[inline(always)]
+    fn m_and(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_and_si256(a, b) }
+    }
+    #[inline(always)]
+    fn m_or(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_or_si256(a, b) }
+    }
+    #[inline(always)]
+    fn m_andnot(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_andnot_si256(a, b) }
+    }
+    #[inline(always)]
+    fn m_bits(self, m: __m256i) -> u32 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_movemask_ps(_mm256_castsi256_ps(m)) as u32 }
+    }
+    #[inline(always)]
+    fn m_from_bits(self, bits: u32) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe {
+            let lanes = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
+            _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(bits as i32), lanes), lanes)
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn gather_u(self, base: *const u32, idx: __m256i) -> __m256i {
+        // SAFETY: see `sign`; the caller guarantees the indices.
+        unsafe { _mm256_i32gather_epi32::<4>(base.cast(), idx) }
+    }
+
+    #[inline(always)]
+    unsafe fn gather_row<const S: usize>(self, base: *const f32, idx: __m256i) -> [__m256; S] {
+        // SAFETY: see `sign`; the caller guarantees the indices. Slot pairs j, j + 1 are one
+        // 64-bit element; gathering lanes 0, 1, 4, 5 and 2, 3, 6, 7 lets one shuffle per slot
+        // put the lanes in order.
+        unsafe {
+            let order = _mm256_permutevar8x32_epi32(idx, _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7));
+            let first = _mm256_castsi256_si128(order);
+            let second = _mm256_extracti128_si256::<1>(order);
+            let mut out = [_mm256_setzero_ps(); S];
+            for pair in 0..S / 2 {
+                let at = base.add(2 * pair);
+                let a = _mm256_castsi256_ps(_mm256_i32gather_epi64::<4>(at.cast(), first));
+                let b = _mm256_castsi256_ps(_mm256_i32gather_epi64::<4>(at.cast(), second));
+                out[2 * pair] = _mm256_shuffle_ps::<0x88>(a, b);
+                out[2 * pair + 1] = _mm256_shuffle_ps::<0xdd>(a, b);
+            }
+            if S % 2 == 1 {
+                out[S - 1] = _mm256_i32gather_ps::<4>(base.add(S - 1), idx);
+            }
+            out
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn scatter_f(self, base: *mut f32, idx: __m256i, v: __m256) {
+        let mut at = [0u32; L];
+        let mut values = [0f32; L];
+        // SAFETY: see `sign`; the caller guarantees the indices.
+        unsafe {
+            _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
+            _mm256_storeu_ps(values.as_mut_ptr(), v);
+            for k in 0..L {
+                *base.add(at[k] as usize) = values[k];
+            }
+        }
+    }
+
+    #[inline(always)]
+    unsafe fn compress_store(self, m: __m256i, v: __m256i, out: *mut u32) -> usize {
+        let bits = self.m_bits(m) as usize;
+        // SAFETY: see `sign`; the caller guarantees 8 writable values.
+        unsafe {
+            let order = _mm256_loadu_si256(COMPRESS[bits].as_ptr().cast());
+            _mm256_storeu_si256(out.cast(), _mm256_permutevar8x32_epi32(v, order));
+        }
+        bits.count_ones() as usize
+    }
+
+    #[inline(always)]
+    fn draw_block(self, words: &mut [[u64; L]; 4], out: &mut [Row<u32, L>], draws: usize) {
+        let mut s = load_streams(words);
+        for d in 0..draws {
+            let a = xoshiro4(&mut s[0]);
+            let b = xoshiro4(&mut s[1]);
+            // SAFETY: see `sign`.
+            unsafe {
+                let (a, b) = (_mm256_castsi256_ps(a), _mm256_castsi256_ps(b));
+                let high = _mm256_castps_si256(_mm256_shuffle_ps::<0xdd>(a, b));
+                let low = _mm256_castps_si256(_mm256_shuffle_ps::<0x88>(a, b));
+                self.store_u(&mut out[2 * d], high);
+                self.store_u(&mut out[2 * d + 1], low);
+            }
+        }
+        store_streams(words, s);
+    }
+
+    #[inline(always)]
+    fn advance(self, words: &mut [[u64; L]; 4], draws: usize) {
+        let mut s = load_streams(words);
+        for _ in 0..draws {
+            xoshiro4(&mut s[0]);
+            xoshiro4(&mut s[1]);
+        }
+        store_streams(words, s);
+    }
+
+    fn block<const N: usize, const S: usize, const ADVICE: bool>(
+        self,
+        layout: &Layout,
+        chunks: [&mut Chunk<L>; N],
+    ) -> bool {
+        // SAFETY: a value of `Avx2` exists only where the processor has its instructions.
+        unsafe { block::<N, S, ADVICE>(self, layout, chunks) }
+    }
+}
+
+#[target_feature(enable = "avx2,popcnt,bmi1,bmi2")]
+unsafe fn block<const N: usize, const S: usize, const ADVICE: bool>(
+    v: Avx2,
+    layout: &Layout,
+    chunks: [&mut Chunk<L>; N],
+) -> bool {
+    step::run_block::<Avx2, L, N, S, ADVICE>(v, layout, chunks)
+}

@@ -1,0 +1,361 @@
+//! The experiment compiled for the kernels (from `Tables`): compact rows of the allowed actions
+//! and one 32-bit word per (state, slot) cell that says everything a step needs about where the
+//! pair leads.
+//!
+//! A state's allowed actions A(s) (all 8 for `rl`, A_s otherwise) occupy *slots* 0..n(s) of its
+//! row, in code order; the kernels work in slots only and never see action codes. A lane's
+//! table is `ROWS` rows of `stride` floats; slots from n(s) to the stride hold −∞, so a greedy
+//! choice compares values only, and ties go to the lowest slot = the lowest code. A dead end
+//! has one slot (action 0, value 0: the reference zeroes its row and can only ever choose from
+//! it in the initial state, where `ExperimentSpec::build` refuses a dead end anyway).
+
+use crate::engine::{Q_ROWS, TABLE_STATES, Tables, Update, initial_q};
+use crate::rng::{Chance, high, low, pick_index, run_stream_words, xoshiro_next};
+use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
+
+/// Rows of a lane's table: every state with a Q row.
+pub const ROWS: usize = Q_ROWS;
+
+/// Steps of a block: draws are generated this many steps ahead.
+pub const BLOCK: usize = 32;
+
+/// Fields of a cell's word (`Layout::cells`).
+pub mod cell {
+    /// How entering s' ends the episode: 0 it does not, 1 success, 2 failure, 3 dead end.
+    pub const KIND: u32 = 0b11;
+    /// Entering s' sets Q(s, a) to `failure_q` instead of the update.
+    pub const FAILURE_Q: u32 = 0b100;
+    /// Bits 0–3 index the reward table (bit 3 is always 0).
+    pub const REWARD_INDEX: u32 = 0b1111;
+    /// The kind again, where episode records keep it (above the lane number).
+    pub const RECORD_KIND: u32 = 0b11_0000;
+    pub const RECORD_KIND_SHIFT: u32 = 4;
+    /// The trainer's best and worst slot in s' (irl).
+    pub const BEST_SHIFT: u32 = 8;
+    pub const WORST_SHIFT: u32 = 12;
+    pub const SLOT_BITS: u32 = 0b111;
+    /// n of the state where the next action is chosen: s', or the initial state when s' stops.
+    pub const COUNT_SHIFT: u32 = 16;
+    pub const COUNT_BITS: u32 = 0b1111;
+    /// Where that state's row starts in a lane's table (floats).
+    pub const ROW_SHIFT: u32 = 20;
+}
+
+/// A probability as the kernels compare it: hits ⇔ `on && bits <= last` (32-bit unsigned), the
+/// same decisions as `Chance::hits` (`bits < threshold`, threshold in [0, 2³²]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Coin {
+    pub on: bool,
+    pub last: u32,
+}
+
+impl Coin {
+    pub fn new(chance: Chance) -> Coin {
+        let threshold = chance.threshold();
+        Coin {
+            on: threshold > 0,
+            last: threshold.saturating_sub(1) as u32,
+        }
+    }
+
+    #[inline(always)]
+    pub fn hits(self, bits: u32) -> bool {
+        self.on && bits <= self.last
+    }
+}
+
+/// The experiment as the kernels read it.
+#[derive(Debug, Clone)]
+pub struct Layout {
+    /// Slots a step reads per row (3, 4 or 8): at least the largest n(s).
+    pub slots: usize,
+    /// Floats per row (4 or 8).
+    pub stride: usize,
+    /// Per cell `state * stride + slot`: the word of `cell`'s fields.
+    pub cells: Vec<u32>,
+    /// n(s), 0 for a dead end and the stop states.
+    pub count: [u8; ROWS],
+    /// The action code of each slot of each state (slot 0 of a dead end: action 0).
+    pub actions: [[u8; ACTIONS]; ROWS],
+    /// The slot of each allowed action, `NO_SLOT` for the others.
+    pub slot_of: [[u8; ACTIONS]; ROWS],
+    pub dead_end: [bool; ROWS],
+    /// The reward of entering s' by `cells[..] & REWARD_INDEX`.
+    pub reward: [f32; 8],
+    pub explore: Coin,
+    pub alpha: f32,
+    pub gamma: f32,
+    /// The value entering the failed state sets (0 when `failure_q` is unset: then no cell has
+    /// the `FAILURE_Q` bit).
+    pub failure_q: f32,
+    pub q_learning: bool,
+    pub q_init_max: f32,
+    pub max_steps: u32,
+    pub episodes: u32,
+    pub seed: u64,
+    pub advice: Option<AdviceLayout>,
+}
+
+/// The built-in trainer's part (irl).
+#[derive(Debug, Clone)]
+pub struct AdviceLayout {
+    /// Per episode (and one more, for a lane whose run is over): the feedback coin's `last`.
+    pub feedback: Vec<u32>,
+    /// Episodes from this one on never get feedback (L has decayed to 0; L_e never grows).
+    pub feedback_until: u32,
+    pub consistency: Coin,
+}
+
+/// Marks an action that has no slot in a state.
+pub const NO_SLOT: u8 = u8::MAX;
+
+impl Layout {
+    pub fn new(t: &Tables) -> Layout {
+        let widest = (0..ACTING_STATES).map(|s| t.count[s]).max().unwrap_or(0);
+        let (slots, stride) = match widest {
+            0..=3 => (3, 4),
+            4 => (4, 4),
+            _ => (8, 8),
+        };
+        let mut count = [0u8; ROWS];
+        let mut actions = [[0u8; ACTIONS]; ROWS];
+        let mut slot_of = [[NO_SLOT; ACTIONS]; ROWS];
+        let mut dead_end = [false; ROWS];
+        for s in 0..ACTING_STATES {
+            count[s] = t.count[s] as u8;
+            dead_end[s] = t.count[s] == 0;
+            let n = (t.count[s] as usize).max(1);
+            for j in 0..n {
+                let a = t.actions[s][j];
+                actions[s][j] = a;
+                slot_of[s][a as usize] = j as u8;
+            }
+        }
+        let kind = |next: usize| -> u32 {
+            match next as u8 {
+                FINAL => 1,
+                FAILED => 2,
+                _ if t.stop[next] => 3,
+                _ => 0,
+            }
+        };
+        let advice = t.advice.as_ref();
+        let slot = |table: &[u8; TABLE_STATES], s: usize| -> u32 {
+            let a = table[s];
+            let j = slot_of[s][a as usize & 7];
+            assert!(
+                j != NO_SLOT,
+                "the trainer advises action {a} in state {s}, which is not allowed there"
+            );
+            j as u32
+        };
+        let mut cells = vec![0u32; ROWS * stride];
+        for s in 0..ACTING_STATES {
+            for j in 0..(count[s] as usize).max(1) {
+                let next = t.next[s * ACTIONS + actions[s][j] as usize] as usize;
+                assert!(next != s, "a pair that leads to its own state breaks the kernels' update");
+                let kind = kind(next);
+                let choice = if kind == 0 { next } else { INITIAL as usize };
+                let mut word = kind | kind << cell::RECORD_KIND_SHIFT;
+                if kind == 2 && t.failure_q.is_some() {
+                    word |= cell::FAILURE_Q;
+                }
+                if let Some(a) = advice.filter(|_| kind == 0) {
+                    word |= slot(&a.best, choice) << cell::BEST_SHIFT;
+                    word |= slot(&a.worst, choice) << cell::WORST_SHIFT;
+                }
+                word |= (count[choice] as u32) << cell::COUNT_SHIFT;
+                word |= ((choice * stride) as u32) << cell::ROW_SHIFT;
+                cells[s * stride + j] = word;
+            }
+        }
+        let mut reward = [0f32; 8];
+        for (i, r) in reward.iter_mut().enumerate() {
+            *r = match i as u32 & cell::KIND {
+                1 => task::reward(FINAL),
+                2 => task::reward(FAILED),
+                _ => task::reward(INITIAL),
+            };
+        }
+        let advice = advice.map(|a| {
+            let mut feedback: Vec<u32> = a.feedback.iter().map(|&c| Coin::new(c).last).collect();
+            feedback.push(0);
+            let on: Vec<bool> = a.feedback.iter().map(|&c| Coin::new(c).on).collect();
+            let until = on.iter().position(|&on| !on).unwrap_or(on.len());
+            assert!(
+                on[until..].iter().all(|&on| !on),
+                "the feedback probability L never grows again once it is 0"
+            );
+            AdviceLayout {
+                feedback,
+                feedback_until: until as u32,
+                consistency: Coin::new(a.consistency),
+            }
+        });
+        Layout {
+            slots,
+            stride,
+            cells,
+            count,
+            actions,
+            slot_of,
+            dead_end,
+            reward,
+            explore: Coin::new(t.explore),
+            alpha: t.alpha,
+            gamma: t.gamma,
+            failure_q: t.failure_q.unwrap_or(0.0),
+            q_learning: t.update == Update::QLearning,
+            q_init_max: t.q_init_max,
+            max_steps: t.max_steps,
+            episodes: t.episodes,
+            seed: t.seed,
+            advice,
+        }
+    }
+
+    /// Floats of one lane's table.
+    pub fn table_len(&self) -> usize {
+        ROWS * self.stride
+    }
+
+    /// Draws per action choice: `x`, and `y` with a trainer.
+    pub fn draws_per_choice(&self) -> usize {
+        1 + self.advice.is_some() as usize
+    }
+
+    /// A new run's table in `q` (the schedule's rule 1), from its stream `words`, which it
+    /// advances by the 360 draws.
+    pub fn init_table(&self, words: &mut [u64; 4], q: &mut [f32]) {
+        let w = self.stride;
+        q.fill(0.0);
+        for s in 0..ACTING_STATES {
+            for a in 0..ACTIONS {
+                let value = initial_q(xoshiro_next(words), self.q_init_max);
+                let j = self.slot_of[s][a];
+                if j != NO_SLOT {
+                    q[s * w + j as usize] = value;
+                }
+            }
+            let n = (self.count[s] as usize).max(1);
+            q[s * w + n..(s + 1) * w].fill(f32::NEG_INFINITY);
+            if self.dead_end[s] {
+                q[s * w] = 0.0;
+            }
+        }
+    }
+
+    /// A run's final table as the reference keeps it (`REGULAR_STATES × ACTIONS`): the values
+    /// of the slots, and the initial values of the actions not allowed, drawn again.
+    pub fn full_table(&self, run: u64, q: &[f32], out: &mut [f32]) {
+        let w = self.stride;
+        let mut words = run_stream_words(self.seed, run);
+        out[..REGULAR_STATES * ACTIONS].fill(0.0);
+        for s in 0..ACTING_STATES {
+            for a in 0..ACTIONS {
+                let value = initial_q(xoshiro_next(&mut words), self.q_init_max);
+                if !self.dead_end[s] {
+                    out[s * ACTIONS + a] = value;
+                }
+            }
+            for j in 0..(self.count[s] as usize).max(1) {
+                out[s * ACTIONS + self.actions[s][j] as usize] = q[s * w + j];
+            }
+        }
+    }
+
+    /// The slot of an episode's first action in the initial state (rule 2), from draw `x` and
+    /// the row of the initial state.
+    pub fn first_choice(&self, row: &[f32], x: u64) -> usize {
+        if self.explore.hits(high(x)) {
+            return pick_index(low(x), self.count[INITIAL as usize] as u32) as usize;
+        }
+        let mut best = 0;
+        for j in 1..self.slots {
+            if row[j] > row[best] {
+                best = j;
+            }
+        }
+        best
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::affordances::Affordances;
+    use crate::engine::Method;
+    use crate::params::ExperimentSpec;
+
+    fn layout(method: Method, masks: Affordances) -> Layout {
+        let exp = ExperimentSpec {
+            method,
+            ..Default::default()
+        }
+        .build(masks, None)
+        .unwrap();
+        Layout::new(&Tables::new(&exp))
+    }
+
+    #[test]
+    fn coins_decide_as_chances_do() {
+        for p in [0.0, 1e-12, 0.1, 0.5, 0.999_999_999_9, 1.0] {
+            let chance = Chance::new(p);
+            let coin = Coin::new(chance);
+            let t = chance.threshold().min(u32::MAX as u64) as u32;
+            for bits in [0, 1, t.saturating_sub(1), t, t.saturating_add(1), u32::MAX] {
+                assert_eq!(coin.hits(bits), chance.hits(bits), "p {p} bits {bits}");
+            }
+        }
+    }
+
+    #[test]
+    fn rows_are_as_wide_as_the_widest_set() {
+        let oracle = layout(Method::Aff, Affordances::oracle());
+        assert_eq!((oracle.slots, oracle.stride), (3, 4));
+        let rl = layout(Method::Rl, Affordances::oracle());
+        assert_eq!((rl.slots, rl.stride), (8, 8));
+        let mut masks = crate::task::ORACLE_MASKS;
+        masks[7] = 0b0111_1011;
+        let wide = layout(Method::Aff, Affordances::from_masks(masks));
+        assert_eq!((wide.slots, wide.stride), (8, 8));
+        masks[7] = 0b0111_1000;
+        assert_eq!(layout(Method::Aff, Affordances::from_masks(masks)).slots, 4);
+    }
+
+    #[test]
+    fn cells_say_where_each_pair_leads() {
+        let l = layout(Method::Aff, Affordances::oracle());
+        for s in 0..ACTING_STATES {
+            for j in 0..l.count[s] as usize {
+                let word = l.cells[s * l.stride + j];
+                let next = task::next_state(s as u8, l.actions[s][j]);
+                let choice = if task::is_terminal(next) { 0 } else { next as usize };
+                assert_eq!((word >> cell::ROW_SHIFT) as usize, choice * l.stride);
+                assert_eq!(word >> cell::COUNT_SHIFT & cell::COUNT_BITS, l.count[choice] as u32);
+                assert_eq!(word & cell::KIND == 1, next == FINAL);
+            }
+        }
+    }
+
+    #[test]
+    fn the_full_table_puts_every_slot_back_in_its_action() {
+        let mut masks = crate::task::ORACLE_MASKS;
+        masks[9] = 0;
+        let l = layout(Method::Aff, Affordances::from_masks(masks));
+        let mut words = run_stream_words(l.seed, 3);
+        let mut q = vec![0f32; l.table_len()];
+        l.init_table(&mut words, &mut q);
+        let mut out = vec![0f32; REGULAR_STATES * ACTIONS];
+        l.full_table(3, &q, &mut out);
+        let mut words = run_stream_words(l.seed, 3);
+        for s in 0..ACTING_STATES {
+            for a in 0..ACTIONS {
+                let drawn = initial_q(xoshiro_next(&mut words), l.q_init_max);
+                let expected = if s == 9 { 0.0 } else { drawn };
+                assert_eq!(out[s * ACTIONS + a], expected, "state {s} action {a}");
+            }
+        }
+        assert!(q[9 * l.stride + 1..10 * l.stride].iter().all(|&v| v == f32::NEG_INFINITY));
+    }
+}

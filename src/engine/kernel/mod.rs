@@ -1,0 +1,338 @@
+//! The vector kernels of the batch engine: the layout they step, and one backend per processor.
+//!
+//! # Layout
+//! A *chunk* is `L` lanes (16 with AVX-512, 8 with AVX2 and plain Rust), one run each, field by
+//! field (`batch::Chunk`). A lane's Q-table keeps only the allowed actions of each state, as
+//! *slots* of a row in code order (`layout`): rows of 4 floats when every A(s) has at most 4
+//! actions (`aff`/`irl` with the task's affordances: 2 or 3), of 8 otherwise (`rl`, or a learned
+//! model that affords more); unused slots hold −∞, so a greedy choice compares values only and
+//! never needs the mask. Everything a step needs about a pair (s, slot) is one 32-bit *cell
+//! word*: the kind of stop of s' (reward index), whether it sets `failure_q`, the row start and
+//! n of the state where the next action is chosen (s', or the initial state when s' stops), and
+//! the trainer's best and worst slot there.
+//!
+//! A step (`step`) per chunk: the draws come from a block generated 32 steps ahead with the
+//! streams in registers; one gather of cell words at the pending pairs; one row gather (64-bit
+//! elements, two slots each) at the chosen-in state; greedy = a tree of compares over the slots,
+//! random slot = `pick_index` by a 32 × 32 → 64-bit multiply; Q(s, a) comes from a register (read
+//! when a was chosen), the update is scattered; an episode that ends records itself by compress
+//! and the lane continues in the initial state with the same draws. Two chunks step together,
+//! every read of the step issued before the arithmetic. Truncations and run ends leave the
+//! vector loop at the end of that step (`step::run_block` rewinds the streams to the lanes'
+//! positions) and are handled in plain code.
+//!
+//! # Phase 2 in this layout
+//! The teaching strategies, explorations and counts of `engine-v2` fit without a new layout:
+//! - **Teacher tables** (best, worst, important[s]): per-state facts of the state where the next
+//!   action is chosen, so they go into the cell word beside best/worst (one bit for
+//!   `important`), read by the same gather; `bad_advice = random` picks from low(z) with the
+//!   same multiply as the random slot.
+//! - **Student's gap** max − min over A(s') before the update: the greedy tree gives the max; the
+//!   min is a second tree over the same gathered row, with −∞ slots replaced by +∞ (a select on
+//!   `slot < n`, n being in the cell word). `ask-uncertain`/`joint` compare it with t_ask.
+//! - **Budget and counters** (B, given, asks, attention, followed): per-lane `u32` vectors in
+//!   registers like `advised`, incremented by mask; each becomes one more compressed record
+//!   field. "The episode during which B reached 0" is a per-lane value set by mask.
+//! - **Per-lane per-state tables** (predictive's last[s], VDBE's ε(s)): a second small table per
+//!   lane beside the Q-table (48 entries), gathered at the chosen-in row's state and scattered
+//!   after the step, indexed `lane base / stride + state`; VDBE's update follows the Q update
+//!   with the same δ.
+//! - **Per-lane per-slot counts** (Advise's Δ(s, a)): an `i32` table shaped exactly like the
+//!   Q-table (same cells), gathered with the same row index and updated at the chosen cell.
+//! - **Softmax and Advise's weights**: `exp_f32` lane-wise over the gathered slots (its
+//!   operations are plain mul/add/min/max and an exponent shift), running sums in slot order =
+//!   code order, and the "first b with t < c_b" is a count of compares; slots past n get weight
+//!   0 by the same `slot < n` select.
+//! - **A third draw z** is one more pair of rows in the block's draws (`draws_per_choice`).
+//! - **Evaluation episodes** take no draws and do not learn: a plain-code pass over a lane's
+//!   compact table after its training episodes K, 2K, … (at a run's episode end, which is
+//!   already a slow-path exit when needed).
+//!
+//! # Backends
+//! `Simd` is the set of lane-parallel operations; `Avx512`, `Avx2` and `Portable` implement
+//! it, and `step` is written once over it, so every kernel makes the same decisions by the same
+//! operations. `v1` is the previous AVX-512 kernel with its own batch engine, kept for one
+//! release as `avx512-v1` so that the gain is measured side by side.
+
+pub mod layout;
+pub mod simd;
+pub mod step;
+
+mod portable;
+pub use portable::Portable;
+
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+#[cfg(target_arch = "x86_64")]
+mod avx512;
+#[cfg(target_arch = "x86_64")]
+pub mod v1;
+#[cfg(target_arch = "x86_64")]
+pub use {avx2::Avx2, avx512::Avx512};
+
+/// The kernels, best first.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// AVX-512 (F, BW, DQ, VL): chunks of 16 lanes, compact rows.
+    Avx512,
+    /// AVX2: chunks of 8 lanes, compact rows.
+    Avx2,
+    /// Plain Rust: chunks of 8 lanes, compact rows.
+    Portable,
+    /// The previous AVX-512 kernel (rows of 8, row loads and transposes), for comparison.
+    Avx512V1,
+}
+
+impl Kernel {
+    pub const ALL: [Kernel; 4] = [
+        Kernel::Avx512,
+        Kernel::Avx2,
+        Kernel::Portable,
+        Kernel::Avx512V1,
+    ];
+
+    pub const fn name(self) -> &'static str {
+        match self {
+            Kernel::Avx512 => "avx512",
+            Kernel::Avx2 => "avx2",
+            Kernel::Portable => "portable",
+            Kernel::Avx512V1 => "avx512-v1",
+        }
+    }
+
+    pub fn is_available(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => Avx2::detect().is_some(),
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 | Kernel::Avx512V1 => Avx512::detect().is_some(),
+            #[cfg(not(target_arch = "x86_64"))]
+            _ => false,
+        }
+    }
+
+    /// The kernel to step with: the one `IRLAB_KERNEL` names (for comparisons), else the best
+    /// this processor can run (never `avx512-v1`). The command line checks `IRLAB_KERNEL` first
+    /// (`requested`), so a bad value never gets this far.
+    pub fn detect() -> Kernel {
+        Kernel::requested().ok().flatten().unwrap_or_else(|| {
+            Kernel::ALL
+                .into_iter()
+                .find(|k| *k != Kernel::Avx512V1 && k.is_available())
+                .unwrap_or(Kernel::Portable)
+        })
+    }
+
+    /// The kernel `IRLAB_KERNEL` names, checked; `None` when it is not set.
+    pub fn requested() -> Result<Option<Kernel>, String> {
+        let Some(wanted) = std::env::var_os("IRLAB_KERNEL") else {
+            return Ok(None);
+        };
+        let wanted = wanted.to_string_lossy();
+        let names = |kernels: Vec<Kernel>| {
+            kernels
+                .iter()
+                .map(|k| k.name())
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        let Some(kernel) = Kernel::ALL.into_iter().find(|k| k.name() == wanted) else {
+            return Err(format!(
+                "IRLAB_KERNEL={wanted}: no such kernel (allowed: {})",
+                names(Kernel::ALL.to_vec())
+            ));
+        };
+        if !kernel.is_available() {
+            return Err(format!(
+                "IRLAB_KERNEL={wanted}: this processor cannot run it (it can run: {})",
+                names(Kernel::available())
+            ));
+        }
+        Ok(Some(kernel))
+    }
+
+    /// Every kernel this processor can run.
+    pub fn available() -> Vec<Kernel> {
+        Kernel::ALL
+            .into_iter()
+            .filter(|k| k.is_available())
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::simd::Simd;
+    use super::*;
+    use crate::engine::batch::Row;
+
+    /// Every operation of a backend against `Portable` on random lanes.
+    fn agrees_with_portable<V: Simd<L>, const L: usize>(v: V) {
+        let p = Portable;
+        let mut rng = crate::rng::run_stream(11, L as u64);
+        let mut draw = || crate::rng::draw(&mut rng);
+        let u_of = |v: V, x: [u32; L]| v.load_u(&Row(x));
+        let back_u = |v: V, x: V::U| {
+            let mut r = Row([0u32; L]);
+            v.store_u(&mut r, x);
+            r.0
+        };
+        let back_f = |v: V, x: V::F| {
+            let mut r = Row([0f32; L]);
+            v.store_f(&mut r, x);
+            r.0
+        };
+        for trial in 0..2000 {
+            // Small values make equalities and ties frequent.
+            let small = trial % 2 == 0;
+            let a: [u32; L] = std::array::from_fn(|_| {
+                let x = draw() as u32;
+                if small { x % 4 } else { x }
+            });
+            let b: [u32; L] = std::array::from_fn(|_| {
+                let x = draw() as u32;
+                if small { x % 4 } else { x }
+            });
+            let fa: [f32; L] = std::array::from_fn(|k| (a[k] % 5) as f32 * 0.5 - 1.0);
+            let fb: [f32; L] = std::array::from_fn(|k| (b[k] % 5) as f32 * 0.5 - 1.0);
+            let m = draw() as u32 & ((1u64 << L) - 1) as u32;
+            let (va, vb) = (u_of(v, a), u_of(v, b));
+            let (fva, fvb) = (v.load_f(&Row(fa)), v.load_f(&Row(fb)));
+            let vm = v.m_from_bits(m);
+            assert_eq!(back_u(v, v.add_u(va, vb)), p.add_u(a, b));
+            assert_eq!(back_u(v, v.and_u(va, vb)), p.and_u(a, b));
+            assert_eq!(back_u(v, v.or_u(va, vb)), p.or_u(a, b));
+            assert_eq!(back_u(v, v.shr_u(va, 20)), p.shr_u(a, 20));
+            assert_eq!(back_u(v, v.inc_where(va, vm)), p.inc_where(a, m));
+            assert_eq!(back_u(v, v.keep_u(vm, va)), p.keep_u(m, a));
+            let small_b = p.and_u(b, [15; L]);
+            assert_eq!(
+                back_u(v, v.mul_hi_u(va, u_of(v, small_b))),
+                p.mul_hi_u(a, small_b)
+            );
+            let mask_b = p.and_u(b, [0x7fff_ffff; L]);
+            assert_eq!(
+                v.m_bits(v.test_u(va, u_of(v, mask_b))),
+                p.test_u(a, mask_b)
+            );
+            assert_eq!(v.m_bits(v.eq_u(va, vb)), p.eq_u(a, b));
+            assert_eq!(v.m_bits(v.lt_u(va, vb)), p.lt_u(a, b));
+            assert_eq!(v.m_bits(v.le_u_where(vm, va, vb)), p.le_u_where(m, a, b));
+            assert_eq!(back_u(v, v.select_u(vm, va, vb)), p.select_u(m, a, b));
+            assert_eq!(back_f(v, v.add_f(fva, fvb)), p.add_f(fa, fb));
+            assert_eq!(back_f(v, v.sub_f(fva, fvb)), p.sub_f(fa, fb));
+            assert_eq!(back_f(v, v.mul_f(fva, fvb)), p.mul_f(fa, fb));
+            assert_eq!(v.m_bits(v.gt_f(fva, fvb)), p.gt_f(fa, fb));
+            assert_eq!(back_f(v, v.select_f(vm, fva, fvb)), p.select_f(m, fa, fb));
+            let table = [0.5, -1.0, 2.0, 3.5, -0.25, 7.0, 8.0, -9.0];
+            let idx = p.and_u(a, [0b0111; L]);
+            assert_eq!(
+                back_f(v, v.lookup_f(v.lookup_table(table), u_of(v, idx))),
+                p.lookup_f(p.lookup_table(table), idx)
+            );
+            assert_eq!(v.m_bits(v.m_and(vm, v.m_from_bits(!m ^ 5))), m & (!m ^ 5));
+            assert_eq!(v.m_bits(v.m_or(vm, v.m_from_bits(3))), (m | 3) & p.m_bits((1 << L) - 1));
+            assert_eq!(v.m_bits(v.m_andnot(vm, v.m_from_bits(0b1010))), !m & 0b1010);
+
+            // Memory: gathers, the row gather, scatter, compress.
+            let table: Vec<u32> = (0..256).map(|_| draw() as u32).collect();
+            let idx = p.and_u(a, [255; L]);
+            // SAFETY: indices below 256.
+            unsafe {
+                assert_eq!(
+                    back_u(v, v.gather_u(table.as_ptr(), u_of(v, idx))),
+                    p.gather_u(table.as_ptr(), idx)
+                );
+            }
+            let floats: Vec<Row<f32, 16>> = (0..32)
+                .map(|_| Row(std::array::from_fn(|_| (draw() % 9) as f32 - 4.0)))
+                .collect();
+            let base = floats.as_ptr().cast::<f32>();
+            let rows = p.and_u(a, [(512 - 8) & !3; L]);
+            macro_rules! row_gather {
+                ($s:literal) => {
+                    // SAFETY: rows start below 504, at multiples of 4: 8 floats readable.
+                    unsafe {
+                        let got = v.gather_row::<$s>(base, u_of(v, rows));
+                        let want = p.gather_row::<$s>(base, rows);
+                        for j in 0..$s {
+                            assert_eq!(back_f(v, got[j]), want[j], "slot {j} of {}", $s);
+                        }
+                    }
+                };
+            }
+            row_gather!(3);
+            row_gather!(4);
+            row_gather!(8);
+            let mut out_v = vec![0f32; 512];
+            let mut out_p = vec![0f32; 512];
+            let distinct: [u32; L] = std::array::from_fn(|k| (k as u32 * 31 + a[0] % 7) % 512);
+            // SAFETY: indices below 512.
+            unsafe {
+                v.scatter_f(out_v.as_mut_ptr(), u_of(v, distinct), fva);
+                p.scatter_f(out_p.as_mut_ptr(), distinct, fa);
+            }
+            assert_eq!(out_v, out_p);
+            let (mut cv, mut cp) = ([0u32; 16], [0u32; 16]);
+            // SAFETY: 16 ≥ L values writable.
+            unsafe {
+                let nv = v.compress_store(vm, va, cv.as_mut_ptr());
+                let np = p.compress_store(m, a, cp.as_mut_ptr());
+                assert_eq!(nv, np);
+                assert_eq!(cv[..nv], cp[..np]);
+            }
+        }
+        // Draws: the same halves as the generator, block and advance alike.
+        let mut words = [[0u64; L]; 4];
+        for k in 0..L {
+            let state = crate::rng::run_stream_words(3, k as u64);
+            for (w, word) in words.iter_mut().enumerate() {
+                word[k] = state[w];
+            }
+        }
+        let mut generators: Vec<_> = (0..L as u64)
+            .map(|run| crate::rng::run_stream(3, run))
+            .collect();
+        let mut out = vec![Row([0u32; L]); 2 * 40];
+        v.draw_block(&mut words, &mut out, 40);
+        for d in 0..40 {
+            for (k, g) in generators.iter_mut().enumerate() {
+                let x = crate::rng::draw(g);
+                assert_eq!(out[2 * d].0[k], (x >> 32) as u32);
+                assert_eq!(out[2 * d + 1].0[k], x as u32);
+            }
+        }
+        v.advance(&mut words, 7);
+        for g in &mut generators {
+            for _ in 0..7 {
+                crate::rng::draw(g);
+            }
+        }
+        v.draw_block(&mut words, &mut out, 1);
+        for (k, g) in generators.iter_mut().enumerate() {
+            assert_eq!(out[0].0[k], (crate::rng::draw(g) >> 32) as u32);
+        }
+    }
+
+    #[test]
+    fn every_backend_operation_agrees_with_plain_rust() {
+        agrees_with_portable::<Portable, 8>(Portable);
+        #[cfg(target_arch = "x86_64")]
+        {
+            if let Some(v) = Avx2::detect() {
+                agrees_with_portable::<Avx2, 8>(v);
+            }
+            if let Some(v) = Avx512::detect() {
+                agrees_with_portable::<Avx512, 16>(v);
+            }
+        }
+    }
+
+    #[test]
+    fn avx512_v1_is_never_picked_by_itself() {
+        if std::env::var_os("IRLAB_KERNEL").is_none() {
+            assert_ne!(Kernel::detect(), Kernel::Avx512V1);
+        }
+    }
+}

@@ -1,0 +1,105 @@
+//! The lane-parallel operations the stepping code is written in, one implementation per
+//! processor: `Avx512` (16 lanes), `Avx2` (8 lanes), `Portable` (plain Rust, any width).
+//!
+//! A backend is a zero-sized token: a value exists only where the processor has its
+//! instructions (`Avx512::detect`, `Avx2::detect`), which is what makes the safe methods sound.
+//! Every operation is `#[inline(always)]`; the stepping code is compiled inside one
+//! `#[target_feature]` function per backend (`Simd::block`), so the intrinsics inline there.
+
+use super::layout::Layout;
+use crate::engine::batch::{Chunk, Row};
+
+/// Lane-parallel operations over `L` lanes of 32 bits.
+///
+/// `U` holds `u32` lanes, `F` `f32` lanes, `M` one bit of truth per lane. Selections read
+/// `select(m, a, b)` = `m ? b : a`, lane by lane, as the AVX-512 blends do.
+pub trait Simd<const L: usize>: Copy {
+    type U: Copy;
+    type F: Copy;
+    type M: Copy;
+
+    fn splat_u(self, v: u32) -> Self::U;
+    fn splat_f(self, v: f32) -> Self::F;
+    /// 0, 1, …, L − 1.
+    fn lane_ids(self) -> Self::U;
+    fn load_u(self, a: &Row<u32, L>) -> Self::U;
+    fn store_u(self, a: &mut Row<u32, L>, v: Self::U);
+    fn load_f(self, a: &Row<f32, L>) -> Self::F;
+    fn store_f(self, a: &mut Row<f32, L>, v: Self::F);
+
+    fn add_u(self, a: Self::U, b: Self::U) -> Self::U;
+    fn and_u(self, a: Self::U, b: Self::U) -> Self::U;
+    fn or_u(self, a: Self::U, b: Self::U) -> Self::U;
+    /// `a >> n` (logical) with a constant `n` (the backends fold it into an immediate shift).
+    fn shr_u(self, a: Self::U, n: u32) -> Self::U;
+    /// `a + 1` where `m`, `a` elsewhere.
+    fn inc_where(self, a: Self::U, m: Self::M) -> Self::U;
+    /// `a` where `m`, 0 elsewhere.
+    fn keep_u(self, m: Self::M, a: Self::U) -> Self::U;
+    /// The high 32 bits of the 64-bit product `a · b`.
+    fn mul_hi_u(self, a: Self::U, b: Self::U) -> Self::U;
+
+    /// `(a & b) != 0`; `b` must not have bit 31 set.
+    fn test_u(self, a: Self::U, b: Self::U) -> Self::M;
+    fn eq_u(self, a: Self::U, b: Self::U) -> Self::M;
+    /// `a < b`, unsigned.
+    fn lt_u(self, a: Self::U, b: Self::U) -> Self::M;
+    /// `m & (a <= b)`, unsigned.
+    fn le_u_where(self, m: Self::M, a: Self::U, b: Self::U) -> Self::M;
+    fn select_u(self, m: Self::M, a: Self::U, b: Self::U) -> Self::U;
+
+    fn add_f(self, a: Self::F, b: Self::F) -> Self::F;
+    fn sub_f(self, a: Self::F, b: Self::F) -> Self::F;
+    fn mul_f(self, a: Self::F, b: Self::F) -> Self::F;
+    /// `a > b` (ordered).
+    fn gt_f(self, a: Self::F, b: Self::F) -> Self::M;
+    fn select_f(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;
+    /// `table[idx & 7]` lane by lane: `table` is `table8` spread over the lanes as the
+    /// backend's permutes want it (`lookup_table`).
+    fn lookup_f(self, table: Self::F, idx: Self::U) -> Self::F;
+    fn lookup_table(self, table8: [f32; 8]) -> Self::F;
+
+    fn m_and(self, a: Self::M, b: Self::M) -> Self::M;
+    fn m_or(self, a: Self::M, b: Self::M) -> Self::M;
+    /// `!a & b`.
+    fn m_andnot(self, a: Self::M, b: Self::M) -> Self::M;
+    /// Bit k set iff lane k is true.
+    fn m_bits(self, m: Self::M) -> u32;
+    fn m_from_bits(self, bits: u32) -> Self::M;
+
+    /// `base[idx]` lane by lane.
+    ///
+    /// # Safety
+    /// Every `base + idx` must be readable.
+    unsafe fn gather_u(self, base: *const u32, idx: Self::U) -> Self::U;
+    /// `base[idx + j]` for the slots `j < S` of a row, one vector per slot. `base` is 8-byte
+    /// aligned and every `idx` even.
+    ///
+    /// # Safety
+    /// Every `base + idx + j` (`j < S`, rounded up to even) must be readable.
+    unsafe fn gather_row<const S: usize>(self, base: *const f32, idx: Self::U) -> [Self::F; S];
+    /// `base[idx] = v` lane by lane, lanes in order (all indices are distinct here).
+    ///
+    /// # Safety
+    /// Every `base + idx` must be writable.
+    unsafe fn scatter_f(self, base: *mut f32, idx: Self::U, v: Self::F);
+    /// Stores the lanes of `v` where `m` contiguously from `out`, and returns how many.
+    ///
+    /// # Safety
+    /// `out` must be writable for `L` values (the lanes past the count are overwritten).
+    unsafe fn compress_store(self, m: Self::M, v: Self::U, out: *mut u32) -> usize;
+
+    /// Advances the `L` xoshiro256++ streams (`words[w][lane]`) by `draws` draws, writing each
+    /// draw's high and low 32 bits to `out[2d]` and `out[2d + 1]`.
+    fn draw_block(self, words: &mut [[u64; L]; 4], out: &mut [Row<u32, L>], draws: usize);
+    /// Advances the streams by `draws` draws without keeping them.
+    fn advance(self, words: &mut [[u64; L]; 4], draws: usize);
+
+    /// Steps the chunks of a group through one block (`step::run_block`), compiled with the
+    /// backend's instructions; true if a lane needs the slow path (see `step`).
+    fn block<const N: usize, const S: usize, const ADVICE: bool>(
+        self,
+        layout: &Layout,
+        chunks: [&mut Chunk<L>; N],
+    ) -> bool;
+}
