@@ -10,7 +10,7 @@
 //! queue is empty, idle lanes are squeezed out so that fewer chunks step. After set-up the
 //! stepping does not allocate.
 
-use super::kernel::layout::{Layout, ROWS, cell};
+use super::kernel::layout::{Layout, ROWS, record};
 use super::kernel::simd::Simd;
 use super::kernel::{Kernel, layout::BLOCK};
 use super::{AdviceCounts, EpisodeRecord, Experiment, Outcome, Sink, Tables};
@@ -29,11 +29,13 @@ pub struct Row<T, const L: usize>(pub [T; L]);
 
 /// Episode records of a block, field by field: one per episode that ended in the vector loop.
 pub struct Records {
+    /// The steps, with the meta bits when `packed` (`layout::record`).
     pub(crate) steps: Box<[u32]>,
-    /// The lane number, and the kind of stop (`cell::RECORD_KIND`).
+    /// The lane number, and the kind of stop (`layout::record`), when not `packed`.
     pub(crate) meta: Box<[u32]>,
     pub(crate) advised: Box<[u32]>,
     pub(crate) len: usize,
+    pub(crate) packed: bool,
 }
 
 /// `L` lanes, field by field.
@@ -45,15 +47,13 @@ pub struct Chunk<const L: usize> {
     /// Q of the pending pair, read when its action was chosen.
     pub(crate) q_sa: Row<f32, L>,
     pub(crate) steps: Row<u32, L>,
-    /// Episodes the lane's run has finished.
+    /// Episodes the lane's run has finished (and reported to the sink).
     pub(crate) episode: Row<u32, L>,
     pub(crate) advised: Row<u32, L>,
     /// Lanes with a run (bit k: lane k).
     pub(crate) active: u32,
     pub(crate) run: [u64; L],
-    /// Episodes of the lane's run reported to the sink.
-    pub(crate) reported: [u32; L],
-    /// This block's draws: for step i, draw d: high halves at `2 (k i + d)`, low at the next.
+    /// This block's draws: for step i, draw d of the lanes in rows `2 (k i + d)` and the next.
     pub(crate) draws: Box<[Row<u32, L>]>,
     pub(crate) records: Records,
     /// The lanes' tables, one after another (`Layout::table_len` floats each).
@@ -74,13 +74,13 @@ impl<const L: usize> Chunk<L> {
             advised: Row([0; L]),
             active: 0,
             run: [0; L],
-            reported: [0; L],
             draws: vec![Row([0; L]); 2 * BLOCK * layout.draws_per_choice()].into_boxed_slice(),
             records: Records {
                 steps: vec![0; records].into_boxed_slice(),
                 meta: vec![0; records].into_boxed_slice(),
                 advised: vec![0; records].into_boxed_slice(),
                 len: 0,
+                packed: true,
             },
             q: vec![Row([0.0; 16]); q_len / 16].into_boxed_slice(),
         })
@@ -110,7 +110,6 @@ impl<const L: usize> Chunk<L> {
             episode: self.episode.0[k],
             advised: self.advised.0[k],
             run: self.run[k],
-            reported: self.reported[k],
         }
     }
 
@@ -123,7 +122,6 @@ impl<const L: usize> Chunk<L> {
         self.episode.0[k] = lane.episode;
         self.advised.0[k] = lane.advised;
         self.run[k] = lane.run;
-        self.reported[k] = lane.reported;
         self.active |= 1 << k;
     }
 
@@ -147,7 +145,6 @@ struct Lane {
     episode: u32,
     advised: u32,
     run: u64,
-    reported: u32,
 }
 
 /// Bytes one environment of the batch engine holds with `kernel`'s chunks for an experiment
@@ -155,7 +152,7 @@ struct Lane {
 pub fn bytes_per_environment(stride: usize, advice: bool) -> (usize, usize) {
     let q = ROWS * stride * 4;
     let draws = 2 * BLOCK * (1 + advice as usize) * 4;
-    let lane = 4 * 8 + 5 * 4 + 8 + 4 + 3 * 4 * (BLOCK + 1);
+    let lane = 4 * 8 + 5 * 4 + 8 + 3 * 4 * (BLOCK + 1);
     (q, q + draws + lane)
 }
 
@@ -280,8 +277,16 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
         let chunk = &mut *self.chunks[c];
         let r = &chunk.records;
         for i in 0..r.len {
-            let lane = (r.meta[i] & 15) as usize;
-            let outcome = match (r.meta[i] & cell::RECORD_KIND) >> cell::RECORD_KIND_SHIFT {
+            let (steps, meta) = if r.packed {
+                (
+                    r.steps[i] & (record::PACKED_STEPS - 1),
+                    r.steps[i] >> record::META_SHIFT,
+                )
+            } else {
+                (r.steps[i], r.meta[i])
+            };
+            let lane = (meta & record::LANE_BITS) as usize;
+            let outcome = match meta >> record::KIND_SHIFT {
                 1 => Outcome::Success,
                 2 => Outcome::Failure,
                 _ => Outcome::Truncated,
@@ -289,15 +294,15 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
             let advised = if ADVICE { r.advised[i] } else { 0 };
             sink.episode(
                 chunk.run[lane],
-                chunk.reported[lane],
+                chunk.episode.0[lane],
                 EpisodeRecord {
-                    steps: r.steps[i],
+                    steps,
                     outcome,
                     advised,
                     advice: AdviceCounts::builtin(advised),
                 },
             );
-            chunk.reported[lane] += 1;
+            chunk.episode.0[lane] += 1;
         }
         chunk.records.len = 0;
     }
@@ -314,7 +319,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
                 let advised = if ADVICE { chunk.advised.0[k] } else { 0 };
                 sink.episode(
                     chunk.run[k],
-                    chunk.reported[k],
+                    chunk.episode.0[k],
                     EpisodeRecord {
                         steps: chunk.steps.0[k],
                         outcome: Outcome::Truncated,
@@ -322,7 +327,6 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
                         advice: AdviceCounts::builtin(advised),
                     },
                 );
-                chunk.reported[k] += 1;
                 chunk.episode.0[k] += 1;
                 if chunk.episode.0[k] < layout.episodes {
                     // The truncated episode chose a next action; the new one draws afresh.
@@ -361,7 +365,6 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
         layout.init_table(&mut words, chunk.table(k, layout.table_len()));
         chunk.run[k] = run;
         chunk.episode.0[k] = 0;
-        chunk.reported[k] = 0;
         chunk.active |= 1 << k;
         self.start_episode(c, k, &mut words);
         self.chunks[c].set_stream(k, words);

@@ -71,19 +71,17 @@ fn xoshiro4(s: &mut [__m256i; 4]) -> __m256i {
     }
 }
 
-/// The streams in registers as the draws' 32-bit halves need them: lanes 0, 1, 4, 5 in the
-/// first set, 2, 3, 6, 7 in the second (then one shuffle puts 8 halves in lane order).
+/// The streams of lanes 0–3 and 4–7, word by word, in registers.
 #[inline(always)]
 fn load_streams(words: &[[u64; L]; 4]) -> [[__m256i; 4]; 2] {
     // (Loops, not closures: a closure would not be compiled with the instructions.)
     // SAFETY: see `sign`; each word array holds 8 lanes.
     unsafe {
         let mut s = [[_mm256_setzero_si256(); 4]; 2];
-        for w in 0..4 {
-            let lo = _mm256_loadu_si256(words[w][..4].as_ptr().cast());
-            let hi = _mm256_loadu_si256(words[w][4..].as_ptr().cast());
-            s[0][w] = _mm256_permute2x128_si256::<0x20>(lo, hi);
-            s[1][w] = _mm256_permute2x128_si256::<0x31>(lo, hi);
+        for (h, half) in s.iter_mut().enumerate() {
+            for (w, v) in half.iter_mut().enumerate() {
+                *v = _mm256_loadu_si256(words[w][4 * h..].as_ptr().cast());
+            }
         }
         s
     }
@@ -91,19 +89,35 @@ fn load_streams(words: &[[u64; L]; 4]) -> [[__m256i; 4]; 2] {
 
 #[inline(always)]
 fn store_streams(words: &mut [[u64; L]; 4], s: [[__m256i; 4]; 2]) {
-    for w in 0..4 {
-        // SAFETY: see `sign`; each word array holds 8 lanes.
-        unsafe {
-            let (a, b) = (s[0][w], s[1][w]);
-            _mm256_storeu_si256(
-                words[w][..4].as_mut_ptr().cast(),
-                _mm256_permute2x128_si256::<0x20>(a, b),
-            );
-            _mm256_storeu_si256(
-                words[w][4..].as_mut_ptr().cast(),
-                _mm256_permute2x128_si256::<0x31>(a, b),
-            );
+    for (h, half) in s.into_iter().enumerate() {
+        for (w, v) in half.into_iter().enumerate() {
+            // SAFETY: see `sign`; each word array holds 8 lanes.
+            unsafe { _mm256_storeu_si256(words[w][4 * h..].as_mut_ptr().cast(), v) };
         }
+    }
+}
+
+/// The high 32 bits of the 8 64-bit lanes of `a` (lanes 0–3) and `b` (4–7), in lane order.
+#[inline(always)]
+fn high_halves(a: __m256i, b: __m256i) -> __m256i {
+    // SAFETY: see `sign`.
+    unsafe {
+        in_order(_mm256_shuffle_ps::<0xdd>(
+            _mm256_castsi256_ps(a),
+            _mm256_castsi256_ps(b),
+        ))
+    }
+}
+
+/// A shuffle of two vectors of 4 64-bit lanes keeps lanes 0, 1, 4, 5, 2, 3, 6, 7: back in order.
+#[inline(always)]
+fn in_order(v: __m256) -> __m256i {
+    // SAFETY: see `sign`.
+    unsafe {
+        _mm256_permutevar8x32_epi32(
+            _mm256_castps_si256(v),
+            _mm256_setr_epi32(0, 1, 4, 5, 2, 3, 6, 7),
+        )
     }
 }
 
@@ -179,19 +193,20 @@ impl Simd<L> for Avx2 {
         unsafe { _mm256_and_si256(m, a) }
     }
     #[inline(always)]
-    fn mul_hi_u(self, a: __m256i, b: __m256i) -> __m256i {
-        // SAFETY: see `sign`.
-        unsafe {
-            let even = _mm256_mul_epu32(a, b);
-            let odd = _mm256_mul_epu32(_mm256_srli_epi64::<32>(a), _mm256_srli_epi64::<32>(b));
-            _mm256_blend_epi32::<0xaa>(_mm256_srli_epi64::<32>(even), odd)
-        }
+    fn shl_u(self, a: __m256i, n: u32) -> __m256i {
+        // SAFETY: see `sign`. A constant count becomes an immediate shift.
+        unsafe { _mm256_sll_epi32(a, _mm_cvtsi32_si128(n as i32)) }
     }
 
     #[inline(always)]
     fn test_u(self, a: __m256i, b: __m256i) -> __m256i {
         // SAFETY: see `sign`. `b` has no bit 31, so a nonzero `a & b` is positive.
         unsafe { _mm256_cmpgt_epi32(_mm256_and_si256(a, b), _mm256_setzero_si256()) }
+    }
+    #[inline(always)]
+    fn testn_u(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_cmpeq_epi32(_mm256_and_si256(a, b), _mm256_setzero_si256()) }
     }
     #[inline(always)]
     fn eq_u(self, a: __m256i, b: __m256i) -> __m256i {
@@ -231,6 +246,11 @@ impl Simd<L> for Avx2 {
     fn mul_f(self, a: __m256, b: __m256) -> __m256 {
         // SAFETY: see `sign`.
         unsafe { _mm256_mul_ps(a, b) }
+    }
+    #[inline(always)]
+    fn mul_f_where(self, m: __m256i, a: __m256, b: __m256) -> __m256 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_and_ps(_mm256_mul_ps(a, b), _mm256_castsi256_ps(m)) }
     }
     #[inline(always)]
     fn gt_f(self, a: __m256, b: __m256) -> __m256i {
@@ -282,6 +302,41 @@ impl Simd<L> for Avx2 {
         }
     }
 
+    #[inline(always)]
+    fn draw_le(self, on: bool, x: &[Row<u32, L>; 2], last: u32) -> __m256i {
+        let (high, _) = self.halves(x);
+        let on = self.m_from_bits(if on { u32::MAX } else { 0 });
+        self.le_u_where(on, high, self.splat_u(last))
+    }
+    #[inline(always)]
+    fn halves(self, x: &[Row<u32, L>; 2]) -> (__m256i, __m256i) {
+        // SAFETY: see `sign`; each row is 32 bytes.
+        unsafe {
+            let a = _mm256_loadu_ps(x[0].0.as_ptr().cast());
+            let b = _mm256_loadu_ps(x[1].0.as_ptr().cast());
+            (in_order(_mm256_shuffle_ps::<0xdd>(a, b)), in_order(_mm256_shuffle_ps::<0x88>(a, b)))
+        }
+    }
+    #[inline(always)]
+    unsafe fn gather_cells(
+        self,
+        cells: *const u64,
+        idx: __m256i,
+        x: &[Row<u32, L>; 2],
+    ) -> (__m256i, __m256i) {
+        // SAFETY: see `sign`; the caller guarantees the indices. n is the low half of each
+        // 64-bit cell, exactly what the 32 × 32 → 64-bit multiply reads.
+        unsafe {
+            let a = _mm256_i32gather_epi64::<8>(cells.cast(), _mm256_castsi256_si128(idx));
+            let b = _mm256_i32gather_epi64::<8>(cells.cast(), _mm256_extracti128_si256::<1>(idx));
+            let lo = _mm256_loadu_si256(x[0].0.as_ptr().cast());
+            let hi = _mm256_loadu_si256(x[1].0.as_ptr().cast());
+            (
+                high_halves(a, b),
+                high_halves(_mm256_mul_epu32(lo, a), _mm256_mul_epu32(hi, b)),
+            )
+        }
+    }
     #[inline(always)]
     unsafe fn gather_u(self, base: *const u32, idx: __m256i) -> __m256i {
         // SAFETY: see `sign`; the caller guarantees the indices.
@@ -340,17 +395,11 @@ impl Simd<L> for Avx2 {
     #[inline(always)]
     fn draw_block(self, words: &mut [[u64; L]; 4], out: &mut [Row<u32, L>], draws: usize) {
         let mut s = load_streams(words);
-        for d in 0..draws {
-            let a = xoshiro4(&mut s[0]);
-            let b = xoshiro4(&mut s[1]);
-            // SAFETY: see `sign`.
-            unsafe {
-                let (a, b) = (_mm256_castsi256_ps(a), _mm256_castsi256_ps(b));
-                let high = _mm256_castps_si256(_mm256_shuffle_ps::<0xdd>(a, b));
-                let low = _mm256_castps_si256(_mm256_shuffle_ps::<0x88>(a, b));
-                self.store_u(&mut out[2 * d], high);
-                self.store_u(&mut out[2 * d + 1], low);
-            }
+        for pair in out[..2 * draws].chunks_exact_mut(2) {
+            let lo = xoshiro4(&mut s[0]);
+            let hi = xoshiro4(&mut s[1]);
+            self.store_u(&mut pair[0], lo);
+            self.store_u(&mut pair[1], hi);
         }
         store_streams(words, s);
     }

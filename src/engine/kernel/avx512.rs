@@ -41,6 +41,18 @@ fn halves() -> (__m512i, __m512i) {
     }
 }
 
+/// The 16 draws of two rows: lanes 0–7 and 8–15 as 64-bit lanes.
+#[inline(always)]
+fn load_draws(x: &[Row<u32, L>; 2]) -> (__m512i, __m512i) {
+    // SAFETY: see `halves`; each row is 64 bytes.
+    unsafe {
+        (
+            _mm512_loadu_si512(x[0].0.as_ptr().cast()),
+            _mm512_loadu_si512(x[1].0.as_ptr().cast()),
+        )
+    }
+}
+
 /// One xoshiro256++ draw of 8 streams held in registers.
 #[inline(always)]
 fn xoshiro8(s: &mut [__m512i; 4]) -> __m512i {
@@ -48,12 +60,12 @@ fn xoshiro8(s: &mut [__m512i; 4]) -> __m512i {
     unsafe {
         let result = _mm512_add_epi64(_mm512_rol_epi64::<23>(_mm512_add_epi64(s[0], s[3])), s[0]);
         let t = _mm512_slli_epi64::<17>(s[1]);
-        s[2] = _mm512_xor_si512(s[2], s[0]);
-        s[3] = _mm512_xor_si512(s[3], s[1]);
-        s[1] = _mm512_xor_si512(s[1], s[2]);
-        s[0] = _mm512_xor_si512(s[0], s[3]);
-        s[2] = _mm512_xor_si512(s[2], t);
-        s[3] = _mm512_rol_epi64::<45>(s[3]);
+        // The reference's six xors as three-way xors (0x96).
+        let s1 = _mm512_ternarylogic_epi64::<0x96>(s[1], s[2], s[0]);
+        let s0 = _mm512_ternarylogic_epi64::<0x96>(s[0], s[3], s[1]);
+        let s2 = _mm512_ternarylogic_epi64::<0x96>(s[2], s[0], t);
+        let s3 = _mm512_rol_epi64::<45>(_mm512_xor_si512(s[3], s[1]));
+        *s = [s0, s1, s2, s3];
         result
     }
 }
@@ -156,19 +168,20 @@ impl Simd<L> for Avx512 {
         unsafe { _mm512_maskz_mov_epi32(m, a) }
     }
     #[inline(always)]
-    fn mul_hi_u(self, a: __m512i, b: __m512i) -> __m512i {
-        // SAFETY: see `halves`.
-        unsafe {
-            let even = _mm512_mul_epu32(a, b);
-            let odd = _mm512_mul_epu32(_mm512_srli_epi64::<32>(a), _mm512_srli_epi64::<32>(b));
-            _mm512_mask_blend_epi32(0xaaaa, _mm512_srli_epi64::<32>(even), odd)
-        }
+    fn shl_u(self, a: __m512i, n: u32) -> __m512i {
+        // SAFETY: see `halves`. A constant count becomes an immediate shift.
+        unsafe { _mm512_sll_epi32(a, _mm_cvtsi32_si128(n as i32)) }
     }
 
     #[inline(always)]
     fn test_u(self, a: __m512i, b: __m512i) -> __mmask16 {
         // SAFETY: see `halves`.
         unsafe { _mm512_test_epi32_mask(a, b) }
+    }
+    #[inline(always)]
+    fn testn_u(self, a: __m512i, b: __m512i) -> __mmask16 {
+        // SAFETY: see `halves`.
+        unsafe { _mm512_testn_epi32_mask(a, b) }
     }
     #[inline(always)]
     fn eq_u(self, a: __m512i, b: __m512i) -> __mmask16 {
@@ -205,6 +218,11 @@ impl Simd<L> for Avx512 {
     fn mul_f(self, a: __m512, b: __m512) -> __m512 {
         // SAFETY: see `halves`.
         unsafe { _mm512_mul_ps(a, b) }
+    }
+    #[inline(always)]
+    fn mul_f_where(self, m: __mmask16, a: __m512, b: __m512) -> __m512 {
+        // SAFETY: see `halves`.
+        unsafe { _mm512_maskz_mul_ps(m, a, b) }
     }
     #[inline(always)]
     fn gt_f(self, a: __m512, b: __m512) -> __mmask16 {
@@ -254,6 +272,55 @@ impl Simd<L> for Avx512 {
     }
 
     #[inline(always)]
+    fn draw_le(self, on: bool, x: &[Row<u32, L>; 2], last: u32) -> __mmask16 {
+        // SAFETY: see `halves`. high(d) <= last ⇔ d <= last · 2³² + (2³² − 1), unsigned; the
+        // two compares are masked off together when the coin never hits.
+        unsafe {
+            let limit = _mm512_set1_epi64(((last as u64) << 32 | 0xffff_ffff) as i64);
+            let on = (on as u8).wrapping_neg();
+            let (lo, hi) = load_draws(x);
+            let a = _mm512_mask_cmple_epu64_mask(on, lo, limit);
+            let b = _mm512_mask_cmple_epu64_mask(on, hi, limit);
+            _mm512_kunpackb(b as __mmask16, a as __mmask16)
+        }
+    }
+    #[inline(always)]
+    fn halves(self, x: &[Row<u32, L>; 2]) -> (__m512i, __m512i) {
+        let (even, odd) = halves();
+        // SAFETY: see `halves`.
+        unsafe {
+            let (lo, hi) = load_draws(x);
+            (
+                _mm512_permutex2var_epi32(lo, odd, hi),
+                _mm512_permutex2var_epi32(lo, even, hi),
+            )
+        }
+    }
+    #[inline(always)]
+    unsafe fn gather_cells(
+        self,
+        cells: *const u64,
+        idx: __m512i,
+        x: &[Row<u32, L>; 2],
+    ) -> (__m512i, __m512i) {
+        let (_, odd) = halves();
+        // SAFETY: see `halves`; the caller guarantees the indices. Gathered as 64-bit lanes,
+        // n is the low half of each, exactly what the 32 × 32 → 64-bit multiply reads, so the
+        // random slot's high half comes out without extracting n.
+        unsafe {
+            let a = _mm512_i32gather_epi64::<8>(_mm512_castsi512_si256(idx), cells.cast());
+            let b = _mm512_i32gather_epi64::<8>(_mm512_extracti64x4_epi64::<1>(idx), cells.cast());
+            let (lo, hi) = load_draws(x);
+            let word = _mm512_permutex2var_epi32(a, odd, b);
+            let slot = _mm512_permutex2var_epi32(
+                _mm512_mul_epu32(lo, a),
+                odd,
+                _mm512_mul_epu32(hi, b),
+            );
+            (word, slot)
+        }
+    }
+    #[inline(always)]
     unsafe fn gather_u(self, base: *const u32, idx: __m512i) -> __m512i {
         // SAFETY: see `halves`; the caller guarantees the indices.
         unsafe { _mm512_i32gather_epi32::<4>(idx, base.cast()) }
@@ -298,16 +365,12 @@ impl Simd<L> for Avx512 {
 
     #[inline(always)]
     fn draw_block(self, words: &mut [[u64; L]; 4], out: &mut [Row<u32, L>], draws: usize) {
-        let (even, odd) = halves();
         let mut s = load_streams(words);
-        for d in 0..draws {
+        for pair in out[..2 * draws].chunks_exact_mut(2) {
             let lo = xoshiro8(&mut s[0]);
             let hi = xoshiro8(&mut s[1]);
-            // SAFETY: see `halves`.
-            unsafe {
-                self.store_u(&mut out[2 * d], _mm512_permutex2var_epi32(lo, odd, hi));
-                self.store_u(&mut out[2 * d + 1], _mm512_permutex2var_epi32(lo, even, hi));
-            }
+            self.store_u(&mut pair[0], lo);
+            self.store_u(&mut pair[1], hi);
         }
         store_streams(words, s);
     }

@@ -19,7 +19,9 @@ pub const ROWS: usize = Q_ROWS;
 /// Steps of a block: draws are generated this many steps ahead.
 pub const BLOCK: usize = 32;
 
-/// Fields of a cell's word (`Layout::cells`).
+/// Fields of a cell (`Layout::cells`): n of the state where the next action is chosen (s', or
+/// the initial state when s' stops) in the low 32 bits, exactly — the random slot's multiply
+/// reads them as they are — and a word of fields in the high 32 bits.
 pub mod cell {
     /// How entering s' ends the episode: 0 it does not, 1 success, 2 failure, 3 dead end.
     pub const KIND: u32 = 0b11;
@@ -27,18 +29,28 @@ pub mod cell {
     pub const FAILURE_Q: u32 = 0b100;
     /// Bits 0–3 index the reward table (bit 3 is always 0).
     pub const REWARD_INDEX: u32 = 0b1111;
-    /// The kind again, where episode records keep it (above the lane number).
-    pub const RECORD_KIND: u32 = 0b11_0000;
-    pub const RECORD_KIND_SHIFT: u32 = 4;
-    /// The trainer's best and worst slot in s' (irl).
-    pub const BEST_SHIFT: u32 = 8;
-    pub const WORST_SHIFT: u32 = 12;
+    /// The trainer's best and worst slot in the chosen-in state (irl).
+    pub const BEST_SHIFT: u32 = 4;
+    pub const WORST_SHIFT: u32 = 8;
     pub const SLOT_BITS: u32 = 0b111;
-    /// n of the state where the next action is chosen: s', or the initial state when s' stops.
-    pub const COUNT_SHIFT: u32 = 16;
-    pub const COUNT_BITS: u32 = 0b1111;
-    /// Where that state's row starts in a lane's table (floats).
+    /// Where the chosen-in state's row starts in a lane's table (floats), up to bit 31.
     pub const ROW_SHIFT: u32 = 20;
+
+    /// The cell of a word and a count.
+    pub const fn new(word: u32, count: u32) -> u64 {
+        (word as u64) << 32 | count as u64
+    }
+}
+
+/// Episode records as the kernels store them: one 32-bit value per ended episode, the steps in
+/// bits 0–25 and `meta` (the lane, and the kind of stop from bit 4) from bit 26; blocks where
+/// a count may not fit keep the two apart (`Records::packed`).
+pub mod record {
+    pub const META_SHIFT: u32 = 26;
+    /// Step counts below this fit beside the meta bits.
+    pub const PACKED_STEPS: u32 = 1 << META_SHIFT;
+    pub const LANE_BITS: u32 = 0b1111;
+    pub const KIND_SHIFT: u32 = 4;
 }
 
 /// A probability as the kernels compare it: hits ⇔ `on && bits <= last` (32-bit unsigned), the
@@ -71,8 +83,8 @@ pub struct Layout {
     pub slots: usize,
     /// Floats per row (4 or 8).
     pub stride: usize,
-    /// Per cell `state * stride + slot`: the word of `cell`'s fields.
-    pub cells: Vec<u32>,
+    /// Per cell `state * stride + slot`: n and the word of `cell`'s fields.
+    pub cells: Vec<u64>,
     /// n(s), 0 for a dead end and the stop states.
     pub count: [u8; ROWS],
     /// The action code of each slot of each state (slot 0 of a dead end: action 0).
@@ -149,14 +161,14 @@ impl Layout {
             );
             j as u32
         };
-        let mut cells = vec![0u32; ROWS * stride];
+        let mut cells = vec![0u64; ROWS * stride];
         for s in 0..ACTING_STATES {
             for j in 0..(count[s] as usize).max(1) {
                 let next = t.next[s * ACTIONS + actions[s][j] as usize] as usize;
                 assert!(next != s, "a pair that leads to its own state breaks the kernels' update");
                 let kind = kind(next);
                 let choice = if kind == 0 { next } else { INITIAL as usize };
-                let mut word = kind | kind << cell::RECORD_KIND_SHIFT;
+                let mut word = kind;
                 if kind == 2 && t.failure_q.is_some() {
                     word |= cell::FAILURE_Q;
                 }
@@ -164,9 +176,8 @@ impl Layout {
                     word |= slot(&a.best, choice) << cell::BEST_SHIFT;
                     word |= slot(&a.worst, choice) << cell::WORST_SHIFT;
                 }
-                word |= (count[choice] as u32) << cell::COUNT_SHIFT;
                 word |= ((choice * stride) as u32) << cell::ROW_SHIFT;
-                cells[s * stride + j] = word;
+                cells[s * stride + j] = cell::new(word, count[choice] as u32);
             }
         }
         let mut reward = [0f32; 8];
@@ -328,11 +339,12 @@ mod tests {
         let l = layout(Method::Aff, Affordances::oracle());
         for s in 0..ACTING_STATES {
             for j in 0..l.count[s] as usize {
-                let word = l.cells[s * l.stride + j];
+                let entry = l.cells[s * l.stride + j];
+                let word = (entry >> 32) as u32;
                 let next = task::next_state(s as u8, l.actions[s][j]);
                 let choice = if task::is_terminal(next) { 0 } else { next as usize };
                 assert_eq!((word >> cell::ROW_SHIFT) as usize, choice * l.stride);
-                assert_eq!(word >> cell::COUNT_SHIFT & cell::COUNT_BITS, l.count[choice] as u32);
+                assert_eq!(entry as u32, l.count[choice] as u32);
                 assert_eq!(word & cell::KIND == 1, next == FINAL);
             }
         }

@@ -22,6 +22,15 @@ fn zip<A: Copy, B: Copy, R, const L: usize>(a: [A; L], b: [B; L], f: impl Fn(A, 
     std::array::from_fn(|k| f(a[k], b[k]))
 }
 
+/// The `L` 64-bit draws of two rows (little-endian halves, lane order).
+#[inline(always)]
+fn draws_of<const L: usize>(x: &[Row<u32, L>; 2]) -> [u64; L] {
+    std::array::from_fn(|k| {
+        let (at, half) = (2 * k / L, 2 * k % L);
+        x[at].0[half] as u64 | (x[at].0[half + 1] as u64) << 32
+    })
+}
+
 #[inline(always)]
 fn bits<const L: usize>(f: impl Fn(usize) -> bool) -> u32 {
     (0..L).fold(0, |m, k| m | (f(k) as u32) << k)
@@ -86,13 +95,17 @@ impl<const L: usize> Simd<L> for Portable {
         std::array::from_fn(|k| if m >> k & 1 == 1 { a[k] } else { 0 })
     }
     #[inline(always)]
-    fn mul_hi_u(self, a: [u32; L], b: [u32; L]) -> [u32; L] {
-        zip(a, b, |a, b| ((a as u64 * b as u64) >> 32) as u32)
+    fn shl_u(self, a: [u32; L], n: u32) -> [u32; L] {
+        map(a, |a| a << n)
     }
 
     #[inline(always)]
     fn test_u(self, a: [u32; L], b: [u32; L]) -> u32 {
         bits::<L>(|k| a[k] & b[k] != 0)
+    }
+    #[inline(always)]
+    fn testn_u(self, a: [u32; L], b: [u32; L]) -> u32 {
+        bits::<L>(|k| a[k] & b[k] == 0)
     }
     #[inline(always)]
     fn eq_u(self, a: [u32; L], b: [u32; L]) -> u32 {
@@ -122,6 +135,10 @@ impl<const L: usize> Simd<L> for Portable {
     #[inline(always)]
     fn mul_f(self, a: [f32; L], b: [f32; L]) -> [f32; L] {
         zip(a, b, |a, b| a * b)
+    }
+    #[inline(always)]
+    fn mul_f_where(self, m: u32, a: [f32; L], b: [f32; L]) -> [f32; L] {
+        std::array::from_fn(|k| if m >> k & 1 == 1 { a[k] * b[k] } else { 0.0 })
     }
     #[inline(always)]
     fn gt_f(self, a: [f32; L], b: [f32; L]) -> u32 {
@@ -163,6 +180,33 @@ impl<const L: usize> Simd<L> for Portable {
     }
 
     #[inline(always)]
+    fn draw_le(self, on: bool, x: &[Row<u32, L>; 2], last: u32) -> u32 {
+        let (high, _) = self.halves(x);
+        if on { bits::<L>(|k| high[k] <= last) } else { 0 }
+    }
+    #[inline(always)]
+    fn halves(self, x: &[Row<u32, L>; 2]) -> ([u32; L], [u32; L]) {
+        let draws = draws_of(x);
+        (map(draws, |d| (d >> 32) as u32), map(draws, |d| d as u32))
+    }
+    #[inline(always)]
+    unsafe fn gather_cells(
+        self,
+        cells: *const u64,
+        idx: [u32; L],
+        x: &[Row<u32, L>; 2],
+    ) -> ([u32; L], [u32; L]) {
+        // SAFETY: the caller guarantees every index is readable.
+        let cell = map(idx, |i| unsafe { *cells.add(i as usize) });
+        let draws = draws_of(x);
+        (
+            map(cell, |c| (c >> 32) as u32),
+            zip(draws, cell, |d, c| {
+                crate::rng::pick_index(d as u32, c as u32)
+            }),
+        )
+    }
+    #[inline(always)]
     unsafe fn gather_u(self, base: *const u32, idx: [u32; L]) -> [u32; L] {
         // SAFETY: the caller guarantees every index is readable.
         map(idx, |i| unsafe { *base.add(i as usize) })
@@ -197,8 +241,9 @@ impl<const L: usize> Simd<L> for Portable {
             let mut s = [words[0][k], words[1][k], words[2][k], words[3][k]];
             for d in 0..draws {
                 let x = xoshiro_next(&mut s);
-                out[2 * d].0[k] = (x >> 32) as u32;
-                out[2 * d + 1].0[k] = x as u32;
+                let (at, half) = (2 * d + 2 * k / L, 2 * k % L);
+                out[at].0[half] = x as u32;
+                out[at].0[half + 1] = (x >> 32) as u32;
             }
             for (w, value) in s.into_iter().enumerate() {
                 words[w][k] = value;

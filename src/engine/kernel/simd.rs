@@ -36,11 +36,13 @@ pub trait Simd<const L: usize>: Copy {
     fn inc_where(self, a: Self::U, m: Self::M) -> Self::U;
     /// `a` where `m`, 0 elsewhere.
     fn keep_u(self, m: Self::M, a: Self::U) -> Self::U;
-    /// The high 32 bits of the 64-bit product `a · b`.
-    fn mul_hi_u(self, a: Self::U, b: Self::U) -> Self::U;
+    /// `a << n` with a constant `n`.
+    fn shl_u(self, a: Self::U, n: u32) -> Self::U;
 
     /// `(a & b) != 0`; `b` must not have bit 31 set.
     fn test_u(self, a: Self::U, b: Self::U) -> Self::M;
+    /// `(a & b) == 0`; `b` must not have bit 31 set.
+    fn testn_u(self, a: Self::U, b: Self::U) -> Self::M;
     fn eq_u(self, a: Self::U, b: Self::U) -> Self::M;
     /// `a < b`, unsigned.
     fn lt_u(self, a: Self::U, b: Self::U) -> Self::M;
@@ -51,6 +53,8 @@ pub trait Simd<const L: usize>: Copy {
     fn add_f(self, a: Self::F, b: Self::F) -> Self::F;
     fn sub_f(self, a: Self::F, b: Self::F) -> Self::F;
     fn mul_f(self, a: Self::F, b: Self::F) -> Self::F;
+    /// `a · b` where `m`, +0 elsewhere.
+    fn mul_f_where(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;
     /// `a > b` (ordered).
     fn gt_f(self, a: Self::F, b: Self::F) -> Self::M;
     fn select_f(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;
@@ -66,6 +70,24 @@ pub trait Simd<const L: usize>: Copy {
     /// Bit k set iff lane k is true.
     fn m_bits(self, m: Self::M) -> u32;
     fn m_from_bits(self, bits: u32) -> Self::M;
+
+    /// The random draws of one choice, as `draw_block` stores them (`x[0..2]`: the `L` 64-bit
+    /// draws in lane order): `on && high(draw) <= last`, lane by lane.
+    fn draw_le(self, on: bool, x: &[Row<u32, L>; 2], last: u32) -> Self::M;
+    /// The high and the low 32 bits of the `L` draws in `x[0..2]`.
+    fn halves(self, x: &[Row<u32, L>; 2]) -> (Self::U, Self::U);
+    /// The cells `cells[idx]` (n in the low 32 bits, the word in the high ones) and, with the
+    /// draws `x[0..2]`, the random slot of each lane: `pick_index(low(draw), n)`. Returns
+    /// `(word, slot)`.
+    ///
+    /// # Safety
+    /// Every `cells + idx` must be readable.
+    unsafe fn gather_cells(
+        self,
+        cells: *const u64,
+        idx: Self::U,
+        x: &[Row<u32, L>; 2],
+    ) -> (Self::U, Self::U);
 
     /// `base[idx]` lane by lane.
     ///
@@ -89,8 +111,8 @@ pub trait Simd<const L: usize>: Copy {
     /// `out` must be writable for `L` values (the lanes past the count are overwritten).
     unsafe fn compress_store(self, m: Self::M, v: Self::U, out: *mut u32) -> usize;
 
-    /// Advances the `L` xoshiro256++ streams (`words[w][lane]`) by `draws` draws, writing each
-    /// draw's high and low 32 bits to `out[2d]` and `out[2d + 1]`.
+    /// Advances the `L` xoshiro256++ streams (`words[w][lane]`) by `draws` draws, writing draw
+    /// d of every lane to `out[2d..2d + 2]`: the `L` 64-bit values in lane order.
     fn draw_block(self, words: &mut [[u64; L]; 4], out: &mut [Row<u32, L>], draws: usize);
     /// Advances the streams by `draws` draws without keeping them.
     fn advance(self, words: &mut [[u64; L]; 4], draws: usize);

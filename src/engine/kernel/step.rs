@@ -1,20 +1,22 @@
 //! One block of lockstep steps for a group of `N` chunks, written once over `Simd`.
 //!
 //! A block draws `BLOCK` steps' worth of random numbers for every lane first (the streams stay
-//! in registers meanwhile), then steps: per step and chunk, one gather of the cell words
-//! (`Layout::cells`) at the lanes' pending pairs, one row gather of the states where the next
-//! actions are chosen, the choice, the update of Q(s, a) — whose old value the lane carries from
-//! the step that chose a — scattered back, and the records of the episodes that ended,
-//! compress-stored. All the reads of a step (draws, cell words, feedback thresholds, rows) are
-//! issued for every chunk before the arithmetic that depends on them.
+//! in registers meanwhile), then steps: per step and chunk, one gather of cells
+//! (`Layout::cells`) at the lanes' pending pairs — which also yields the random slot —, one row
+//! gather of the states where the next actions are chosen, the choice, the update of Q(s, a) —
+//! whose old value the lane carries from the step that chose a — scattered back, and the records
+//! of the episodes that ended, compress-stored. All the reads of a step are issued for every
+//! chunk before the arithmetic that depends on them.
 //!
 //! Episode ends stay in the loop: a lane that enters a stop state chooses the first action of
-//! its next episode with the same draws (the cell word already names the initial state's row).
-//! What leaves it — a truncation (the next first action takes fresh draws), the last episode of
-//! a run — ends the block after that step: `run_block` then winds every stream back to where
-//! its lane stands and returns `true`, and the batch engine handles those lanes in plain code.
+//! its next episode with the same draws (the cell already names the initial state's row). What
+//! leaves it — a truncation (the next first action takes fresh draws), the last episode of a run
+//! — ends the block after that step: `run_block` then winds every stream back to where its lane
+//! stands and returns `true`, and the batch engine handles those lanes in plain code. Only a
+//! block in which some lane can get there (`BLOCK` steps from `max_steps`, or episodes from the
+//! run's end) looks for them at all: one well-predicted branch per step elsewhere.
 
-use super::layout::{BLOCK, Layout, cell};
+use super::layout::{BLOCK, Layout, cell, record};
 use super::simd::Simd;
 use crate::engine::batch::{Chunk, Row};
 
@@ -23,19 +25,20 @@ struct Consts<V: Simd<L>, const L: usize> {
     /// Where each lane's table starts in its chunk's `q` (floats).
     base: V::U,
     lane_ids: V::U,
+    /// The lane numbers where packed records keep them.
+    packed_lanes: V::U,
     rewards: V::F,
     alpha: V::F,
     gamma: V::F,
     failure_q: V::F,
     q_learning: V::M,
-    explore_on: V::M,
-    explore_last: V::U,
     consistent_on: V::M,
     consistent_last: V::U,
     feedback_until: V::U,
     max_steps: V::U,
     episodes: V::U,
     stride: V::U,
+    all: V::M,
 }
 
 /// The state of a chunk's lanes that stays in registers through a block.
@@ -46,6 +49,7 @@ struct Lanes<V: Simd<L>, const L: usize> {
     /// Q of the pending pair, read when its action was chosen.
     q_sa: V::F,
     steps: V::U,
+    /// Episodes finished (kept here only where the block needs it).
     episode: V::U,
     advised: V::U,
     active: V::M,
@@ -104,28 +108,225 @@ fn pick<V: Simd<L>, const L: usize, const S: usize>(v: V, q: &[V::F; S], j: V::U
     level[0]
 }
 
-/// Steps the `N` chunks through up to `BLOCK` steps (see the module documentation); true if a
-/// lane of the group needs the slow path after the last step taken.
+/// Whether some active lane of the chunks can truncate an episode, finish its run, or count
+/// more steps than a packed record holds within the next `BLOCK` steps.
+fn needs_checks<const L: usize>(layout: &Layout, chunks: &[&mut Chunk<L>]) -> bool {
+    let block = BLOCK as u64;
+    chunks.iter().any(|chunk| {
+        (0..L).any(|k| {
+            let steps = chunk.steps.0[k] as u64 + block;
+            chunk.active >> k & 1 == 1
+                && (steps >= layout.max_steps as u64
+                    || steps >= record::PACKED_STEPS as u64
+                    || chunk.episode.0[k] as u64 + block >= layout.episodes as u64)
+        })
+    })
+}
+
+/// What a step has read for a chunk before its arithmetic.
+#[derive(Clone, Copy)]
+struct Read<V: Simd<L>, const L: usize, const S: usize> {
+    /// The step's first draw (two rows of the block's draws).
+    x: *const [Row<u32, L>; 2],
+    /// The second draw's high and low halves (irl).
+    y: (V::U, V::U),
+    word: V::U,
+    /// The random slot, from low(x) and n.
+    random: V::U,
+    /// The feedback coin's `last` for each lane's episode (irl).
+    last: V::U,
+    stop: V::M,
+    row_rel: V::U,
+    row: [V::F; S],
+}
+
+/// A block's constants and the chunks' buffers.
+struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
+    v: V,
+    c: Consts<V, L>,
+    layout: &'l Layout,
+    /// Draws per choice.
+    k: usize,
+    checked: bool,
+    q: [*mut f32; N],
+    draws: [*const [Row<u32, L>; 2]; N],
+    /// Record buffers: steps (packed or not), meta, advised.
+    records: [[*mut u32; 3]; N],
+    recorded: [usize; N],
+}
+
+impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
+    /// The reads of step `i` for chunk `n`: draws, cells (and random slots), feedback
+    /// thresholds, then rows.
+    #[inline(always)]
+    fn read<const S: usize, const ADVICE: bool>(
+        &self,
+        n: usize,
+        l: &Lanes<V, L>,
+        i: usize,
+    ) -> Read<V, L, S> {
+        let v = self.v;
+        // SAFETY: `draws` holds `BLOCK · k` pairs of rows (`Chunk::new`), and i < BLOCK.
+        let x = unsafe { self.draws[n].add(self.k * i) };
+        // SAFETY: a lane's cell is a state's row start plus a slot below its count, both from
+        // `cells` (or the initial state's), so below `cells.len()`; `x` as above.
+        let (word, random) = unsafe { v.gather_cells(self.layout.cells.as_ptr(), l.cell, &*x) };
+        let (mut y, mut last) = ((v.splat_u(0), v.splat_u(0)), v.splat_u(0));
+        if ADVICE {
+            let advice = self.layout.advice.as_ref().expect("irl");
+            // SAFETY: as above, the second draw of the step.
+            y = v.halves(unsafe { &*x.add(1) });
+            // SAFETY: an active lane's episode is below `episodes` (the run ends there), an
+            // idle lane's does not move; the table has `episodes + 1` entries.
+            last = unsafe { v.gather_u(advice.feedback.as_ptr(), l.episode) };
+        }
+        let stop = v.test_u(word, v.splat_u(cell::KIND));
+        let row_rel = v.shr_u(word, cell::ROW_SHIFT);
+        // SAFETY: a row start is at most 44 · stride, S ≤ stride, and each lane's table has
+        // ROWS · stride floats from its base; row starts are multiples of 4.
+        let row = unsafe { v.gather_row::<S>(self.q[n], v.add_u(row_rel, self.c.base)) };
+        Read {
+            x,
+            y,
+            word,
+            random,
+            last,
+            stop,
+            row_rel,
+            row,
+        }
+    }
+
+    /// The arithmetic of a step for chunk `n` on what `read` read: the choice, the update and
+    /// its scatter, the records. Returns the lanes that need the slow path (checked blocks).
+    #[inline(always)]
+    fn finish<const S: usize, const ADVICE: bool>(
+        &mut self,
+        n: usize,
+        l: &mut Lanes<V, L>,
+        r: Read<V, L, S>,
+    ) -> u32 {
+        let (v, c) = (self.v, &self.c);
+        let Read { word, stop, .. } = r;
+        let mut q = r.row;
+        let going_on = v.m_andnot(stop, c.all);
+        let reward = v.lookup_f(c.rewards, word);
+        let updates = v.testn_u(word, v.splat_u(cell::FAILURE_Q));
+        // A lane that stepped from the initial state into a stop state chooses its next first
+        // action from the row its update is about to change: put the update in first.
+        let from_initial = v.m_and(stop, v.lt_u(l.cell, c.stride));
+        if v.m_bits(from_initial) != 0 {
+            let updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(reward, l.q_sa)));
+            let updated = v.select_f(updates, c.failure_q, updated);
+            for (j, value) in q.iter_mut().enumerate() {
+                let here = v.m_and(from_initial, v.eq_u(l.cell, v.splat_u(j as u32)));
+                *value = v.select_f(here, *value, updated);
+            }
+        }
+
+        // ε-greedy over the row: coin from high(x), random slot from low(x).
+        let (greedy, max) = greedy::<V, L, S>(v, &q);
+        let explore = self.layout.explore;
+        // SAFETY: `read` took `x` from the block's draws.
+        let explores = v.draw_le(explore.on, unsafe { &*r.x }, explore.last);
+        let mut slot = v.select_u(explores, greedy, r.random);
+        if ADVICE {
+            // The feedback coin L_e from high(y), never on a first action; the advised slot by
+            // the consistency coin from low(y).
+            let (y_high, y_low) = r.y;
+            let asks = v.m_andnot(stop, v.lt_u(l.episode, c.feedback_until));
+            let asks = v.le_u_where(asks, y_high, r.last);
+            let consistent = v.le_u_where(c.consistent_on, y_low, c.consistent_last);
+            let advised = v.and_u(
+                v.select_u(
+                    consistent,
+                    v.shr_u(word, cell::WORST_SHIFT),
+                    v.shr_u(word, cell::BEST_SHIFT),
+                ),
+                v.splat_u(cell::SLOT_BITS),
+            );
+            slot = v.select_u(asks, slot, advised);
+            l.advised = v.inc_where(l.advised, asks);
+        }
+        let q_next = pick::<V, L, S>(v, &q, slot);
+
+        // The update, as the reference computes it: q + α (target − q); a stop's target is r
+        // (+0 added).
+        let bootstrap = v.select_f(c.q_learning, q_next, max);
+        let target = v.add_f(reward, v.mul_f_where(going_on, c.gamma, bootstrap));
+        let updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(target, l.q_sa)));
+        let updated = v.select_f(updates, c.failure_q, updated);
+        // SAFETY: a cell is below the table length, as above, and lanes' tables do not
+        // overlap, so the indices are distinct.
+        unsafe { v.scatter_f(self.q[n], v.add_u(l.cell, c.base), updated) };
+
+        l.cell = v.add_u(r.row_rel, slot);
+        l.q_sa = q_next;
+        let steps = v.add_u(l.steps, v.splat_u(1));
+        let ended = v.m_and(stop, l.active);
+        let [s_out, m_out, a_out] = self.records[n];
+        let at = self.recorded[n];
+        // SAFETY: the record buffers hold BLOCK · L + L values (`Chunk::new`) and at most L
+        // records are added per step.
+        unsafe {
+            let kind = v.shl_u(word, 32 - 2);
+            if self.checked {
+                let meta = v.or_u(c.lane_ids, v.shr_u(kind, 32 - 2 - record::KIND_SHIFT));
+                v.compress_store(ended, steps, s_out.add(at));
+                v.compress_store(ended, meta, m_out.add(at));
+            } else {
+                // Steps below 2^26 here (`needs_checks`); the kind from bit 30.
+                let packed = v.or_u(v.or_u(steps, c.packed_lanes), kind);
+                v.compress_store(ended, packed, s_out.add(at));
+            }
+            if ADVICE {
+                v.compress_store(ended, l.advised, a_out.add(at));
+            }
+        }
+        self.recorded[n] = at + v.m_bits(ended).count_ones() as usize;
+        l.steps = v.keep_u(going_on, steps);
+        if ADVICE {
+            l.advised = v.keep_u(going_on, l.advised);
+        }
+        if ADVICE || self.checked {
+            l.episode = v.inc_where(l.episode, ended);
+        }
+        if !self.checked {
+            return 0;
+        }
+        let truncated = v.m_andnot(stop, v.eq_u(steps, c.max_steps));
+        let over = v.m_and(ended, v.eq_u(l.episode, c.episodes));
+        v.m_bits(v.m_and(l.active, v.m_or(truncated, over)))
+    }
+}
+
+/// Steps the `N` chunks (1 or 2) through up to `BLOCK` steps (see the module documentation);
+/// true if a lane of the group needs the slow path after the last step taken.
+///
+/// Two chunks step half a step apart: the reads of one are issued before the arithmetic of
+/// the other, so each chunk's chain of dependent reads (cells, then rows) runs while the other
+/// computes.
 #[inline(always)]
 pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, const ADVICE: bool>(
     v: V,
     layout: &Layout,
     mut chunks: [&mut Chunk<L>; N],
 ) -> bool {
+    assert!(N == 1 || N == 2, "groups of one or two chunks");
     let k = layout.draws_per_choice();
     debug_assert_eq!(k, 1 + ADVICE as usize);
     debug_assert!(S == layout.slots && S <= layout.stride);
+    let checked = needs_checks(layout, &chunks);
     let table_len = layout.table_len() as u32;
     let c = Consts::<V, L> {
         base: v.load_u(&Row(std::array::from_fn(|k| k as u32 * table_len))),
         lane_ids: v.lane_ids(),
+        packed_lanes: v.shl_u(v.lane_ids(), record::META_SHIFT),
         rewards: v.lookup_table(layout.reward),
         alpha: v.splat_f(layout.alpha),
         gamma: v.splat_f(layout.gamma),
         failure_q: v.splat_f(layout.failure_q),
         q_learning: v.m_from_bits(if layout.q_learning { u32::MAX } else { 0 }),
-        explore_on: v.m_from_bits(if layout.explore.on { u32::MAX } else { 0 }),
-        explore_last: v.splat_u(layout.explore.last),
         consistent_on: v.m_from_bits(match &layout.advice {
             Some(a) if a.consistency.on => u32::MAX,
             _ => 0,
@@ -135,12 +336,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         max_steps: v.splat_u(layout.max_steps),
         episodes: v.splat_u(layout.episodes),
         stride: v.splat_u(layout.stride as u32),
+        all: v.m_from_bits(u32::MAX),
     };
-    let cells = layout.cells.as_ptr();
-    let feedback = layout
-        .advice
-        .as_ref()
-        .map_or(std::ptr::null(), |a| a.feedback.as_ptr());
 
     // Draws of the whole block; `chunk.rng` stays where the block starts.
     let mut end = [[[0u64; L]; 4]; N];
@@ -148,7 +345,9 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         end[n] = chunk.rng;
         v.draw_block(&mut end[n], &mut chunk.draws, BLOCK * k);
         chunk.records.len = 0;
+        chunk.records.packed = !checked;
     }
+    // (Loops, not closures: see `greedy`.)
     let mut lanes = [Lanes::<V, L> {
         cell: v.splat_u(0),
         q_sa: v.splat_f(0.0),
@@ -158,152 +357,60 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         active: v.m_from_bits(0),
     }; N];
     for (l, chunk) in lanes.iter_mut().zip(&chunks) {
-        *l = Lanes {
-            cell: v.load_u(&chunk.cell),
-            q_sa: v.load_f(&chunk.q_sa),
-            steps: v.load_u(&chunk.steps),
-            episode: v.load_u(&chunk.episode),
-            advised: v.load_u(&chunk.advised),
-            active: v.m_from_bits(chunk.active),
-        };
+        l.cell = v.load_u(&chunk.cell);
+        l.q_sa = v.load_f(&chunk.q_sa);
+        l.steps = v.load_u(&chunk.steps);
+        l.active = v.m_from_bits(chunk.active);
+        if ADVICE || checked {
+            l.episode = v.load_u(&chunk.episode);
+        }
+        if ADVICE {
+            l.advised = v.load_u(&chunk.advised);
+        }
     }
-    let q_ptr: [*mut f32; N] = std::array::from_fn(|n| chunks[n].q.as_mut_ptr().cast::<f32>());
-    let draws: [*const Row<u32, L>; N] =
-        std::array::from_fn(|n| chunks[n].draws.as_ptr());
-    let records: [[*mut u32; 3]; N] = std::array::from_fn(|n| {
+    let mut st = Stepper::<V, L, N> {
+        v,
+        c,
+        layout,
+        k,
+        checked,
+        q: [std::ptr::null_mut(); N],
+        draws: [std::ptr::null(); N],
+        records: [[std::ptr::null_mut(); 3]; N],
+        recorded: [0; N],
+    };
+    for n in 0..N {
+        st.q[n] = chunks[n].q.as_mut_ptr().cast::<f32>();
+        st.draws[n] = chunks[n].draws.as_ptr().cast();
         let r = &mut chunks[n].records;
-        [r.steps.as_mut_ptr(), r.meta.as_mut_ptr(), r.advised.as_mut_ptr()]
-    });
-    let mut recorded = [0usize; N];
+        st.records[n] = [
+            r.steps.as_mut_ptr(),
+            r.meta.as_mut_ptr(),
+            r.advised.as_mut_ptr(),
+        ];
+    }
 
-    let mut taken = BLOCK;
-    let mut rare = false;
-    for i in 0..BLOCK {
-        // Reads first: draws, cell words, feedback thresholds.
-        let mut x = [[v.splat_u(0); 2]; N];
-        let mut y = [[v.splat_u(0); 2]; N];
-        let mut word = [v.splat_u(0); N];
-        let mut last = [v.splat_u(0); N];
-        for n in 0..N {
-            // SAFETY: `draws` holds `2 · k · BLOCK` rows (`Chunk::new`), and i < BLOCK.
-            unsafe {
-                let d = draws[n].add(2 * k * i);
-                x[n] = [v.load_u(&*d), v.load_u(&*d.add(1))];
-                if ADVICE {
-                    y[n] = [v.load_u(&*d.add(2)), v.load_u(&*d.add(3))];
-                }
-            }
-            // SAFETY: a lane's cell is a state's row start plus a slot below its count, both
-            // from `cells` (or the initial state's), so below `cells.len()`.
-            word[n] = unsafe { v.gather_u(cells, lanes[n].cell) };
-            if ADVICE {
-                // SAFETY: an active lane's episode is at most `episodes` (the run ends there), an
-                // idle lane's does not move; the table has `episodes + 1` entries.
-                last[n] = unsafe { v.gather_u(feedback, lanes[n].episode) };
+    let (mut taken, mut rare) = (BLOCK, false);
+    if N == 1 {
+        for i in 0..BLOCK {
+            let r = st.read::<S, ADVICE>(0, &lanes[0], i);
+            if st.finish::<S, ADVICE>(0, &mut lanes[0], r) != 0 {
+                (taken, rare) = (i + 1, true);
+                break;
             }
         }
-        let mut stop = [v.m_from_bits(0); N];
-        let mut row_rel = [v.splat_u(0); N];
-        let mut rows = [[v.splat_f(0.0); S]; N];
-        for n in 0..N {
-            stop[n] = v.test_u(word[n], v.splat_u(cell::KIND));
-            row_rel[n] = v.shr_u(word[n], cell::ROW_SHIFT);
-            let row = v.add_u(row_rel[n], c.base);
-            // SAFETY: a row start is at most 44 · stride, S ≤ stride, and each lane's table has
-            // ROWS · stride floats from its base; row starts are multiples of 4.
-            rows[n] = unsafe { v.gather_row::<S>(q_ptr[n], row) };
-        }
-        let mut any_rare = 0;
-        for n in 0..N {
-            let l = &mut lanes[n];
-            let word = word[n];
-            let stop = stop[n];
-            let reward = v.lookup_f(c.rewards, word);
-            let fails_to_value = v.test_u(word, v.splat_u(cell::FAILURE_Q));
-            let q = &mut rows[n];
-            // A lane that stepped from the initial state into a stop state chooses its next
-            // first action from the row its update just changed: put the update in first.
-            let from_initial = v.m_and(stop, v.lt_u(l.cell, c.stride));
-            if v.m_bits(from_initial) != 0 {
-                let updated = v.add_f(
-                    l.q_sa,
-                    v.mul_f(c.alpha, v.sub_f(reward, l.q_sa)),
-                );
-                let updated = v.select_f(fails_to_value, updated, c.failure_q);
-                for (j, value) in q.iter_mut().enumerate() {
-                    let here = v.m_and(from_initial, v.eq_u(l.cell, v.splat_u(j as u32)));
-                    *value = v.select_f(here, *value, updated);
-                }
+    } else {
+        let mut a = st.read::<S, ADVICE>(0, &lanes[0], 0);
+        for i in 0..BLOCK {
+            let b = st.read::<S, ADVICE>(1, &lanes[1], i);
+            let first = st.finish::<S, ADVICE>(0, &mut lanes[0], a);
+            if i + 1 < BLOCK {
+                a = st.read::<S, ADVICE>(0, &lanes[0], i + 1);
             }
-
-            // ε-greedy over the row: random slot from low(x), coin from high(x).
-            let (greedy, max) = greedy::<V, L, S>(v, q);
-            let explore = v.le_u_where(c.explore_on, x[n][0], c.explore_last);
-            let count = v.and_u(
-                v.shr_u(word, cell::COUNT_SHIFT),
-                v.splat_u(cell::COUNT_BITS),
-            );
-            let random = v.mul_hi_u(x[n][1], count);
-            let mut slot = v.select_u(explore, greedy, random);
-            if ADVICE {
-                // The feedback coin L_e from high(y), never on a first action; the advised
-                // slot by the consistency coin from low(y).
-                let asks = v.m_andnot(stop, v.lt_u(l.episode, c.feedback_until));
-                let asks = v.le_u_where(asks, y[n][0], last[n]);
-                let consistent = v.le_u_where(c.consistent_on, y[n][1], c.consistent_last);
-                let advised = v.and_u(
-                    v.select_u(
-                        consistent,
-                        v.shr_u(word, cell::WORST_SHIFT),
-                        v.shr_u(word, cell::BEST_SHIFT),
-                    ),
-                    v.splat_u(cell::SLOT_BITS),
-                );
-                slot = v.select_u(asks, slot, advised);
-                l.advised = v.inc_where(l.advised, asks);
+            if first | st.finish::<S, ADVICE>(1, &mut lanes[1], b) != 0 {
+                (taken, rare) = (i + 1, true);
+                break;
             }
-            let q_next = pick::<V, L, S>(v, q, slot);
-
-            // The update, as the reference computes it: q + α (target − q).
-            let bootstrap = v.select_f(c.q_learning, q_next, max);
-            let target = v.add_f(reward, v.mul_f(c.gamma, bootstrap));
-            let target = v.select_f(stop, target, reward);
-            let updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(target, l.q_sa)));
-            let updated = v.select_f(fails_to_value, updated, c.failure_q);
-            // SAFETY: a cell is below the table length, as above, and lanes' tables do not
-            // overlap, so the indices are distinct.
-            unsafe { v.scatter_f(q_ptr[n], v.add_u(l.cell, c.base), updated) };
-
-            l.cell = v.add_u(row_rel[n], slot);
-            l.q_sa = q_next;
-            let steps = v.add_u(l.steps, v.splat_u(1));
-            let ended = v.m_and(stop, l.active);
-            let meta = v.or_u(c.lane_ids, v.and_u(word, v.splat_u(cell::RECORD_KIND)));
-            // SAFETY: the record buffers hold BLOCK · L + L values (`Chunk::new`) and at most
-            // L records are added per step.
-            unsafe {
-                let [s_out, m_out, a_out] = records[n];
-                let at = recorded[n];
-                let added = v.compress_store(ended, steps, s_out.add(at));
-                v.compress_store(ended, meta, m_out.add(at));
-                if ADVICE {
-                    v.compress_store(ended, l.advised, a_out.add(at));
-                }
-                recorded[n] = at + added;
-            }
-            l.episode = v.inc_where(l.episode, ended);
-            let truncated = v.m_andnot(stop, v.eq_u(steps, c.max_steps));
-            let over = v.m_and(ended, v.eq_u(l.episode, c.episodes));
-            any_rare |= v.m_bits(v.m_and(l.active, v.m_or(truncated, over)));
-            l.steps = v.keep_u(v.m_andnot(stop, v.m_from_bits(u32::MAX)), steps);
-            if ADVICE {
-                l.advised = v.keep_u(v.m_andnot(stop, v.m_from_bits(u32::MAX)), l.advised);
-            }
-        }
-        if any_rare != 0 {
-            taken = i + 1;
-            rare = true;
-            break;
         }
     }
 
@@ -312,9 +419,10 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         v.store_u(&mut chunk.cell, l.cell);
         v.store_f(&mut chunk.q_sa, l.q_sa);
         v.store_u(&mut chunk.steps, l.steps);
-        v.store_u(&mut chunk.episode, l.episode);
-        v.store_u(&mut chunk.advised, l.advised);
-        chunk.records.len = recorded[n];
+        if ADVICE {
+            v.store_u(&mut chunk.advised, l.advised);
+        }
+        chunk.records.len = st.recorded[n];
         if taken == BLOCK {
             chunk.rng = end[n];
         } else {
