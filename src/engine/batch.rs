@@ -10,12 +10,11 @@
 //! queue is empty, idle lanes are squeezed out so that fewer chunks step. After set-up the
 //! stepping does not allocate.
 
-use super::kernel::layout::{Layout, ROWS, record};
+use super::kernel::layout::{FULL, Layout, ROWS, record};
 use super::kernel::simd::Simd;
 use super::kernel::{Kernel, layout::BLOCK};
 use super::{AdviceCounts, EpisodeRecord, Experiment, Outcome, Sink, Tables};
 use crate::rng::{self, xoshiro_next};
-use crate::task::{ACTIONS, REGULAR_STATES};
 
 /// Where a batch gets its runs from.
 pub trait RunQueue {
@@ -44,6 +43,8 @@ pub struct Chunk<const L: usize> {
     pub(crate) rng: [[u64; L]; 4],
     /// The pending pair, as a cell `state * stride + slot` of the lane's table.
     pub(crate) cell: Row<u32, L>,
+    /// The state the pending pair leads to.
+    pub(crate) next: Row<u32, L>,
     /// Q of the pending pair, read when its action was chosen.
     pub(crate) q_sa: Row<f32, L>,
     pub(crate) steps: Row<u32, L>,
@@ -58,6 +59,9 @@ pub struct Chunk<const L: usize> {
     pub(crate) records: Records,
     /// The lanes' tables, one after another (`Layout::table_len` floats each).
     pub(crate) q: Box<[Row<f32, 16>]>,
+    /// The lanes' initial tables as the reference keeps them (`FULL` floats each): where a
+    /// run's final table takes the values of the actions it never chose from.
+    pub(crate) initial: Box<[f32]>,
 }
 
 impl<const L: usize> Chunk<L> {
@@ -68,6 +72,7 @@ impl<const L: usize> Chunk<L> {
         Box::new(Chunk {
             rng: [[0; L]; 4],
             cell: Row([0; L]),
+            next: Row([0; L]),
             q_sa: Row([0.0; L]),
             steps: Row([0; L]),
             episode: Row([0; L]),
@@ -83,21 +88,16 @@ impl<const L: usize> Chunk<L> {
                 packed: true,
             },
             q: vec![Row([0.0; 16]); q_len / 16].into_boxed_slice(),
+            initial: vec![0.0; L * FULL].into_boxed_slice(),
         })
     }
 
-    /// Every lane's table, one after another.
-    fn tables(&mut self) -> &mut [f32] {
-        // SAFETY: `Row<f32, 16>` is `repr(C)` around `[f32; 16]` and exactly 64 bytes, so the
-        // rows are contiguous floats.
-        unsafe {
-            std::slice::from_raw_parts_mut(self.q.as_mut_ptr().cast::<f32>(), self.q.len() * 16)
-        }
-    }
-
-    /// Lane `k`'s table, of `len` floats.
-    fn table(&mut self, k: usize, len: usize) -> &mut [f32] {
-        &mut self.tables()[k * len..(k + 1) * len]
+    /// Lane `k`'s compact table (`len` floats) and initial table.
+    fn tables(&mut self, k: usize, len: usize) -> (&mut [f32], &mut [f32]) {
+        (
+            &mut floats(&mut self.q)[k * len..(k + 1) * len],
+            &mut self.initial[k * FULL..(k + 1) * FULL],
+        )
     }
 
     /// Lane `k`'s fields, its table apart.
@@ -105,6 +105,7 @@ impl<const L: usize> Chunk<L> {
         Lane {
             words: self.stream(k),
             cell: self.cell.0[k],
+            next: self.next.0[k],
             q_sa: self.q_sa.0[k],
             steps: self.steps.0[k],
             episode: self.episode.0[k],
@@ -117,6 +118,7 @@ impl<const L: usize> Chunk<L> {
     fn set_lane(&mut self, k: usize, lane: Lane) {
         self.set_stream(k, lane.words);
         self.cell.0[k] = lane.cell;
+        self.next.0[k] = lane.next;
         self.q_sa.0[k] = lane.q_sa;
         self.steps.0[k] = lane.steps;
         self.episode.0[k] = lane.episode;
@@ -136,10 +138,18 @@ impl<const L: usize> Chunk<L> {
     }
 }
 
+/// Rows of 16 floats as one slice.
+fn floats(rows: &mut [Row<f32, 16>]) -> &mut [f32] {
+    // SAFETY: `Row<f32, 16>` is `repr(C)` around `[f32; 16]` and exactly 64 bytes, so the rows
+    // are contiguous floats.
+    unsafe { std::slice::from_raw_parts_mut(rows.as_mut_ptr().cast::<f32>(), rows.len() * 16) }
+}
+
 /// One lane's fields taken out of its chunk (to move it).
 struct Lane {
     words: [u64; 4],
     cell: u32,
+    next: u32,
     q_sa: f32,
     steps: u32,
     episode: u32,
@@ -152,7 +162,7 @@ struct Lane {
 pub fn bytes_per_environment(stride: usize, advice: bool) -> (usize, usize) {
     let q = ROWS * stride * 4;
     let draws = 2 * BLOCK * (1 + advice as usize) * 4;
-    let lane = 4 * 8 + 5 * 4 + 8 + 3 * 4 * (BLOCK + 1);
+    let lane = 4 * 8 + 6 * 4 + 8 + 3 * 4 * (BLOCK + 1) + 4 * FULL;
     (q, q + draws + lane)
 }
 
@@ -232,7 +242,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
             layout,
             chunks: Vec::new(),
             dry: false,
-            finished: vec![0.0; REGULAR_STATES * ACTIONS],
+            finished: vec![0.0; FULL],
         }
     }
 
@@ -349,10 +359,11 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
             xoshiro_next(words); // y: a first action is never advised
         }
         let chunk = &mut *self.chunks[c];
-        let q = chunk.table(k, layout.table_len());
+        let (q, _) = chunk.tables(k, layout.table_len());
         let slot = layout.first_choice(&q[..layout.stride], x);
         chunk.q_sa.0[k] = q[slot];
         chunk.cell.0[k] = slot as u32;
+        chunk.next.0[k] = layout.initial_next(slot);
         chunk.steps.0[k] = 0;
         chunk.advised.0[k] = 0;
     }
@@ -362,7 +373,8 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
         let layout = self.layout;
         let mut words = rng::run_stream_words(layout.seed, run);
         let chunk = &mut *self.chunks[c];
-        layout.init_table(&mut words, chunk.table(k, layout.table_len()));
+        let (q, initial) = chunk.tables(k, layout.table_len());
+        layout.init_table(&mut words, initial, q);
         chunk.run[k] = run;
         chunk.episode.0[k] = 0;
         chunk.active |= 1 << k;
@@ -378,7 +390,8 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
         let layout = self.layout;
         let chunk = &mut *self.chunks[c];
         let run = chunk.run[k];
-        layout.full_table(run, chunk.table(k, layout.table_len()), &mut self.finished);
+        let (q, initial) = chunk.tables(k, layout.table_len());
+        layout.full_table(initial, q, &mut self.finished);
         sink.run_finished(run, &self.finished);
         match queue.next_run() {
             Some(next) => self.start_run(c, k, next),
@@ -412,14 +425,18 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'
                 }
                 if tc == c {
                     let chunk = &mut *self.chunks[c];
-                    chunk.tables().copy_within(k * len..(k + 1) * len, tk * len);
+                    floats(&mut chunk.q).copy_within(k * len..(k + 1) * len, tk * len);
+                    (chunk.initial).copy_within(k * FULL..(k + 1) * FULL, tk * FULL);
                     let lane = chunk.lane(k);
                     chunk.set_lane(tk, lane);
                     chunk.active &= !(1 << k);
                 } else {
                     let (front, back) = self.chunks.split_at_mut(c);
                     let (src, dst) = (&mut *back[0], &mut *front[tc]);
-                    dst.table(tk, len).copy_from_slice(src.table(k, len));
+                    let (q, initial) = src.tables(k, len);
+                    let (to_q, to_initial) = dst.tables(tk, len);
+                    to_q.copy_from_slice(q);
+                    to_initial.copy_from_slice(initial);
                     dst.set_lane(tk, src.lane(k));
                     src.active &= !(1 << k);
                 }

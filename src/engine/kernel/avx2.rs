@@ -2,7 +2,7 @@
 //! read with 4 × 64-bit gathers split into slots by shuffles; AVX2 has neither scatter nor
 //! compress, so updates are stored lane by lane and records compressed through a permute table.
 
-use super::layout::Layout;
+use super::layout::{Layout, StateTable, TABLE};
 use super::simd::Simd;
 use super::step;
 use crate::engine::batch::{Chunk, Row};
@@ -109,6 +109,18 @@ fn high_halves(a: __m256i, b: __m256i) -> __m256i {
     }
 }
 
+/// The low 32 bits of the 8 64-bit lanes of `a` (lanes 0–3) and `b` (4–7), in lane order.
+#[inline(always)]
+fn low_halves(a: __m256i, b: __m256i) -> __m256i {
+    // SAFETY: see `sign`.
+    unsafe {
+        in_order(_mm256_shuffle_ps::<0x88>(
+            _mm256_castsi256_ps(a),
+            _mm256_castsi256_ps(b),
+        ))
+    }
+}
+
 /// A shuffle of two vectors of 4 64-bit lanes keeps lanes 0, 1, 4, 5, 2, 3, 6, 7: back in order.
 #[inline(always)]
 fn in_order(v: __m256) -> __m256i {
@@ -196,6 +208,25 @@ impl Simd<L> for Avx2 {
     fn shl_u(self, a: __m256i, n: u32) -> __m256i {
         // SAFETY: see `sign`. A constant count becomes an immediate shift.
         unsafe { _mm256_sll_epi32(a, _mm_cvtsi32_si128(n as i32)) }
+    }
+    #[inline(always)]
+    fn shr_var_u(self, a: __m256i, n: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_srlv_epi32(a, n) }
+    }
+    #[inline(always)]
+    fn shuffle_bytes_u(self, a: __m256i, idx: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_shuffle_epi8(a, idx) }
+    }
+    #[inline(always)]
+    fn mul_hi_u(self, a: __m256i, b: __m256i) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe {
+            let even = _mm256_mul_epu32(a, b);
+            let odd = _mm256_mul_epu32(_mm256_srli_epi64::<32>(a), _mm256_srli_epi64::<32>(b));
+            _mm256_blend_epi32::<0xaa>(_mm256_srli_epi64::<32>(even), odd)
+        }
     }
 
     #[inline(always)]
@@ -303,38 +334,12 @@ impl Simd<L> for Avx2 {
     }
 
     #[inline(always)]
-    fn draw_le(self, on: bool, x: &[Row<u32, L>; 2], last: u32) -> __m256i {
-        let (high, _) = self.halves(x);
-        let on = self.m_from_bits(if on { u32::MAX } else { 0 });
-        self.le_u_where(on, high, self.splat_u(last))
-    }
-    #[inline(always)]
-    fn halves(self, x: &[Row<u32, L>; 2]) -> (__m256i, __m256i) {
-        // SAFETY: see `sign`; each row is 32 bytes.
+    fn table_u(self, table: &StateTable, idx: __m256i) -> __m256i {
+        // SAFETY: see `sign`; indices masked below the table's 64 entries. (48 entries would
+        // take six registers and as many permutes here: a gather of 8 is cheaper.)
         unsafe {
-            let a = _mm256_loadu_ps(x[0].0.as_ptr().cast());
-            let b = _mm256_loadu_ps(x[1].0.as_ptr().cast());
-            (in_order(_mm256_shuffle_ps::<0xdd>(a, b)), in_order(_mm256_shuffle_ps::<0x88>(a, b)))
-        }
-    }
-    #[inline(always)]
-    unsafe fn gather_cells(
-        self,
-        cells: *const u64,
-        idx: __m256i,
-        x: &[Row<u32, L>; 2],
-    ) -> (__m256i, __m256i) {
-        // SAFETY: see `sign`; the caller guarantees the indices. n is the low half of each
-        // 64-bit cell, exactly what the 32 × 32 → 64-bit multiply reads.
-        unsafe {
-            let a = _mm256_i32gather_epi64::<8>(cells.cast(), _mm256_castsi256_si128(idx));
-            let b = _mm256_i32gather_epi64::<8>(cells.cast(), _mm256_extracti128_si256::<1>(idx));
-            let lo = _mm256_loadu_si256(x[0].0.as_ptr().cast());
-            let hi = _mm256_loadu_si256(x[1].0.as_ptr().cast());
-            (
-                high_halves(a, b),
-                high_halves(_mm256_mul_epu32(lo, a), _mm256_mul_epu32(hi, b)),
-            )
+            let idx = _mm256_and_si256(idx, _mm256_set1_epi32(TABLE as i32 - 1));
+            _mm256_i32gather_epi32::<4>(table.0.as_ptr().cast(), idx)
         }
     }
     #[inline(always)]
@@ -353,15 +358,14 @@ impl Simd<L> for Avx2 {
             let first = _mm256_castsi256_si128(order);
             let second = _mm256_extracti128_si256::<1>(order);
             let mut out = [_mm256_setzero_ps(); S];
-            for pair in 0..S / 2 {
+            for pair in 0..S.div_ceil(2) {
                 let at = base.add(2 * pair);
                 let a = _mm256_castsi256_ps(_mm256_i32gather_epi64::<4>(at.cast(), first));
                 let b = _mm256_castsi256_ps(_mm256_i32gather_epi64::<4>(at.cast(), second));
                 out[2 * pair] = _mm256_shuffle_ps::<0x88>(a, b);
-                out[2 * pair + 1] = _mm256_shuffle_ps::<0xdd>(a, b);
-            }
-            if S % 2 == 1 {
-                out[S - 1] = _mm256_i32gather_ps::<4>(base.add(S - 1), idx);
+                if 2 * pair + 1 < S {
+                    out[2 * pair + 1] = _mm256_shuffle_ps::<0xdd>(a, b);
+                }
             }
             out
         }
@@ -398,8 +402,8 @@ impl Simd<L> for Avx2 {
         for pair in out[..2 * draws].chunks_exact_mut(2) {
             let lo = xoshiro4(&mut s[0]);
             let hi = xoshiro4(&mut s[1]);
-            self.store_u(&mut pair[0], lo);
-            self.store_u(&mut pair[1], hi);
+            self.store_u(&mut pair[0], high_halves(lo, hi));
+            self.store_u(&mut pair[1], low_halves(lo, hi));
         }
         store_streams(words, s);
     }

@@ -2,7 +2,7 @@
 //! with 8 × 64-bit gathers (two slots per element) split into slots by permutes, updates are
 //! scattered, records compressed; the random streams advance 8 per register in 64-bit lanes.
 
-use super::layout::Layout;
+use super::layout::{Layout, StateTable};
 use super::simd::Simd;
 use super::step;
 use crate::engine::batch::{Chunk, Row};
@@ -37,18 +37,6 @@ fn halves() -> (__m512i, __m512i) {
         (
             _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30),
             _mm512_setr_epi32(1, 3, 5, 7, 9, 11, 13, 15, 17, 19, 21, 23, 25, 27, 29, 31),
-        )
-    }
-}
-
-/// The 16 draws of two rows: lanes 0–7 and 8–15 as 64-bit lanes.
-#[inline(always)]
-fn load_draws(x: &[Row<u32, L>; 2]) -> (__m512i, __m512i) {
-    // SAFETY: see `halves`; each row is 64 bytes.
-    unsafe {
-        (
-            _mm512_loadu_si512(x[0].0.as_ptr().cast()),
-            _mm512_loadu_si512(x[1].0.as_ptr().cast()),
         )
     }
 }
@@ -172,6 +160,26 @@ impl Simd<L> for Avx512 {
         // SAFETY: see `halves`. A constant count becomes an immediate shift.
         unsafe { _mm512_sll_epi32(a, _mm_cvtsi32_si128(n as i32)) }
     }
+    #[inline(always)]
+    fn shr_var_u(self, a: __m512i, n: __m512i) -> __m512i {
+        // SAFETY: see `halves`.
+        unsafe { _mm512_srlv_epi32(a, n) }
+    }
+    #[inline(always)]
+    fn shuffle_bytes_u(self, a: __m512i, idx: __m512i) -> __m512i {
+        // SAFETY: see `halves`.
+        unsafe { _mm512_shuffle_epi8(a, idx) }
+    }
+    #[inline(always)]
+    fn mul_hi_u(self, a: __m512i, b: __m512i) -> __m512i {
+        // SAFETY: see `halves`. Even lanes from one 32 × 32 → 64-bit multiply, odd ones from
+        // another on the high halves.
+        unsafe {
+            let even = _mm512_mul_epu32(a, b);
+            let odd = _mm512_mul_epu32(_mm512_srli_epi64::<32>(a), _mm512_srli_epi64::<32>(b));
+            _mm512_mask_blend_epi32(0xaaaa, _mm512_srli_epi64::<32>(even), odd)
+        }
+    }
 
     #[inline(always)]
     fn test_u(self, a: __m512i, b: __m512i) -> __mmask16 {
@@ -272,52 +280,19 @@ impl Simd<L> for Avx512 {
     }
 
     #[inline(always)]
-    fn draw_le(self, on: bool, x: &[Row<u32, L>; 2], last: u32) -> __mmask16 {
-        // SAFETY: see `halves`. high(d) <= last ⇔ d <= last · 2³² + (2³² − 1), unsigned; the
-        // two compares are masked off together when the coin never hits.
+    fn table_u(self, table: &StateTable, idx: __m512i) -> __m512i {
+        // SAFETY: see `halves`; the table has 64 entries. Entries 0–31 by one two-register
+        // permute (index bits 0–4), 32–47 by a one-register permute where bit 5 is set: 48
+        // entries in two permutes and a test, no memory access per lane.
         unsafe {
-            let limit = _mm512_set1_epi64(((last as u64) << 32 | 0xffff_ffff) as i64);
-            let on = (on as u8).wrapping_neg();
-            let (lo, hi) = load_draws(x);
-            let a = _mm512_mask_cmple_epu64_mask(on, lo, limit);
-            let b = _mm512_mask_cmple_epu64_mask(on, hi, limit);
-            _mm512_kunpackb(b as __mmask16, a as __mmask16)
-        }
-    }
-    #[inline(always)]
-    fn halves(self, x: &[Row<u32, L>; 2]) -> (__m512i, __m512i) {
-        let (even, odd) = halves();
-        // SAFETY: see `halves`.
-        unsafe {
-            let (lo, hi) = load_draws(x);
-            (
-                _mm512_permutex2var_epi32(lo, odd, hi),
-                _mm512_permutex2var_epi32(lo, even, hi),
-            )
-        }
-    }
-    #[inline(always)]
-    unsafe fn gather_cells(
-        self,
-        cells: *const u64,
-        idx: __m512i,
-        x: &[Row<u32, L>; 2],
-    ) -> (__m512i, __m512i) {
-        let (_, odd) = halves();
-        // SAFETY: see `halves`; the caller guarantees the indices. Gathered as 64-bit lanes,
-        // n is the low half of each, exactly what the 32 × 32 → 64-bit multiply reads, so the
-        // random slot's high half comes out without extracting n.
-        unsafe {
-            let a = _mm512_i32gather_epi64::<8>(_mm512_castsi512_si256(idx), cells.cast());
-            let b = _mm512_i32gather_epi64::<8>(_mm512_extracti64x4_epi64::<1>(idx), cells.cast());
-            let (lo, hi) = load_draws(x);
-            let word = _mm512_permutex2var_epi32(a, odd, b);
-            let slot = _mm512_permutex2var_epi32(
-                _mm512_mul_epu32(lo, a),
-                odd,
-                _mm512_mul_epu32(hi, b),
+            let t = table.0.as_ptr();
+            let low = _mm512_permutex2var_epi32(
+                _mm512_loadu_si512(t.cast()),
+                idx,
+                _mm512_loadu_si512(t.add(16).cast()),
             );
-            (word, slot)
+            let high = _mm512_test_epi32_mask(idx, _mm512_set1_epi32(32));
+            _mm512_mask_permutexvar_epi32(low, high, idx, _mm512_loadu_si512(t.add(32).cast()))
         }
     }
     #[inline(always)]
@@ -334,16 +309,17 @@ impl Simd<L> for Avx512 {
             let (even, odd) = halves();
             let lo = _mm512_castsi512_si256(idx);
             let hi = _mm512_extracti64x4_epi64::<1>(idx);
+            // An odd last slot comes with the padding after it: two 64-bit gathers cost less
+            // here than one 32-bit gather of 16 elements.
             let mut out = [_mm512_setzero_ps(); S];
-            for pair in 0..S / 2 {
+            for pair in 0..S.div_ceil(2) {
                 let at = base.add(2 * pair);
                 let a = _mm512_castsi512_ps(_mm512_i32gather_epi64::<4>(lo, at.cast()));
                 let b = _mm512_castsi512_ps(_mm512_i32gather_epi64::<4>(hi, at.cast()));
                 out[2 * pair] = _mm512_permutex2var_ps(a, even, b);
-                out[2 * pair + 1] = _mm512_permutex2var_ps(a, odd, b);
-            }
-            if S % 2 == 1 {
-                out[S - 1] = _mm512_i32gather_ps::<4>(idx, base.add(S - 1).cast());
+                if 2 * pair + 1 < S {
+                    out[2 * pair + 1] = _mm512_permutex2var_ps(a, odd, b);
+                }
             }
             out
         }
@@ -365,12 +341,16 @@ impl Simd<L> for Avx512 {
 
     #[inline(always)]
     fn draw_block(self, words: &mut [[u64; L]; 4], out: &mut [Row<u32, L>], draws: usize) {
+        let (even, odd) = halves();
         let mut s = load_streams(words);
         for pair in out[..2 * draws].chunks_exact_mut(2) {
             let lo = xoshiro8(&mut s[0]);
             let hi = xoshiro8(&mut s[1]);
-            self.store_u(&mut pair[0], lo);
-            self.store_u(&mut pair[1], hi);
+            // SAFETY: see `halves`.
+            unsafe {
+                self.store_u(&mut pair[0], _mm512_permutex2var_epi32(lo, odd, hi));
+                self.store_u(&mut pair[1], _mm512_permutex2var_epi32(lo, even, hi));
+            }
         }
         store_streams(words, s);
     }

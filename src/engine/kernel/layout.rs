@@ -10,19 +10,29 @@
 //! it in the initial state, where `ExperimentSpec::build` refuses a dead end anyway).
 
 use crate::engine::{Q_ROWS, TABLE_STATES, Tables, Update, initial_q};
-use crate::rng::{Chance, high, low, pick_index, run_stream_words, xoshiro_next};
+use crate::rng::{Chance, high, low, pick_index, xoshiro_next};
 use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
 
 /// Rows of a lane's table: every state with a Q row.
 pub const ROWS: usize = Q_ROWS;
 
+/// Values of a table as the reference keeps it: the regular states' rows of 8.
+pub const FULL: usize = REGULAR_STATES * ACTIONS;
+
 /// Steps of a block: draws are generated this many steps ahead.
 pub const BLOCK: usize = 32;
 
-/// Fields of a cell (`Layout::cells`): n of the state where the next action is chosen (s', or
-/// the initial state when s' stops) in the low 32 bits, exactly — the random slot's multiply
-/// reads them as they are — and a word of fields in the high 32 bits.
-pub mod cell {
+/// Entries of a per-state table: the states with a Q row, padded to a power of two.
+pub const TABLE: usize = 64;
+
+/// A per-state table of 32-bit entries, aligned for vector loads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(C, align(64))]
+pub struct StateTable(pub [u32; TABLE]);
+
+/// Fields of `Layout::props`: what entering a state s' means, and the facts of the state where
+/// the next action is then chosen (s', or the initial state when s' stops).
+pub mod prop {
     /// How entering s' ends the episode: 0 it does not, 1 success, 2 failure, 3 dead end.
     pub const KIND: u32 = 0b11;
     /// Entering s' sets Q(s, a) to `failure_q` instead of the update.
@@ -33,13 +43,12 @@ pub mod cell {
     pub const BEST_SHIFT: u32 = 4;
     pub const WORST_SHIFT: u32 = 8;
     pub const SLOT_BITS: u32 = 0b111;
-    /// Where the chosen-in state's row starts in a lane's table (floats), up to bit 31.
-    pub const ROW_SHIFT: u32 = 20;
-
-    /// The cell of a word and a count.
-    pub const fn new(word: u32, count: u32) -> u64 {
-        (word as u64) << 32 | count as u64
-    }
+    /// Where the chosen-in state's row starts in a lane's table (floats).
+    pub const ROW_SHIFT: u32 = 16;
+    pub const ROW_BITS: u32 = 0xfff;
+    /// n of the chosen-in state, up to bit 31 (one shift takes it out, as the random slot's
+    /// multiply needs it).
+    pub const COUNT_SHIFT: u32 = 28;
 }
 
 /// Episode records as the kernels store them: one 32-bit value per ended episode, the steps in
@@ -83,8 +92,11 @@ pub struct Layout {
     pub slots: usize,
     /// Floats per row (4 or 8).
     pub stride: usize,
-    /// Per cell `state * stride + slot`: n and the word of `cell`'s fields.
-    pub cells: Vec<u64>,
+    /// Per state s' (a step enters it): the fields of `prop`.
+    pub props: StateTable,
+    /// Per state s': the states the slots of the chosen-in state lead to, 8 bits each: slots
+    /// 0–3 in `next[0][s']`, 4–7 in `next[1][s']`.
+    pub next: [StateTable; 2],
     /// n(s), 0 for a dead end and the stop states.
     pub count: [u8; ROWS],
     /// The action code of each slot of each state (slot 0 of a dead end: action 0).
@@ -92,7 +104,7 @@ pub struct Layout {
     /// The slot of each allowed action, `NO_SLOT` for the others.
     pub slot_of: [[u8; ACTIONS]; ROWS],
     pub dead_end: [bool; ROWS],
-    /// The reward of entering s' by `cells[..] & REWARD_INDEX`.
+    /// The reward of entering s' by `props[s'] & REWARD_INDEX`.
     pub reward: [f32; 8],
     pub explore: Coin,
     pub alpha: f32,
@@ -143,14 +155,6 @@ impl Layout {
                 slot_of[s][a as usize] = j as u8;
             }
         }
-        let kind = |next: usize| -> u32 {
-            match next as u8 {
-                FINAL => 1,
-                FAILED => 2,
-                _ if t.stop[next] => 3,
-                _ => 0,
-            }
-        };
         let advice = t.advice.as_ref();
         let slot = |table: &[u8; TABLE_STATES], s: usize| -> u32 {
             let a = table[s];
@@ -161,28 +165,39 @@ impl Layout {
             );
             j as u32
         };
-        let mut cells = vec![0u64; ROWS * stride];
-        for s in 0..ACTING_STATES {
-            for j in 0..(count[s] as usize).max(1) {
-                let next = t.next[s * ACTIONS + actions[s][j] as usize] as usize;
-                assert!(next != s, "a pair that leads to its own state breaks the kernels' update");
-                let kind = kind(next);
-                let choice = if kind == 0 { next } else { INITIAL as usize };
-                let mut word = kind;
-                if kind == 2 && t.failure_q.is_some() {
-                    word |= cell::FAILURE_Q;
-                }
-                if let Some(a) = advice.filter(|_| kind == 0) {
-                    word |= slot(&a.best, choice) << cell::BEST_SHIFT;
-                    word |= slot(&a.worst, choice) << cell::WORST_SHIFT;
-                }
-                word |= ((choice * stride) as u32) << cell::ROW_SHIFT;
-                cells[s * stride + j] = cell::new(word, count[choice] as u32);
+        let mut props = StateTable([0; TABLE]);
+        let mut next = [StateTable([0; TABLE]); 2];
+        for s in 0..TABLE {
+            let kind = match s as u8 {
+                FINAL => 1,
+                FAILED => 2,
+                _ if s >= ROWS || t.stop[s] => 3,
+                _ => 0,
+            };
+            let choice = if kind == 0 { s } else { INITIAL as usize };
+            let mut word = kind;
+            if kind == 2 && t.failure_q.is_some() {
+                word |= prop::FAILURE_Q;
+            }
+            if let Some(a) = advice.filter(|_| kind == 0) {
+                word |= slot(&a.best, choice) << prop::BEST_SHIFT;
+                word |= slot(&a.worst, choice) << prop::WORST_SHIFT;
+            }
+            word |= (count[choice] as u32) << prop::COUNT_SHIFT;
+            word |= ((choice * stride) as u32) << prop::ROW_SHIFT;
+            props.0[s] = word;
+            for j in 0..(count[choice] as usize).max(1) {
+                let to = t.next[choice * ACTIONS + actions[choice][j] as usize];
+                assert!(
+                    to as usize != choice,
+                    "a pair that leads to its own state breaks the kernels' update"
+                );
+                next[j / 4].0[s] |= (to as u32) << (8 * (j % 4));
             }
         }
         let mut reward = [0f32; 8];
         for (i, r) in reward.iter_mut().enumerate() {
-            *r = match i as u32 & cell::KIND {
+            *r = match i as u32 & prop::KIND {
                 1 => task::reward(FINAL),
                 2 => task::reward(FAILED),
                 _ => task::reward(INITIAL),
@@ -206,7 +221,8 @@ impl Layout {
         Layout {
             slots,
             stride,
-            cells,
+            props,
+            next,
             count,
             actions,
             slot_of,
@@ -235,44 +251,45 @@ impl Layout {
         1 + self.advice.is_some() as usize
     }
 
-    /// A new run's table in `q` (the schedule's rule 1), from its stream `words`, which it
-    /// advances by the 360 draws.
-    pub fn init_table(&self, words: &mut [u64; 4], q: &mut [f32]) {
+    /// A new run's tables (the schedule's rule 1) from its stream `words`, which it advances by
+    /// the 360 draws: `initial` as the reference keeps it (`FULL` values, dead-end rows 0),
+    /// `q` compact (the allowed actions' values in their slots, −∞ after them).
+    pub fn init_table(&self, words: &mut [u64; 4], initial: &mut [f32], q: &mut [f32]) {
         let w = self.stride;
+        initial[ACTING_STATES * ACTIONS..FULL].fill(0.0);
+        for (s, row) in initial.chunks_exact_mut(ACTIONS).take(ACTING_STATES).enumerate() {
+            for value in row.iter_mut() {
+                *value = initial_q(xoshiro_next(words), self.q_init_max);
+            }
+            if self.dead_end[s] {
+                row.fill(0.0);
+            }
+        }
         q.fill(0.0);
         for s in 0..ACTING_STATES {
-            for a in 0..ACTIONS {
-                let value = initial_q(xoshiro_next(words), self.q_init_max);
-                let j = self.slot_of[s][a];
-                if j != NO_SLOT {
-                    q[s * w + j as usize] = value;
-                }
-            }
             let n = (self.count[s] as usize).max(1);
-            q[s * w + n..(s + 1) * w].fill(f32::NEG_INFINITY);
-            if self.dead_end[s] {
-                q[s * w] = 0.0;
+            for j in 0..n {
+                q[s * w + j] = initial[s * ACTIONS + self.actions[s][j] as usize];
             }
+            q[s * w + n..(s + 1) * w].fill(f32::NEG_INFINITY);
         }
     }
 
-    /// A run's final table as the reference keeps it (`REGULAR_STATES × ACTIONS`): the values
-    /// of the slots, and the initial values of the actions not allowed, drawn again.
-    pub fn full_table(&self, run: u64, q: &[f32], out: &mut [f32]) {
+    /// A run's final table as the reference keeps it (`FULL` values): its initial table with
+    /// the slots' values in their actions (the actions not allowed were never updated).
+    pub fn full_table(&self, initial: &[f32], q: &[f32], out: &mut [f32]) {
         let w = self.stride;
-        let mut words = run_stream_words(self.seed, run);
-        out[..REGULAR_STATES * ACTIONS].fill(0.0);
+        out[..FULL].copy_from_slice(&initial[..FULL]);
         for s in 0..ACTING_STATES {
-            for a in 0..ACTIONS {
-                let value = initial_q(xoshiro_next(&mut words), self.q_init_max);
-                if !self.dead_end[s] {
-                    out[s * ACTIONS + a] = value;
-                }
-            }
             for j in 0..(self.count[s] as usize).max(1) {
                 out[s * ACTIONS + self.actions[s][j] as usize] = q[s * w + j];
             }
         }
+    }
+
+    /// The state slot `slot` of the initial state leads to.
+    pub fn initial_next(&self, slot: usize) -> u32 {
+        self.next[slot / 4].0[INITIAL as usize] >> (8 * (slot % 4)) & 0xff
     }
 
     /// The slot of an episode's first action in the initial state (rule 2), from draw `x` and
@@ -297,6 +314,7 @@ mod tests {
     use crate::affordances::Affordances;
     use crate::engine::Method;
     use crate::params::ExperimentSpec;
+    use crate::rng::run_stream_words;
 
     fn layout(method: Method, masks: Affordances) -> Layout {
         let exp = ExperimentSpec {
@@ -335,18 +353,28 @@ mod tests {
     }
 
     #[test]
-    fn cells_say_where_each_pair_leads() {
-        let l = layout(Method::Aff, Affordances::oracle());
-        for s in 0..ACTING_STATES {
-            for j in 0..l.count[s] as usize {
-                let entry = l.cells[s * l.stride + j];
-                let word = (entry >> 32) as u32;
-                let next = task::next_state(s as u8, l.actions[s][j]);
-                let choice = if task::is_terminal(next) { 0 } else { next as usize };
-                assert_eq!((word >> cell::ROW_SHIFT) as usize, choice * l.stride);
-                assert_eq!(entry as u32, l.count[choice] as u32);
-                assert_eq!(word & cell::KIND == 1, next == FINAL);
+    fn the_state_tables_say_where_each_pair_leads() {
+        for l in [
+            layout(Method::Aff, Affordances::oracle()),
+            layout(Method::Rl, Affordances::oracle()),
+        ] {
+            for s in 0..ROWS {
+                let word = l.props.0[s];
+                let stops = s >= ACTING_STATES || l.dead_end[s];
+                assert_eq!(word & prop::KIND != 0, stops, "state {s}");
+                let choice = if stops { 0 } else { s };
+                assert_eq!(
+                    (word >> prop::ROW_SHIFT & prop::ROW_BITS) as usize,
+                    choice * l.stride
+                );
+                assert_eq!(word >> prop::COUNT_SHIFT, l.count[choice] as u32);
+                for j in 0..l.count[choice] as usize {
+                    let to = l.next[j / 4].0[s] >> (8 * (j % 4)) & 0xff;
+                    assert_eq!(to as u8, task::next_state(choice as u8, l.actions[choice][j]));
+                }
             }
+            assert_eq!(l.props.0[FINAL as usize] & prop::KIND, 1);
+            assert_eq!(l.props.0[FAILED as usize] & prop::KIND, 2);
         }
     }
 
@@ -357,9 +385,10 @@ mod tests {
         let l = layout(Method::Aff, Affordances::from_masks(masks));
         let mut words = run_stream_words(l.seed, 3);
         let mut q = vec![0f32; l.table_len()];
-        l.init_table(&mut words, &mut q);
-        let mut out = vec![0f32; REGULAR_STATES * ACTIONS];
-        l.full_table(3, &q, &mut out);
+        let mut initial = vec![0f32; FULL];
+        l.init_table(&mut words, &mut initial, &mut q);
+        let mut out = vec![0f32; FULL];
+        l.full_table(&initial, &q, &mut out);
         let mut words = run_stream_words(l.seed, 3);
         for s in 0..ACTING_STATES {
             for a in 0..ACTIONS {

@@ -204,6 +204,25 @@ mod tests {
             assert_eq!(back_u(v, v.and_u(va, vb)), p.and_u(a, b));
             assert_eq!(back_u(v, v.or_u(va, vb)), p.or_u(a, b));
             assert_eq!(back_u(v, v.shr_u(va, 20)), p.shr_u(a, 20));
+            assert_eq!(back_u(v, v.shl_u(va, 30)), p.shl_u(a, 30));
+            let by = p.and_u(b, [31; L]);
+            assert_eq!(back_u(v, v.shr_var_u(va, u_of(v, by))), p.shr_var_u(a, by));
+            let picks: [u32; L] = std::array::from_fn(|k| {
+                let byte = |b: u32| if b & 0x20 != 0 { 0x80 } else { b & 15 };
+                (0..4).fold(0, |out, i| out | byte(b[k] >> (8 * i)) << (8 * i))
+            });
+            assert_eq!(
+                back_u(v, v.shuffle_bytes_u(va, u_of(v, picks))),
+                p.shuffle_bytes_u(a, picks)
+            );
+            let states: [u32; L] = std::array::from_fn(|k| a[k] % layout::ROWS as u32);
+            let table = layout::StateTable(std::array::from_fn(|i| {
+                (i as u32).wrapping_mul(0x9e37_79b9)
+            }));
+            assert_eq!(
+                back_u(v, v.table_u(&table, u_of(v, states))),
+                p.table_u(&table, states)
+            );
             assert_eq!(back_u(v, v.inc_where(va, vm)), p.inc_where(a, m));
             assert_eq!(back_u(v, v.keep_u(vm, va)), p.keep_u(m, a));
             let small_b = p.and_u(b, [15; L]);
@@ -216,6 +235,10 @@ mod tests {
                 v.m_bits(v.test_u(va, u_of(v, mask_b))),
                 p.test_u(a, mask_b)
             );
+            assert_eq!(
+                v.m_bits(v.testn_u(va, u_of(v, mask_b))),
+                p.testn_u(a, mask_b)
+            );
             assert_eq!(v.m_bits(v.eq_u(va, vb)), p.eq_u(a, b));
             assert_eq!(v.m_bits(v.lt_u(va, vb)), p.lt_u(a, b));
             assert_eq!(v.m_bits(v.le_u_where(vm, va, vb)), p.le_u_where(m, a, b));
@@ -224,6 +247,9 @@ mod tests {
             assert_eq!(back_f(v, v.sub_f(fva, fvb)), p.sub_f(fa, fb));
             assert_eq!(back_f(v, v.mul_f(fva, fvb)), p.mul_f(fa, fb));
             assert_eq!(v.m_bits(v.gt_f(fva, fvb)), p.gt_f(fa, fb));
+            let prod_v = back_f(v, v.mul_f_where(vm, fva, fvb));
+            let prod_p = p.mul_f_where(m, fa, fb);
+            assert_eq!(prod_v.map(f32::to_bits), prod_p.map(f32::to_bits));
             assert_eq!(back_f(v, v.select_f(vm, fva, fvb)), p.select_f(m, fa, fb));
             let table = [0.5, -1.0, 2.0, 3.5, -0.25, 7.0, 8.0, -9.0];
             let idx = p.and_u(a, [0b0111; L]);
@@ -232,7 +258,7 @@ mod tests {
                 p.lookup_f(p.lookup_table(table), idx)
             );
             assert_eq!(v.m_bits(v.m_and(vm, v.m_from_bits(!m ^ 5))), m & (!m ^ 5));
-            assert_eq!(v.m_bits(v.m_or(vm, v.m_from_bits(3))), (m | 3) & p.m_bits((1 << L) - 1));
+            assert_eq!(v.m_bits(v.m_or(vm, v.m_from_bits(3))), (m | 3) & ((1 << L) - 1));
             assert_eq!(v.m_bits(v.m_andnot(vm, v.m_from_bits(0b1010))), !m & 0b1010);
 
             // Memory: gathers, the row gather, scatter, compress.

@@ -2,7 +2,7 @@
 //! may vectorise for the baseline instruction set). It runs everywhere and is the definition
 //! the vector backends are tested against, operation by operation.
 
-use super::layout::Layout;
+use super::layout::{Layout, StateTable, TABLE};
 use super::simd::Simd;
 use super::step;
 use crate::engine::batch::{Chunk, Row};
@@ -20,15 +20,6 @@ fn map<T: Copy, R, const L: usize>(a: [T; L], f: impl Fn(T) -> R) -> [R; L] {
 #[inline(always)]
 fn zip<A: Copy, B: Copy, R, const L: usize>(a: [A; L], b: [B; L], f: impl Fn(A, B) -> R) -> [R; L] {
     std::array::from_fn(|k| f(a[k], b[k]))
-}
-
-/// The `L` 64-bit draws of two rows (little-endian halves, lane order).
-#[inline(always)]
-fn draws_of<const L: usize>(x: &[Row<u32, L>; 2]) -> [u64; L] {
-    std::array::from_fn(|k| {
-        let (at, half) = (2 * k / L, 2 * k % L);
-        x[at].0[half] as u64 | (x[at].0[half + 1] as u64) << 32
-    })
 }
 
 #[inline(always)]
@@ -97,6 +88,30 @@ impl<const L: usize> Simd<L> for Portable {
     #[inline(always)]
     fn shl_u(self, a: [u32; L], n: u32) -> [u32; L] {
         map(a, |a| a << n)
+    }
+    #[inline(always)]
+    fn shr_var_u(self, a: [u32; L], n: [u32; L]) -> [u32; L] {
+        zip(a, n, |a, n| a >> n)
+    }
+    #[inline(always)]
+    fn shuffle_bytes_u(self, a: [u32; L], idx: [u32; L]) -> [u32; L] {
+        std::array::from_fn(|k| {
+            let group = k / 4 * 4;
+            (0..4).fold(0, |out, b| {
+                let i = (idx[k] >> (8 * b)) as u8;
+                let byte = if i & 0x80 != 0 {
+                    0
+                } else {
+                    let i = i as usize & 15;
+                    (a[group + i / 4] >> (8 * (i % 4))) as u8
+                };
+                out | (byte as u32) << (8 * b)
+            })
+        })
+    }
+    #[inline(always)]
+    fn mul_hi_u(self, a: [u32; L], b: [u32; L]) -> [u32; L] {
+        zip(a, b, |a, b| ((a as u64 * b as u64) >> 32) as u32)
     }
 
     #[inline(always)]
@@ -180,31 +195,8 @@ impl<const L: usize> Simd<L> for Portable {
     }
 
     #[inline(always)]
-    fn draw_le(self, on: bool, x: &[Row<u32, L>; 2], last: u32) -> u32 {
-        let (high, _) = self.halves(x);
-        if on { bits::<L>(|k| high[k] <= last) } else { 0 }
-    }
-    #[inline(always)]
-    fn halves(self, x: &[Row<u32, L>; 2]) -> ([u32; L], [u32; L]) {
-        let draws = draws_of(x);
-        (map(draws, |d| (d >> 32) as u32), map(draws, |d| d as u32))
-    }
-    #[inline(always)]
-    unsafe fn gather_cells(
-        self,
-        cells: *const u64,
-        idx: [u32; L],
-        x: &[Row<u32, L>; 2],
-    ) -> ([u32; L], [u32; L]) {
-        // SAFETY: the caller guarantees every index is readable.
-        let cell = map(idx, |i| unsafe { *cells.add(i as usize) });
-        let draws = draws_of(x);
-        (
-            map(cell, |c| (c >> 32) as u32),
-            zip(draws, cell, |d, c| {
-                crate::rng::pick_index(d as u32, c as u32)
-            }),
-        )
+    fn table_u(self, table: &StateTable, idx: [u32; L]) -> [u32; L] {
+        map(idx, |i| table.0[i as usize & (TABLE - 1)])
     }
     #[inline(always)]
     unsafe fn gather_u(self, base: *const u32, idx: [u32; L]) -> [u32; L] {
@@ -241,9 +233,8 @@ impl<const L: usize> Simd<L> for Portable {
             let mut s = [words[0][k], words[1][k], words[2][k], words[3][k]];
             for d in 0..draws {
                 let x = xoshiro_next(&mut s);
-                let (at, half) = (2 * d + 2 * k / L, 2 * k % L);
-                out[at].0[half] = x as u32;
-                out[at].0[half + 1] = (x >> 32) as u32;
+                out[2 * d].0[k] = (x >> 32) as u32;
+                out[2 * d + 1].0[k] = x as u32;
             }
             for (w, value) in s.into_iter().enumerate() {
                 words[w][k] = value;

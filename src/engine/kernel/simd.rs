@@ -6,7 +6,7 @@
 //! Every operation is `#[inline(always)]`; the stepping code is compiled inside one
 //! `#[target_feature]` function per backend (`Simd::block`), so the intrinsics inline there.
 
-use super::layout::Layout;
+use super::layout::{Layout, StateTable};
 use crate::engine::batch::{Chunk, Row};
 
 /// Lane-parallel operations over `L` lanes of 32 bits.
@@ -38,6 +38,13 @@ pub trait Simd<const L: usize>: Copy {
     fn keep_u(self, m: Self::M, a: Self::U) -> Self::U;
     /// `a << n` with a constant `n`.
     fn shl_u(self, a: Self::U, n: u32) -> Self::U;
+    /// `a >> n` lane by lane, `n < 32`.
+    fn shr_var_u(self, a: Self::U, n: Self::U) -> Self::U;
+    /// Bytes of `a` by `idx`, within each group of 4 lanes (16 bytes): byte i of the result is
+    /// byte `idx[i] & 15` of the group, or 0 where bit 7 of `idx[i]` is set.
+    fn shuffle_bytes_u(self, a: Self::U, idx: Self::U) -> Self::U;
+    /// The high 32 bits of the 64-bit product `a · b`.
+    fn mul_hi_u(self, a: Self::U, b: Self::U) -> Self::U;
 
     /// `(a & b) != 0`; `b` must not have bit 31 set.
     fn test_u(self, a: Self::U, b: Self::U) -> Self::M;
@@ -71,23 +78,8 @@ pub trait Simd<const L: usize>: Copy {
     fn m_bits(self, m: Self::M) -> u32;
     fn m_from_bits(self, bits: u32) -> Self::M;
 
-    /// The random draws of one choice, as `draw_block` stores them (`x[0..2]`: the `L` 64-bit
-    /// draws in lane order): `on && high(draw) <= last`, lane by lane.
-    fn draw_le(self, on: bool, x: &[Row<u32, L>; 2], last: u32) -> Self::M;
-    /// The high and the low 32 bits of the `L` draws in `x[0..2]`.
-    fn halves(self, x: &[Row<u32, L>; 2]) -> (Self::U, Self::U);
-    /// The cells `cells[idx]` (n in the low 32 bits, the word in the high ones) and, with the
-    /// draws `x[0..2]`, the random slot of each lane: `pick_index(low(draw), n)`. Returns
-    /// `(word, slot)`.
-    ///
-    /// # Safety
-    /// Every `cells + idx` must be readable.
-    unsafe fn gather_cells(
-        self,
-        cells: *const u64,
-        idx: Self::U,
-        x: &[Row<u32, L>; 2],
-    ) -> (Self::U, Self::U);
+    /// `table[idx]` lane by lane, for a per-state table and states `idx < layout::ROWS`.
+    fn table_u(self, table: &StateTable, idx: Self::U) -> Self::U;
 
     /// `base[idx]` lane by lane.
     ///
@@ -111,8 +103,8 @@ pub trait Simd<const L: usize>: Copy {
     /// `out` must be writable for `L` values (the lanes past the count are overwritten).
     unsafe fn compress_store(self, m: Self::M, v: Self::U, out: *mut u32) -> usize;
 
-    /// Advances the `L` xoshiro256++ streams (`words[w][lane]`) by `draws` draws, writing draw
-    /// d of every lane to `out[2d..2d + 2]`: the `L` 64-bit values in lane order.
+    /// Advances the `L` xoshiro256++ streams (`words[w][lane]`) by `draws` draws, writing each
+    /// draw's high and low 32 bits to `out[2d]` and `out[2d + 1]`.
     fn draw_block(self, words: &mut [[u64; L]; 4], out: &mut [Row<u32, L>], draws: usize);
     /// Advances the streams by `draws` draws without keeping them.
     fn advance(self, words: &mut [[u64; L]; 4], draws: usize);

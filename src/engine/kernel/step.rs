@@ -1,22 +1,24 @@
 //! One block of lockstep steps for a group of `N` chunks, written once over `Simd`.
 //!
 //! A block draws `BLOCK` steps' worth of random numbers for every lane first (the streams stay
-//! in registers meanwhile), then steps: per step and chunk, one gather of cells
-//! (`Layout::cells`) at the lanes' pending pairs — which also yields the random slot —, one row
-//! gather of the states where the next actions are chosen, the choice, the update of Q(s, a) —
-//! whose old value the lane carries from the step that chose a — scattered back, and the records
-//! of the episodes that ended, compress-stored. All the reads of a step are issued for every
-//! chunk before the arithmetic that depends on them.
+//! in registers meanwhile), then steps: per step and chunk, the facts of the entered states from
+//! per-state tables held in registers (`Layout::props`, `Layout::next`: permutes, no memory),
+//! one row gather of the states where the next actions are chosen — the only read on the chain
+//! from one step to the next —, the choice, the update of Q(s, a) — whose old value the lane
+//! carries from the step that chose a — scattered back, and the records of the episodes that
+//! ended, compress-stored. The reads of a step are issued before the arithmetic that depends
+//! on them.
 //!
 //! Episode ends stay in the loop: a lane that enters a stop state chooses the first action of
-//! its next episode with the same draws (the cell already names the initial state's row). What
+//! its next episode with the same draws (the stop state's entry names the initial state's
+//! row). What
 //! leaves it — a truncation (the next first action takes fresh draws), the last episode of a run
 //! — ends the block after that step: `run_block` then winds every stream back to where its lane
 //! stands and returns `true`, and the batch engine handles those lanes in plain code. Only a
 //! block in which some lane can get there (`BLOCK` steps from `max_steps`, or episodes from the
 //! run's end) looks for them at all: one well-predicted branch per step elsewhere.
 
-use super::layout::{BLOCK, Layout, cell, record};
+use super::layout::{BLOCK, Layout, prop, record};
 use super::simd::Simd;
 use crate::engine::batch::{Chunk, Row};
 
@@ -31,13 +33,18 @@ struct Consts<V: Simd<L>, const L: usize> {
     alpha: V::F,
     gamma: V::F,
     failure_q: V::F,
-    q_learning: V::M,
+    explore_on: V::M,
+    explore_last: V::U,
     consistent_on: V::M,
     consistent_last: V::U,
     feedback_until: V::U,
     max_steps: V::U,
     episodes: V::U,
-    stride: V::U,
+    /// The last float of a row: a cell at most this is in the initial state's row.
+    row_last: V::U,
+    /// Per lane, the byte shuffle that takes byte 0 of its own 32 bits (slot j: byte j, from
+    /// `Layout::next`) and zeroes the rest.
+    own_byte: V::U,
     all: V::M,
 }
 
@@ -46,6 +53,8 @@ struct Consts<V: Simd<L>, const L: usize> {
 struct Lanes<V: Simd<L>, const L: usize> {
     /// The pending pair as a cell, `state * stride + slot`.
     cell: V::U,
+    /// The state it leads to.
+    next: V::U,
     /// Q of the pending pair, read when its action was chosen.
     q_sa: V::F,
     steps: V::U,
@@ -126,13 +135,14 @@ fn needs_checks<const L: usize>(layout: &Layout, chunks: &[&mut Chunk<L>]) -> bo
 /// What a step has read for a chunk before its arithmetic.
 #[derive(Clone, Copy)]
 struct Read<V: Simd<L>, const L: usize, const S: usize> {
-    /// The step's first draw (two rows of the block's draws).
-    x: *const [Row<u32, L>; 2],
-    /// The second draw's high and low halves (irl).
+    /// The high and low halves of the step's first draw.
+    x: (V::U, V::U),
+    /// Those of its second draw (irl).
     y: (V::U, V::U),
-    word: V::U,
-    /// The random slot, from low(x) and n.
-    random: V::U,
+    /// `Layout::props` of the state entered.
+    props: V::U,
+    /// The states the slots of the chosen-in state lead to (`Layout::next`).
+    nexts: [V::U; 2],
     /// The feedback coin's `last` for each lane's episode (irl).
     last: V::U,
     stop: V::M,
@@ -148,6 +158,9 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     /// Draws per choice.
     k: usize,
     checked: bool,
+    /// The experiment sets `failure_q` / bootstraps from the row's maximum.
+    failure_q: bool,
+    q_learning: bool,
     q: [*mut f32; N],
     draws: [*const [Row<u32, L>; 2]; N],
     /// Record buffers: steps (packed or not), meta, advised.
@@ -156,8 +169,8 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
 }
 
 impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
-    /// The reads of step `i` for chunk `n`: draws, cells (and random slots), feedback
-    /// thresholds, then rows.
+    /// The reads of step `i` for chunk `n`: the entered state's facts from the per-state tables,
+    /// the draws, feedback thresholds, then the chosen-in state's rows.
     #[inline(always)]
     fn read<const S: usize, const ADVICE: bool>(
         &self,
@@ -166,30 +179,35 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         i: usize,
     ) -> Read<V, L, S> {
         let v = self.v;
+        let layout = self.layout;
+        let props = v.table_u(&layout.props, l.next);
+        let stop = v.test_u(props, v.splat_u(prop::KIND));
+        let row_rel = v.and_u(v.shr_u(props, prop::ROW_SHIFT), v.splat_u(prop::ROW_BITS));
+        // SAFETY: a row start is at most 44 · stride, S ≤ stride, and each lane's table has
+        // ROWS · stride floats from its base; row starts are multiples of 4.
+        let row = unsafe { v.gather_row::<S>(self.q[n], v.add_u(row_rel, self.c.base)) };
+        let mut nexts = [v.table_u(&layout.next[0], l.next), v.splat_u(0)];
+        if S > 4 {
+            nexts[1] = v.table_u(&layout.next[1], l.next);
+        }
         // SAFETY: `draws` holds `BLOCK · k` pairs of rows (`Chunk::new`), and i < BLOCK.
-        let x = unsafe { self.draws[n].add(self.k * i) };
-        // SAFETY: a lane's cell is a state's row start plus a slot below its count, both from
-        // `cells` (or the initial state's), so below `cells.len()`; `x` as above.
-        let (word, random) = unsafe { v.gather_cells(self.layout.cells.as_ptr(), l.cell, &*x) };
+        let d = unsafe { &*self.draws[n].add(self.k * i) };
+        let x = (v.load_u(&d[0]), v.load_u(&d[1]));
         let (mut y, mut last) = ((v.splat_u(0), v.splat_u(0)), v.splat_u(0));
         if ADVICE {
-            let advice = self.layout.advice.as_ref().expect("irl");
+            let advice = layout.advice.as_ref().expect("irl");
             // SAFETY: as above, the second draw of the step.
-            y = v.halves(unsafe { &*x.add(1) });
+            let e = unsafe { &*self.draws[n].add(self.k * i + 1) };
+            y = (v.load_u(&e[0]), v.load_u(&e[1]));
             // SAFETY: an active lane's episode is below `episodes` (the run ends there), an
             // idle lane's does not move; the table has `episodes + 1` entries.
             last = unsafe { v.gather_u(advice.feedback.as_ptr(), l.episode) };
         }
-        let stop = v.test_u(word, v.splat_u(cell::KIND));
-        let row_rel = v.shr_u(word, cell::ROW_SHIFT);
-        // SAFETY: a row start is at most 44 · stride, S ≤ stride, and each lane's table has
-        // ROWS · stride floats from its base; row starts are multiples of 4.
-        let row = unsafe { v.gather_row::<S>(self.q[n], v.add_u(row_rel, self.c.base)) };
         Read {
             x,
             y,
-            word,
-            random,
+            props,
+            nexts,
             last,
             stop,
             row_rel,
@@ -207,29 +225,32 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         r: Read<V, L, S>,
     ) -> u32 {
         let (v, c) = (self.v, &self.c);
-        let Read { word, stop, .. } = r;
+        let Read {
+            props: word, stop, ..
+        } = r;
         let mut q = r.row;
         let going_on = v.m_andnot(stop, c.all);
         let reward = v.lookup_f(c.rewards, word);
-        let updates = v.testn_u(word, v.splat_u(cell::FAILURE_Q));
+        let fixed = self.failure_q.then(|| v.test_u(word, v.splat_u(prop::FAILURE_Q)));
         // A lane that stepped from the initial state into a stop state chooses its next first
         // action from the row its update is about to change: put the update in first.
-        let from_initial = v.m_and(stop, v.lt_u(l.cell, c.stride));
+        let from_initial = v.le_u_where(stop, l.cell, c.row_last);
         if v.m_bits(from_initial) != 0 {
-            let updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(reward, l.q_sa)));
-            let updated = v.select_f(updates, c.failure_q, updated);
+            let mut updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(reward, l.q_sa)));
+            if let Some(fixed) = fixed {
+                updated = v.select_f(fixed, updated, c.failure_q);
+            }
             for (j, value) in q.iter_mut().enumerate() {
                 let here = v.m_and(from_initial, v.eq_u(l.cell, v.splat_u(j as u32)));
                 *value = v.select_f(here, *value, updated);
             }
         }
 
-        // ε-greedy over the row: coin from high(x), random slot from low(x).
+        // ε-greedy over the row: coin from high(x), random slot from low(x) and n.
         let (greedy, max) = greedy::<V, L, S>(v, &q);
-        let explore = self.layout.explore;
-        // SAFETY: `read` took `x` from the block's draws.
-        let explores = v.draw_le(explore.on, unsafe { &*r.x }, explore.last);
-        let mut slot = v.select_u(explores, greedy, r.random);
+        let explores = v.le_u_where(c.explore_on, r.x.0, c.explore_last);
+        let random = v.mul_hi_u(r.x.1, v.shr_u(word, prop::COUNT_SHIFT));
+        let mut slot = v.select_u(explores, greedy, random);
         if ADVICE {
             // The feedback coin L_e from high(y), never on a first action; the advised slot by
             // the consistency coin from low(y).
@@ -240,10 +261,10 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             let advised = v.and_u(
                 v.select_u(
                     consistent,
-                    v.shr_u(word, cell::WORST_SHIFT),
-                    v.shr_u(word, cell::BEST_SHIFT),
+                    v.shr_u(word, prop::WORST_SHIFT),
+                    v.shr_u(word, prop::BEST_SHIFT),
                 ),
-                v.splat_u(cell::SLOT_BITS),
+                v.splat_u(prop::SLOT_BITS),
             );
             slot = v.select_u(asks, slot, advised);
             l.advised = v.inc_where(l.advised, asks);
@@ -252,15 +273,25 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
 
         // The update, as the reference computes it: q + α (target − q); a stop's target is r
         // (+0 added).
-        let bootstrap = v.select_f(c.q_learning, q_next, max);
+        let bootstrap = if self.q_learning { max } else { q_next };
         let target = v.add_f(reward, v.mul_f_where(going_on, c.gamma, bootstrap));
-        let updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(target, l.q_sa)));
-        let updated = v.select_f(updates, c.failure_q, updated);
+        let mut updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(target, l.q_sa)));
+        if let Some(fixed) = fixed {
+            updated = v.select_f(fixed, updated, c.failure_q);
+        }
         // SAFETY: a cell is below the table length, as above, and lanes' tables do not
         // overlap, so the indices are distinct.
         unsafe { v.scatter_f(self.q[n], v.add_u(l.cell, c.base), updated) };
 
         l.cell = v.add_u(r.row_rel, slot);
+        // The next state: byte `slot` of the lane's `Layout::next` entry.
+        l.next = if S > 4 {
+            let high = v.test_u(slot, v.splat_u(4));
+            let four = v.select_u(high, r.nexts[0], r.nexts[1]);
+            v.shuffle_bytes_u(four, v.or_u(v.and_u(slot, v.splat_u(3)), c.own_byte))
+        } else {
+            v.shuffle_bytes_u(r.nexts[0], v.or_u(slot, c.own_byte))
+        };
         l.q_sa = q_next;
         let steps = v.add_u(l.steps, v.splat_u(1));
         let ended = v.m_and(stop, l.active);
@@ -326,7 +357,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         alpha: v.splat_f(layout.alpha),
         gamma: v.splat_f(layout.gamma),
         failure_q: v.splat_f(layout.failure_q),
-        q_learning: v.m_from_bits(if layout.q_learning { u32::MAX } else { 0 }),
+        explore_on: v.m_from_bits(if layout.explore.on { u32::MAX } else { 0 }),
+        explore_last: v.splat_u(layout.explore.last),
         consistent_on: v.m_from_bits(match &layout.advice {
             Some(a) if a.consistency.on => u32::MAX,
             _ => 0,
@@ -335,7 +367,10 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         feedback_until: v.splat_u(layout.advice.as_ref().map_or(0, |a| a.feedback_until)),
         max_steps: v.splat_u(layout.max_steps),
         episodes: v.splat_u(layout.episodes),
-        stride: v.splat_u(layout.stride as u32),
+        row_last: v.splat_u(layout.stride as u32 - 1),
+        own_byte: v.load_u(&Row(std::array::from_fn(|k| {
+            4 * (k as u32 % 4) | 0x8080_8000
+        }))),
         all: v.m_from_bits(u32::MAX),
     };
 
@@ -350,6 +385,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
     // (Loops, not closures: see `greedy`.)
     let mut lanes = [Lanes::<V, L> {
         cell: v.splat_u(0),
+        next: v.splat_u(0),
         q_sa: v.splat_f(0.0),
         steps: v.splat_u(0),
         episode: v.splat_u(0),
@@ -358,6 +394,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
     }; N];
     for (l, chunk) in lanes.iter_mut().zip(&chunks) {
         l.cell = v.load_u(&chunk.cell);
+        l.next = v.load_u(&chunk.next);
         l.q_sa = v.load_f(&chunk.q_sa);
         l.steps = v.load_u(&chunk.steps);
         l.active = v.m_from_bits(chunk.active);
@@ -374,6 +411,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         layout,
         k,
         checked,
+        failure_q: layout.props.0.iter().any(|p| p & prop::FAILURE_Q != 0),
+        q_learning: layout.q_learning,
         q: [std::ptr::null_mut(); N],
         draws: [std::ptr::null(); N],
         records: [[std::ptr::null_mut(); 3]; N],
@@ -417,6 +456,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
     for (n, chunk) in chunks.iter_mut().enumerate() {
         let l = &lanes[n];
         v.store_u(&mut chunk.cell, l.cell);
+        v.store_u(&mut chunk.next, l.next);
         v.store_f(&mut chunk.q_sa, l.q_sa);
         v.store_u(&mut chunk.steps, l.steps);
         if ADVICE {
