@@ -33,6 +33,13 @@ fn experiments() -> Vec<(&'static str, Experiment)> {
     let mut crippled = ORACLE_MASKS;
     crippled[17] = 0;
     crippled[3] &= !(1 << 6);
+    // A model that affords failing actions too: 4 actions in one state (rows of 4 slots), 6 in
+    // another (rows of 8 with −∞ beyond n), and episodes that fail.
+    let mut four = ORACLE_MASKS;
+    four[7] = 0b0111_1000;
+    four[0] = 0b0110_1001;
+    let mut six = four;
+    six[12] = 0b1011_1101;
     vec![
         (
             "rl",
@@ -133,6 +140,74 @@ fn experiments() -> Vec<(&'static str, Experiment)> {
             }),
         ),
         (
+            "aff, rows of 4 slots, failing actions afforded",
+            experiment_with(
+                ExperimentSpec {
+                    method: Method::Aff,
+                    episodes: 70,
+                    epsilon: 0.2,
+                    ..Default::default()
+                },
+                Affordances::from_masks(four),
+            ),
+        ),
+        (
+            "irl, rows of 8 slots with unused ones, Q-learning, failure sets 0.3",
+            experiment_with(
+                ExperimentSpec {
+                    method: Method::Irl,
+                    episodes: 50,
+                    update: Some(Update::QLearning),
+                    failure_q: Some(0.3),
+                    feedback: Some(0.3),
+                    consistency: Some(0.6),
+                    decay: Some(0.97),
+                    ..Default::default()
+                },
+                Affordances::from_masks(six),
+            ),
+        ),
+        (
+            "aff, never exploring, 33 episodes",
+            experiment(ExperimentSpec {
+                method: Method::Aff,
+                episodes: 33,
+                epsilon: 0.0,
+                ..Default::default()
+            }),
+        ),
+        (
+            "rl, always exploring, truncated at 32 steps",
+            experiment(ExperimentSpec {
+                method: Method::Rl,
+                episodes: 45,
+                epsilon: 1.0,
+                max_steps: 32,
+                ..Default::default()
+            }),
+        ),
+        (
+            "irl, always asked, never consistent",
+            experiment(ExperimentSpec {
+                method: Method::Irl,
+                episodes: 40,
+                feedback: Some(1.0),
+                consistency: Some(0.0),
+                max_steps: 200,
+                ..Default::default()
+            }),
+        ),
+        (
+            "irl, never asked, truncated at 33 steps",
+            experiment(ExperimentSpec {
+                method: Method::Irl,
+                episodes: 40,
+                feedback: Some(0.0),
+                max_steps: 33,
+                ..Default::default()
+            }),
+        ),
+        (
             "irl, Q-learning, fading advice",
             experiment(ExperimentSpec {
                 method: Method::Irl,
@@ -169,13 +244,43 @@ fn every_kernel_this_processor_has_equals_the_reference_bit_for_bit() {
     for (name, exp) in experiments() {
         let expected = reference_all(&exp, 0..40);
         for &kernel in &kernels {
-            for batch in [1, 16, 23, 64] {
+            // One chunk, around the 8- and 16-lane chunks and the groups of two, more lanes
+            // than runs.
+            for batch in [1, 7, 8, 15, 16, 17, 31, 32, 33, 48, 64] {
                 let mut got = Everything::default();
                 batch::run_with(kernel, &exp, batch, &RangeQueue::new(0..40), &mut got);
                 assert!(
                     got == expected,
                     "{name}: kernel {kernel:?} with batch {batch} differs from the reference"
                 );
+            }
+        }
+    }
+}
+
+#[test]
+fn truncation_after_any_number_of_steps_and_few_runs_agree() {
+    // max_steps from 1 (every action truncates) past two blocks of draws: truncations land at
+    // every position of a block, and the next episode's fresh draws shift the lane's stream.
+    for max_steps in (1..=40).chain([63, 64, 65]) {
+        let exp = experiment(ExperimentSpec {
+            method: if max_steps % 2 == 0 { Method::Aff } else { Method::Irl },
+            episodes: 12,
+            max_steps,
+            epsilon: 0.3,
+            ..Default::default()
+        });
+        for runs in [1u64, 3, 20] {
+            let expected = reference_all(&exp, 0..runs);
+            for kernel in Kernel::available() {
+                for batch in [1, 16, 32] {
+                    let mut got = Everything::default();
+                    batch::run_with(kernel, &exp, batch, &RangeQueue::new(0..runs), &mut got);
+                    assert!(
+                        got == expected,
+                        "max_steps {max_steps}, {runs} runs: {kernel:?} with batch {batch} differs"
+                    );
+                }
             }
         }
     }
@@ -205,6 +310,27 @@ fn the_special_cases_are_exercised() {
             .values()
             .any(|r| r.outcome == irlab::engine::Outcome::Failure)
     );
+    // Afforded failing actions fail; wide rows are wide.
+    let find = |prefix: &str| exps.iter().find(|(n, _)| n.starts_with(prefix)).unwrap();
+    for prefix in ["aff, rows of 4", "irl, rows of 8"] {
+        let (_, exp) = find(prefix);
+        let all = reference_all(exp, 0..8);
+        assert!(
+            all.episodes
+                .values()
+                .any(|r| r.outcome == irlab::engine::Outcome::Failure),
+            "{prefix}: no failure"
+        );
+    }
+    let widest = |exp: &Experiment| (0..45u8).map(|s| exp.choice_mask(s).count_ones()).max();
+    assert_eq!(widest(&find("aff, rows of 4").1), Some(4));
+    assert_eq!(widest(&find("irl, rows of 8").1), Some(6));
+    // Advice at its edges: always asked gives advice at every non-first action.
+    let (_, exp) = find("irl, always asked");
+    let all = reference_all(exp, 0..4);
+    assert!(all.episodes.values().all(|r| r.advised + 1 == r.steps || r.steps == 200));
+    let (_, exp) = find("irl, never asked");
+    assert!(reference_all(exp, 0..4).episodes.values().all(|r| r.advised == 0));
 }
 
 #[test]

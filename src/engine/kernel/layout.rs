@@ -127,6 +127,8 @@ pub struct AdviceLayout {
     pub feedback: Vec<u32>,
     /// Episodes from this one on never get feedback (L has decayed to 0; L_e never grows).
     pub feedback_until: u32,
+    /// The feedback coin when it is the same in every episode (η = 1).
+    pub feedback_constant: Option<Coin>,
     pub consistency: Coin,
 }
 
@@ -212,7 +214,9 @@ impl Layout {
                 on[until..].iter().all(|&on| !on),
                 "the feedback probability L never grows again once it is 0"
             );
+            let coins: Vec<Coin> = a.feedback.iter().map(|&c| Coin::new(c)).collect();
             AdviceLayout {
+                feedback_constant: coins.windows(2).all(|w| w[0] == w[1]).then(|| coins[0]),
                 feedback,
                 feedback_until: until as u32,
                 consistency: Coin::new(a.consistency),
@@ -285,6 +289,12 @@ impl Layout {
                 out[s * ACTIONS + self.actions[s][j] as usize] = q[s * w + j];
             }
         }
+    }
+
+    /// Whether some allowed action of the initial state enters a stop state.
+    pub fn initial_may_stop(&self) -> bool {
+        (0..(self.count[INITIAL as usize] as usize).max(1))
+            .any(|j| self.props.0[self.initial_next(j) as usize] & prop::KIND != 0)
     }
 
     /// The state slot `slot` of the initial state leads to.

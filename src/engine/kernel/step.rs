@@ -68,6 +68,15 @@ struct Lanes<V: Simd<L>, const L: usize> {
 /// which the right side wins only when strictly greater.
 #[inline(always)]
 fn greedy<V: Simd<L>, const L: usize, const S: usize>(v: V, q: &[V::F; S]) -> (V::U, V::F) {
+    if S == 3 {
+        // The three compares at once: slot 2 iff it beats both, else 1 iff it beats 0 — the
+        // same ties to the lowest, two compare latencies shorter than the tree.
+        let one = v.gt_f(q[1], q[0]);
+        let two = v.m_and(v.gt_f(q[2], q[0]), v.gt_f(q[2], q[1]));
+        let slot = v.select_u(two, v.keep_u(one, v.splat_u(1)), v.splat_u(2));
+        let max = v.select_f(two, v.select_f(one, q[0], q[1]), q[2]);
+        return (slot, max);
+    }
     // (Loops, not closures: a closure would not be compiled with the backend's instructions.)
     let mut value = *q;
     let mut index = [v.splat_u(0); S];
@@ -161,6 +170,14 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     /// The experiment sets `failure_q` / bootstraps from the row's maximum.
     failure_q: bool,
     q_learning: bool,
+    /// Some action of the initial state enters a stop state.
+    initial_may_stop: bool,
+    /// Every acting state allows all 8 actions (`rl`).
+    full_rows: bool,
+    /// The feedback coin's `last` in every lane, and whether it can hit, when L is the same
+    /// in every episode (then no lane's episode is needed).
+    feedback_last: Option<V::U>,
+    feedback_on: Option<bool>,
     q: [*mut f32; N],
     draws: [*const [Row<u32, L>; 2]; N],
     /// Record buffers: steps (packed or not), meta, advised.
@@ -199,9 +216,12 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             // SAFETY: as above, the second draw of the step.
             let e = unsafe { &*self.draws[n].add(self.k * i + 1) };
             y = (v.load_u(&e[0]), v.load_u(&e[1]));
-            // SAFETY: an active lane's episode is below `episodes` (the run ends there), an
-            // idle lane's does not move; the table has `episodes + 1` entries.
-            last = unsafe { v.gather_u(advice.feedback.as_ptr(), l.episode) };
+            last = match self.feedback_last {
+                Some(last) => last,
+                // SAFETY: an active lane's episode is below `episodes` (the run ends there), an
+                // idle lane's does not move; the table has `episodes + 1` entries.
+                None => unsafe { v.gather_u(advice.feedback.as_ptr(), l.episode) },
+            };
         }
         Read {
             x,
@@ -235,7 +255,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         // A lane that stepped from the initial state into a stop state chooses its next first
         // action from the row its update is about to change: put the update in first.
         let from_initial = v.le_u_where(stop, l.cell, c.row_last);
-        if v.m_bits(from_initial) != 0 {
+        if self.initial_may_stop && v.m_bits(from_initial) != 0 {
             let mut updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(reward, l.q_sa)));
             if let Some(fixed) = fixed {
                 updated = v.select_f(fixed, updated, c.failure_q);
@@ -249,13 +269,22 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         // ε-greedy over the row: coin from high(x), random slot from low(x) and n.
         let (greedy, max) = greedy::<V, L, S>(v, &q);
         let explores = v.le_u_where(c.explore_on, r.x.0, c.explore_last);
-        let random = v.mul_hi_u(r.x.1, v.shr_u(word, prop::COUNT_SHIFT));
+        let random = if self.full_rows {
+            // n = 8 everywhere: pick_index(bits, 8) is the top 3 bits.
+            v.shr_u(r.x.1, 29)
+        } else {
+            v.mul_hi_u(r.x.1, v.shr_u(word, prop::COUNT_SHIFT))
+        };
         let mut slot = v.select_u(explores, greedy, random);
         if ADVICE {
             // The feedback coin L_e from high(y), never on a first action; the advised slot by
             // the consistency coin from low(y).
             let (y_high, y_low) = r.y;
-            let asks = v.m_andnot(stop, v.lt_u(l.episode, c.feedback_until));
+            let asks = match self.feedback_on {
+                Some(true) => going_on,
+                Some(false) => v.m_from_bits(0),
+                None => v.m_andnot(stop, v.lt_u(l.episode, c.feedback_until)),
+            };
             let asks = v.le_u_where(asks, y_high, r.last);
             let consistent = v.le_u_where(c.consistent_on, y_low, c.consistent_last);
             let advised = v.and_u(
@@ -319,7 +348,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         if ADVICE {
             l.advised = v.keep_u(going_on, l.advised);
         }
-        if ADVICE || self.checked {
+        if (ADVICE && self.feedback_on.is_none()) || self.checked {
             l.episode = v.inc_where(l.episode, ended);
         }
         if !self.checked {
@@ -413,6 +442,18 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         checked,
         failure_q: layout.props.0.iter().any(|p| p & prop::FAILURE_Q != 0),
         q_learning: layout.q_learning,
+        initial_may_stop: layout.initial_may_stop(),
+        full_rows: layout.count[..crate::task::ACTING_STATES].iter().all(|&n| n == 8),
+        feedback_last: layout
+            .advice
+            .as_ref()
+            .and_then(|a| a.feedback_constant)
+            .map(|coin| v.splat_u(coin.last)),
+        feedback_on: layout
+            .advice
+            .as_ref()
+            .and_then(|a| a.feedback_constant)
+            .map(|coin| coin.on),
         q: [std::ptr::null_mut(); N],
         draws: [std::ptr::null(); N],
         records: [[std::ptr::null_mut(); 3]; N],
@@ -430,10 +471,16 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
     }
 
     let (mut taken, mut rare) = (BLOCK, false);
-    if N == 1 {
+    // Rows of 8 slots keep too many vectors live for the skew to pay.
+    let skew = N == 2 && S <= 4;
+    if !skew {
         for i in 0..BLOCK {
-            let r = st.read::<S, ADVICE>(0, &lanes[0], i);
-            if st.finish::<S, ADVICE>(0, &mut lanes[0], r) != 0 {
+            let mut found = 0;
+            for (n, l) in lanes.iter_mut().enumerate() {
+                let r = st.read::<S, ADVICE>(n, l, i);
+                found |= st.finish::<S, ADVICE>(n, l, r);
+            }
+            if found != 0 {
                 (taken, rare) = (i + 1, true);
                 break;
             }
