@@ -336,6 +336,7 @@ fn assert_bad_env(key: &str, value: &str, allowed: &str) {
 #[test]
 fn an_unknown_kernel_is_refused() {
     assert_bad_env("IRLAB_KERNEL", "avx513", "portable");
+    assert_bad_env("IRLAB_KERNEL", "avx513", "avx512-v1");
     let o = env_with("IRLAB_KERNEL", "portable");
     assert!(o.status.success(), "{}", stderr(&o));
 }
@@ -380,8 +381,17 @@ fn bench_measures_every_kernel_on_the_same_work() {
         assert_eq!(m["repetitions"], 1);
         assert_eq!(m["threads"], 1);
     }
+    // The previous AVX-512 kernel is measured beside the new one for one release.
+    if engines.iter().any(|m| m["impl"] == "avx512") {
+        assert!(
+            engines.iter().any(|m| m["impl"] == "avx512-v1"),
+            "{lines:?}"
+        );
+    }
     let memory = lines.iter().find(|m| m["workload"] == "memory").unwrap();
-    assert_eq!(memory["q_table_bytes"], 48 * 8 * 4);
+    // Rows of 4 slots for the task's affordances, of 8 for rl.
+    assert_eq!(memory["q_table_bytes"], 48 * 4 * 4);
+    assert_eq!(memory["q_table_bytes_rl"], 48 * 8 * 4);
 }
 
 #[test]

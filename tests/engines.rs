@@ -264,7 +264,11 @@ fn truncation_after_any_number_of_steps_and_few_runs_agree() {
     // every position of a block, and the next episode's fresh draws shift the lane's stream.
     for max_steps in (1..=40).chain([63, 64, 65]) {
         let exp = experiment(ExperimentSpec {
-            method: if max_steps % 2 == 0 { Method::Aff } else { Method::Irl },
+            method: if max_steps % 2 == 0 {
+                Method::Aff
+            } else {
+                Method::Irl
+            },
             episodes: 12,
             max_steps,
             epsilon: 0.3,
@@ -328,9 +332,18 @@ fn the_special_cases_are_exercised() {
     // Advice at its edges: always asked gives advice at every non-first action.
     let (_, exp) = find("irl, always asked");
     let all = reference_all(exp, 0..4);
-    assert!(all.episodes.values().all(|r| r.advised + 1 == r.steps || r.steps == 200));
+    assert!(
+        all.episodes
+            .values()
+            .all(|r| r.advised + 1 == r.steps || r.steps == 200)
+    );
     let (_, exp) = find("irl, never asked");
-    assert!(reference_all(exp, 0..4).episodes.values().all(|r| r.advised == 0));
+    assert!(
+        reference_all(exp, 0..4)
+            .episodes
+            .values()
+            .all(|r| r.advised == 0)
+    );
 }
 
 #[test]

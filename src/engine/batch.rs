@@ -68,7 +68,10 @@ impl<const L: usize> Chunk<L> {
     fn new(layout: &Layout) -> Box<Chunk<L>> {
         let records = BLOCK * L + L;
         let q_len = L * layout.table_len();
-        assert!(q_len % 16 == 0 && L <= 16, "a chunk is at most 16 lanes of whole rows");
+        assert!(
+            q_len.is_multiple_of(16) && L <= 16,
+            "a chunk is at most 16 lanes of whole rows"
+        );
         Box::new(Chunk {
             rng: [[0; L]; 4],
             cell: Row([0; L]),
@@ -235,7 +238,9 @@ struct Batch<'l, V, const L: usize, const S: usize, const ADVICE: bool> {
     finished: Vec<f32>,
 }
 
-impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool> Batch<'l, V, L, S, ADVICE> {
+impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
+    Batch<'l, V, L, S, ADVICE>
+{
     fn new(v: V, layout: &'l Layout) -> Self {
         Batch {
             v,

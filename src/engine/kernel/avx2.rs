@@ -329,7 +329,10 @@ impl Simd<L> for Avx2 {
         // SAFETY: see `sign`.
         unsafe {
             let lanes = _mm256_setr_epi32(1, 2, 4, 8, 16, 32, 64, 128);
-            _mm256_cmpeq_epi32(_mm256_and_si256(_mm256_set1_epi32(bits as i32), lanes), lanes)
+            _mm256_cmpeq_epi32(
+                _mm256_and_si256(_mm256_set1_epi32(bits as i32), lanes),
+                lanes,
+            )
         }
     }
 

@@ -1,6 +1,5 @@
-//! The experiment compiled for the kernels (from `Tables`): compact rows of the allowed actions
-//! and one 32-bit word per (state, slot) cell that says everything a step needs about where the
-//! pair leads.
+//! The experiment compiled for the kernels (from `Tables`): compact rows of the allowed actions,
+//! and 48-entry per-state tables that say everything a step needs about the state it enters.
 //!
 //! A state's allowed actions A(s) (all 8 for `rl`, A_s otherwise) occupy *slots* 0..n(s) of its
 //! row, in code order; the kernels work in slots only and never see action codes. A lane's
@@ -151,9 +150,8 @@ impl Layout {
             count[s] = t.count[s] as u8;
             dead_end[s] = t.count[s] == 0;
             let n = (t.count[s] as usize).max(1);
-            for j in 0..n {
-                let a = t.actions[s][j];
-                actions[s][j] = a;
+            actions[s][..n].copy_from_slice(&t.actions[s][..n]);
+            for (j, &a) in actions[s][..n].iter().enumerate() {
                 slot_of[s][a as usize] = j as u8;
             }
         }
@@ -261,7 +259,11 @@ impl Layout {
     pub fn init_table(&self, words: &mut [u64; 4], initial: &mut [f32], q: &mut [f32]) {
         let w = self.stride;
         initial[ACTING_STATES * ACTIONS..FULL].fill(0.0);
-        for (s, row) in initial.chunks_exact_mut(ACTIONS).take(ACTING_STATES).enumerate() {
+        for (s, row) in initial
+            .chunks_exact_mut(ACTIONS)
+            .take(ACTING_STATES)
+            .enumerate()
+        {
             for value in row.iter_mut() {
                 *value = initial_q(xoshiro_next(words), self.q_init_max);
             }
@@ -380,7 +382,10 @@ mod tests {
                 assert_eq!(word >> prop::COUNT_SHIFT, l.count[choice] as u32);
                 for j in 0..l.count[choice] as usize {
                     let to = l.next[j / 4].0[s] >> (8 * (j % 4)) & 0xff;
-                    assert_eq!(to as u8, task::next_state(choice as u8, l.actions[choice][j]));
+                    assert_eq!(
+                        to as u8,
+                        task::next_state(choice as u8, l.actions[choice][j])
+                    );
                 }
             }
             assert_eq!(l.props.0[FINAL as usize] & prop::KIND, 1);
@@ -407,6 +412,10 @@ mod tests {
                 assert_eq!(out[s * ACTIONS + a], expected, "state {s} action {a}");
             }
         }
-        assert!(q[9 * l.stride + 1..10 * l.stride].iter().all(|&v| v == f32::NEG_INFINITY));
+        assert!(
+            q[9 * l.stride + 1..10 * l.stride]
+                .iter()
+                .all(|&v| v == f32::NEG_INFINITY)
+        );
     }
 }

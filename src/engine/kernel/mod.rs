@@ -4,49 +4,54 @@
 //! A *chunk* is `L` lanes (16 with AVX-512, 8 with AVX2 and plain Rust), one run each, field by
 //! field (`batch::Chunk`). A lane's Q-table keeps only the allowed actions of each state, as
 //! *slots* of a row in code order (`layout`): rows of 4 floats when every A(s) has at most 4
-//! actions (`aff`/`irl` with the task's affordances: 2 or 3), of 8 otherwise (`rl`, or a learned
-//! model that affords more); unused slots hold −∞, so a greedy choice compares values only and
-//! never needs the mask. Everything a step needs about a pair (s, slot) is one 32-bit *cell
-//! word*: the kind of stop of s' (reward index), whether it sets `failure_q`, the row start and
-//! n of the state where the next action is chosen (s', or the initial state when s' stops), and
-//! the trainer's best and worst slot there.
+//! actions (`aff`/`irl` with the task's affordances have 2 or 3), of 8 otherwise (`rl`, or a
+//! learned model that affords more); unused slots hold −∞, so a greedy choice compares values
+//! only, and ties go to the lowest slot, which is the lowest code. The kernels work in slots
+//! only: a lane carries its pending pair as a cell (`state · stride + slot`), the state it
+//! leads to, and Q of the pair, read when the action was chosen.
 //!
-//! A step (`step`) per chunk: the draws come from a block generated 32 steps ahead with the
-//! streams in registers; one gather of cell words at the pending pairs; one row gather (64-bit
-//! elements, two slots each) at the chosen-in state; greedy = a tree of compares over the slots,
-//! random slot = `pick_index` by a 32 × 32 → 64-bit multiply; Q(s, a) comes from a register (read
-//! when a was chosen), the update is scattered; an episode that ends records itself by compress
-//! and the lane continues in the initial state with the same draws. Two chunks step together,
-//! every read of the step issued before the arithmetic. Truncations and run ends leave the
-//! vector loop at the end of that step (`step::run_block` rewinds the streams to the lanes'
-//! positions) and are handled in plain code.
+//! Everything else a step needs is per state and read from 48-entry tables held in registers
+//! (`Layout::props`, `Layout::next`; two permutes per lookup, no memory access per lane): for
+//! the state s' a step enters, the kind of stop and reward, whether it sets `failure_q`, and the
+//! facts of the state where the next action is chosen — s', or the initial state when s' stops
+//! — : its row, n, the trainer's best and worst slot, and the states its slots lead to.
+//!
+//! A step (`step`) per chunk: the row gather of the chosen-in state (the only memory read on
+//! the chain from one step to the next); the greedy slot by compares, the random slot by a
+//! 32 × 32 → 64-bit multiply (`pick_index`), both from the draws of a block generated 32 steps
+//! ahead with the streams in registers; the update of the pending pair, scattered; the next
+//! state by a byte shuffle. An episode that ends records itself by compress and the lane
+//! continues in the initial state with the same draws, inside the loop. Two chunks step half a
+//! step apart (rows of up to 4 slots), so the reads of one overlap the arithmetic of the other.
+//! Truncations and run ends leave the vector loop at the end of that step — only in blocks
+//! where some lane can reach one — and are handled in plain code (`batch`), with the streams
+//! wound back to where each lane stands.
 //!
 //! # Phase 2 in this layout
 //! The teaching strategies, explorations and counts of `engine-v2` fit without a new layout:
-//! - **Teacher tables** (best, worst, important[s]): per-state facts of the state where the next
-//!   action is chosen, so they go into the cell word beside best/worst (one bit for
-//!   `important`), read by the same gather; `bad_advice = random` picks from low(z) with the
-//!   same multiply as the random slot.
-//! - **Student's gap** max − min over A(s') before the update: the greedy tree gives the max; the
-//!   min is a second tree over the same gathered row, with −∞ slots replaced by +∞ (a select on
-//!   `slot < n`, n being in the cell word). `ask-uncertain`/`joint` compare it with t_ask.
-//! - **Budget and counters** (B, given, asks, attention, followed): per-lane `u32` vectors in
-//!   registers like `advised`, incremented by mask; each becomes one more compressed record
-//!   field. "The episode during which B reached 0" is a per-lane value set by mask.
-//! - **Per-lane per-state tables** (predictive's last[s], VDBE's ε(s)): a second small table per
-//!   lane beside the Q-table (48 entries), gathered at the chosen-in row's state and scattered
-//!   after the step, indexed `lane base / stride + state`; VDBE's update follows the Q update
-//!   with the same δ.
-//! - **Per-lane per-slot counts** (Advise's Δ(s, a)): an `i32` table shaped exactly like the
-//!   Q-table (same cells), gathered with the same row index and updated at the chosen cell.
-//! - **Softmax and Advise's weights**: `exp_f32` lane-wise over the gathered slots (its
-//!   operations are plain mul/add/min/max and an exponent shift), running sums in slot order =
-//!   code order, and the "first b with t < c_b" is a count of compares; slots past n get weight
-//!   0 by the same `slot < n` select.
+//! - **Teacher tables** (best, worst, important[s]): facts of the chosen-in state, so fields of
+//!   `Layout::props` beside best/worst (one bit for `important`), read by the same lookup;
+//!   `bad_advice = random` picks from low(z) with the random slot's multiply.
+//! - **Student's gap** max − min over A(s') before the update: the greedy gives the max from the
+//!   gathered row; the min is a second compare over the same row with the unused slots (slot ≥
+//!   n, n from `props`) taken as +∞. `ask-uncertain` and `joint` compare it with t_ask.
+//! - **Budget and counters** (B, given, asks, attention, followed, feedback counts): per-lane
+//!   `u32` vectors kept in registers like `advised`, incremented by mask, each one more field
+//!   of the compress-stored records; "the episode during which B reached 0" is a per-lane
+//!   value set by mask. A budget that runs out is an ordinary mask (B > 0).
+//! - **Per-lane per-state values** (predictive's last[s], VDBE's ε(s)): a second per-lane
+//!   table of `ROWS` entries beside the Q-table, gathered at the chosen-in state and scattered
+//!   where it changes; VDBE's update follows the Q update with the same δ.
+//! - **Per-lane per-slot counts** (Advise's Δ(s, a)): an `i32` table shaped like the Q-table
+//!   (same cells), gathered with the row index, updated at the chosen cell.
+//! - **Softmax and Advise's weights**: `exp_f32` lane-wise over the gathered slots (plain
+//!   mul/add/min/max, a round-to-nearest by adding 1.5·2²³, an exponent shift), running sums in
+//!   slot order (= code order); "the first b with t < c_b" is a count of compares; unused slots
+//!   get weight 0 by the same slot ≥ n mask.
 //! - **A third draw z** is one more pair of rows in the block's draws (`draws_per_choice`).
 //! - **Evaluation episodes** take no draws and do not learn: a plain-code pass over a lane's
-//!   compact table after its training episodes K, 2K, … (at a run's episode end, which is
-//!   already a slow-path exit when needed).
+//!   table after episodes K, 2K, …, reached by the same exit as a run's end (the block looks for
+//!   it only where a lane is within `BLOCK` episodes of it).
 //!
 //! # Backends
 //! `Simd` is the set of lane-parallel operations; `Avx512`, `Avx2` and `Portable` implement
@@ -231,10 +236,7 @@ mod tests {
                 p.mul_hi_u(a, small_b)
             );
             let mask_b = p.and_u(b, [0x7fff_ffff; L]);
-            assert_eq!(
-                v.m_bits(v.test_u(va, u_of(v, mask_b))),
-                p.test_u(a, mask_b)
-            );
+            assert_eq!(v.m_bits(v.test_u(va, u_of(v, mask_b))), p.test_u(a, mask_b));
             assert_eq!(
                 v.m_bits(v.testn_u(va, u_of(v, mask_b))),
                 p.testn_u(a, mask_b)
@@ -258,7 +260,10 @@ mod tests {
                 p.lookup_f(p.lookup_table(table), idx)
             );
             assert_eq!(v.m_bits(v.m_and(vm, v.m_from_bits(!m ^ 5))), m & (!m ^ 5));
-            assert_eq!(v.m_bits(v.m_or(vm, v.m_from_bits(3))), (m | 3) & ((1 << L) - 1));
+            assert_eq!(
+                v.m_bits(v.m_or(vm, v.m_from_bits(3))),
+                (m | 3) & ((1 << L) - 1)
+            );
             assert_eq!(v.m_bits(v.m_andnot(vm, v.m_from_bits(0b1010))), !m & 0b1010);
 
             // Memory: gathers, the row gather, scatter, compress.

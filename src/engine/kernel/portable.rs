@@ -230,26 +230,26 @@ impl<const L: usize> Simd<L> for Portable {
 
     fn draw_block(self, words: &mut [[u64; L]; 4], out: &mut [Row<u32, L>], draws: usize) {
         for k in 0..L {
-            let mut s = [words[0][k], words[1][k], words[2][k], words[3][k]];
-            for d in 0..draws {
+            let mut s = words.map(|w| w[k]);
+            for pair in out[..2 * draws].chunks_exact_mut(2) {
                 let x = xoshiro_next(&mut s);
-                out[2 * d].0[k] = (x >> 32) as u32;
-                out[2 * d + 1].0[k] = x as u32;
+                pair[0].0[k] = (x >> 32) as u32;
+                pair[1].0[k] = x as u32;
             }
-            for (w, value) in s.into_iter().enumerate() {
-                words[w][k] = value;
+            for (w, value) in words.iter_mut().zip(s) {
+                w[k] = value;
             }
         }
     }
 
     fn advance(self, words: &mut [[u64; L]; 4], draws: usize) {
         for k in 0..L {
-            let mut s = [words[0][k], words[1][k], words[2][k], words[3][k]];
+            let mut s = words.map(|w| w[k]);
             for _ in 0..draws {
                 xoshiro_next(&mut s);
             }
-            for (w, value) in s.into_iter().enumerate() {
-                words[w][k] = value;
+            for (w, value) in words.iter_mut().zip(s) {
+                w[k] = value;
             }
         }
     }

@@ -11,12 +11,17 @@
 //!
 //! Episode ends stay in the loop: a lane that enters a stop state chooses the first action of
 //! its next episode with the same draws (the stop state's entry names the initial state's
-//! row). What
-//! leaves it — a truncation (the next first action takes fresh draws), the last episode of a run
-//! — ends the block after that step: `run_block` then winds every stream back to where its lane
-//! stands and returns `true`, and the batch engine handles those lanes in plain code. Only a
-//! block in which some lane can get there (`BLOCK` steps from `max_steps`, or episodes from the
-//! run's end) looks for them at all: one well-predicted branch per step elsewhere.
+//! row). What leaves it — a truncation (the next first action takes fresh draws), the last
+//! episode of a run — ends the block after that step: `run_block` then winds every stream back
+//! to where its lane stands and returns `true`, and the batch engine handles those lanes in
+//! plain code. Only a block in which some lane can get there (`BLOCK` steps from `max_steps`,
+//! or episodes from the run's end) looks for them at all: one well-predicted branch per step
+//! elsewhere.
+//!
+//! Two orderings keep the values exact where a read could see a stale table: the row a step
+//! reads is gathered after the previous step's scatter (program order), and a lane that steps
+//! from the initial state into a stop state puts its own update into the initial row it then
+//! chooses from (no pair leads to its own state, so no other read can meet a pending update).
 
 use super::layout::{BLOCK, Layout, prop, record};
 use super::simd::Simd;
@@ -128,16 +133,24 @@ fn pick<V: Simd<L>, const L: usize, const S: usize>(v: V, q: &[V::F; S], j: V::U
 
 /// Whether some active lane of the chunks can truncate an episode, finish its run, or count
 /// more steps than a packed record holds within the next `BLOCK` steps.
-fn needs_checks<const L: usize>(layout: &Layout, chunks: &[&mut Chunk<L>]) -> bool {
-    let block = BLOCK as u64;
+#[inline(always)]
+fn needs_checks<V: Simd<L>, const L: usize>(
+    v: V,
+    layout: &Layout,
+    chunks: &[&mut Chunk<L>],
+) -> bool {
+    let block = BLOCK as u32;
+    // Saturating: a limit at or below BLOCK is always near.
+    let steps_from = layout
+        .max_steps
+        .min(record::PACKED_STEPS)
+        .saturating_sub(block);
+    let episodes_from = layout.episodes.saturating_sub(block);
     chunks.iter().any(|chunk| {
-        (0..L).any(|k| {
-            let steps = chunk.steps.0[k] as u64 + block;
-            chunk.active >> k & 1 == 1
-                && (steps >= layout.max_steps as u64
-                    || steps >= record::PACKED_STEPS as u64
-                    || chunk.episode.0[k] as u64 + block >= layout.episodes as u64)
-        })
+        let active = v.m_from_bits(chunk.active);
+        let safe_steps = v.lt_u(v.load_u(&chunk.steps), v.splat_u(steps_from));
+        let safe_episodes = v.lt_u(v.load_u(&chunk.episode), v.splat_u(episodes_from));
+        v.m_bits(v.m_andnot(v.m_and(safe_steps, safe_episodes), active)) != 0
     })
 }
 
@@ -251,7 +264,9 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         let mut q = r.row;
         let going_on = v.m_andnot(stop, c.all);
         let reward = v.lookup_f(c.rewards, word);
-        let fixed = self.failure_q.then(|| v.test_u(word, v.splat_u(prop::FAILURE_Q)));
+        let fixed = self
+            .failure_q
+            .then(|| v.test_u(word, v.splat_u(prop::FAILURE_Q)));
         // A lane that stepped from the initial state into a stop state chooses its next first
         // action from the row its update is about to change: put the update in first.
         let from_initial = v.le_u_where(stop, l.cell, c.row_last);
@@ -363,9 +378,9 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
 /// Steps the `N` chunks (1 or 2) through up to `BLOCK` steps (see the module documentation);
 /// true if a lane of the group needs the slow path after the last step taken.
 ///
-/// Two chunks step half a step apart: the reads of one are issued before the arithmetic of
-/// the other, so each chunk's chain of dependent reads (cells, then rows) runs while the other
-/// computes.
+/// Two chunks with rows of up to 4 slots step half a step apart: the reads of one are issued
+/// before the arithmetic of the other, so each chunk's row gather runs while the other
+/// computes. (With rows of 8 the skew keeps too many vectors live; they step in turn.)
 #[inline(always)]
 pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, const ADVICE: bool>(
     v: V,
@@ -376,7 +391,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
     let k = layout.draws_per_choice();
     debug_assert_eq!(k, 1 + ADVICE as usize);
     debug_assert!(S == layout.slots && S <= layout.stride);
-    let checked = needs_checks(layout, &chunks);
+    let checked = needs_checks(v, layout, &chunks);
     let table_len = layout.table_len() as u32;
     let c = Consts::<V, L> {
         base: v.load_u(&Row(std::array::from_fn(|k| k as u32 * table_len))),
@@ -398,7 +413,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         episodes: v.splat_u(layout.episodes),
         row_last: v.splat_u(layout.stride as u32 - 1),
         own_byte: v.load_u(&Row(std::array::from_fn(|k| {
-            4 * (k as u32 % 4) | 0x8080_8000
+            (4 * (k as u32 % 4)) | 0x8080_8000
         }))),
         all: v.m_from_bits(u32::MAX),
     };
@@ -443,7 +458,9 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         failure_q: layout.props.0.iter().any(|p| p & prop::FAILURE_Q != 0),
         q_learning: layout.q_learning,
         initial_may_stop: layout.initial_may_stop(),
-        full_rows: layout.count[..crate::task::ACTING_STATES].iter().all(|&n| n == 8),
+        full_rows: layout.count[..crate::task::ACTING_STATES]
+            .iter()
+            .all(|&n| n == 8),
         feedback_last: layout
             .advice
             .as_ref()
@@ -459,10 +476,10 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         records: [[std::ptr::null_mut(); 3]; N],
         recorded: [0; N],
     };
-    for n in 0..N {
-        st.q[n] = chunks[n].q.as_mut_ptr().cast::<f32>();
-        st.draws[n] = chunks[n].draws.as_ptr().cast();
-        let r = &mut chunks[n].records;
+    for (n, chunk) in chunks.iter_mut().enumerate() {
+        st.q[n] = chunk.q.as_mut_ptr().cast::<f32>();
+        st.draws[n] = chunk.draws.as_ptr().cast();
+        let r = &mut chunk.records;
         st.records[n] = [
             r.steps.as_mut_ptr(),
             r.meta.as_mut_ptr(),

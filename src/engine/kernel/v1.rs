@@ -233,9 +233,8 @@ impl Batch<'_> {
             let mut ended = 0u64;
             for c in chunks {
                 // SAFETY: the processor has the instructions; every pair's state has a Q row.
-                let lanes = unsafe {
-                    x86::step_chunk::<IRL>(self.t, self.wide, &mut self.chunks[c])
-                };
+                let lanes =
+                    unsafe { x86::step_chunk::<IRL>(self.t, self.wide, &mut self.chunks[c]) };
                 ended |= (lanes as u64) << ((c - group) * LANES);
             }
             while ended != 0 {
@@ -353,7 +352,6 @@ impl Batch<'_> {
         self.chunks.truncate(kept.div_ceil(LANES));
     }
 }
-
 
 /// The tables of `Tables` widened to 32-bit entries for gathers, indexed by the pair
 /// `state * 8 + action` where the step starts, and the per-state ones that the kernel keeps in
@@ -584,172 +582,165 @@ mod x86 {
         }
     }
 
-        /// Steps every lane of the chunk once (idle ones too, to no effect) and returns the
-        /// lanes whose episode ended; `chunk.x` holds each lane's draw of this step.
-        ///
-        /// # Safety
-        /// The processor must have AVX-512 F, BW, DQ and VL; every state in the chunk's pairs
-        /// must have a Q row (as `Tables::new` guarantees for the states it produces).
-        #[inline(always)]
-        pub(super) unsafe fn step_chunk<const IRL: bool>(
-            t: &Tables,
-            w: &WideTables,
-            chunk: &mut Chunk,
-        ) -> u16 {
-            unsafe {
-                let x_lo = draw8(&mut chunk.rng, 0);
-                let x_hi = draw8(&mut chunk.rng, 8);
-                _mm512_storeu_si512(chunk.x.as_mut_ptr().cast(), x_lo);
-                _mm512_storeu_si512(chunk.x[8..].as_mut_ptr().cast(), x_hi);
+    /// Steps every lane of the chunk once (idle ones too, to no effect) and returns the
+    /// lanes whose episode ended; `chunk.x` holds each lane's draw of this step.
+    ///
+    /// # Safety
+    /// The processor must have AVX-512 F, BW, DQ and VL; every state in the chunk's pairs
+    /// must have a Q row (as `Tables::new` guarantees for the states it produces).
+    #[inline(always)]
+    pub(super) unsafe fn step_chunk<const IRL: bool>(
+        t: &Tables,
+        w: &WideTables,
+        chunk: &mut Chunk,
+    ) -> u16 {
+        unsafe {
+            let x_lo = draw8(&mut chunk.rng, 0);
+            let x_hi = draw8(&mut chunk.rng, 8);
+            _mm512_storeu_si512(chunk.x.as_mut_ptr().cast(), x_lo);
+            _mm512_storeu_si512(chunk.x[8..].as_mut_ptr().cast(), x_hi);
 
-                let pair = _mm512_cvtepu16_epi32(_mm256_loadu_si256(chunk.pair.as_ptr().cast()));
-                let trans = _mm512_i32gather_epi32::<4>(pair, w.trans.as_ptr().cast());
-                let next = _mm512_and_si512(trans, _mm512_set1_epi32(0xff));
-                let stop = _mm512_test_epi32_mask(trans, _mm512_set1_epi32(1 << 8));
-                let count = _mm512_srli_epi32::<16>(trans);
+            let pair = _mm512_cvtepu16_epi32(_mm256_loadu_si256(chunk.pair.as_ptr().cast()));
+            let trans = _mm512_i32gather_epi32::<4>(pair, w.trans.as_ptr().cast());
+            let next = _mm512_and_si512(trans, _mm512_set1_epi32(0xff));
+            let stop = _mm512_test_epi32_mask(trans, _mm512_set1_epi32(1 << 8));
+            let count = _mm512_srli_epi32::<16>(trans);
 
-                // Each lane's table starts Q_ROWS × 8 floats after the previous one.
-                let lane_base = _mm512_mullo_epi32(
-                    _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
-                    _mm512_set1_epi32((Q_ROWS * ACTIONS) as i32),
-                );
-                let q = chunk.q.as_mut_ptr().cast::<f32>();
-                let row = _mm512_add_epi32(lane_base, _mm512_slli_epi32::<3>(next));
-                let v = load_rows(q.cast_const(), row);
+            // Each lane's table starts Q_ROWS × 8 floats after the previous one.
+            let lane_base = _mm512_mullo_epi32(
+                _mm512_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15),
+                _mm512_set1_epi32((Q_ROWS * ACTIONS) as i32),
+            );
+            let q = chunk.q.as_mut_ptr().cast::<f32>();
+            let row = _mm512_add_epi32(lane_base, _mm512_slli_epi32::<3>(next));
+            let v = load_rows(q.cast_const(), row);
 
-                // Greedy: a tree of pairwise maxima; the right side wins only when strictly
-                // greater, so ties go to the lowest code.
-                let mut best = v;
-                let mut index = [_mm512_setzero_si512(); ACTIONS];
-                for (a, i) in index.iter_mut().enumerate() {
-                    *i = _mm512_set1_epi32(a as i32);
-                }
-                let mut width = ACTIONS;
-                while width > 1 {
-                    for i in 0..width / 2 {
-                        let (l, r) = (2 * i, 2 * i + 1);
-                        let right = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(best[r], best[l]);
-                        best[i] = _mm512_mask_blend_ps(right, best[l], best[r]);
-                        index[i] = _mm512_mask_blend_epi32(right, index[l], index[r]);
-                    }
-                    width /= 2;
-                }
-                let greedy = index[0];
-
-                // ε coin from the high 32 bits of x, random afforded action from the low ones.
-                let explore_thr = _mm512_set1_epi64(t.explore.threshold() as i64);
-                let explore = below(
-                    _mm512_srli_epi64::<32>(x_lo),
-                    _mm512_srli_epi64::<32>(x_hi),
-                    explore_thr,
-                    explore_thr,
-                );
-                let (count_lo, count_hi) = widen(count);
-                let pick = low_halves(
-                    _mm512_srli_epi64::<32>(_mm512_mul_epu32(x_lo, count_lo)),
-                    _mm512_srli_epi64::<32>(_mm512_mul_epu32(x_hi, count_hi)),
-                );
-                let afforded = StateTable::load(&w.actions).get(next);
-                let random = _mm512_and_si512(
-                    _mm512_srlv_epi32(afforded, _mm512_slli_epi32::<2>(pick)),
-                    _mm512_set1_epi32(0xf),
-                );
-                let mut action = _mm512_mask_blend_epi32(explore, greedy, random);
-
-                if IRL {
-                    let y_lo = draw8(&mut chunk.rng, 0);
-                    let y_hi = draw8(&mut chunk.rng, 8);
-                    let episode = _mm512_loadu_si512(chunk.episode.as_ptr().cast());
-                    let feedback = w.feedback.as_ptr().cast();
-                    let thr_lo =
-                        _mm512_i32gather_epi64::<8>(_mm512_castsi512_si256(episode), feedback);
-                    let thr_hi = _mm512_i32gather_epi64::<8>(
-                        _mm512_extracti64x4_epi64::<1>(episode),
-                        feedback,
-                    );
-                    let asked = below(
-                        _mm512_srli_epi64::<32>(y_lo),
-                        _mm512_srli_epi64::<32>(y_hi),
-                        thr_lo,
-                        thr_hi,
-                    ) & !stop;
-                    let low32 = _mm512_set1_epi64(0xffff_ffff);
-                    let consistency_thr = _mm512_set1_epi64(
-                        t.advice.as_ref().map_or(0, |a| a.consistency.threshold()) as i64,
-                    );
-                    let consistent = below(
-                        _mm512_and_si512(y_lo, low32),
-                        _mm512_and_si512(y_hi, low32),
-                        consistency_thr,
-                        consistency_thr,
-                    );
-                    let both = StateTable::load(&w.advised).get(next);
-                    let advised = _mm512_mask_blend_epi32(
-                        consistent,
-                        _mm512_srli_epi32::<8>(both),
-                        _mm512_and_si512(both, _mm512_set1_epi32(0xff)),
-                    );
-                    action = _mm512_mask_blend_epi32(asked, action, advised);
-                    let count = _mm512_loadu_si512(chunk.advised.as_ptr().cast());
-                    let count = _mm512_mask_add_epi32(count, asked, count, _mm512_set1_epi32(1));
-                    _mm512_storeu_si512(chunk.advised.as_mut_ptr().cast(), count);
-                }
-
-                // Q(s', a') of the chosen action, from the values gathered before the update.
-                let mut chosen = v;
-                let mut width = ACTIONS;
-                let mut bit = 0;
-                while width > 1 {
-                    let odd = _mm512_test_epi32_mask(action, _mm512_set1_epi32(1 << bit));
-                    for i in 0..width / 2 {
-                        chosen[i] = _mm512_mask_blend_ps(odd, chosen[2 * i], chosen[2 * i + 1]);
-                    }
-                    width /= 2;
-                    bit += 1;
-                }
-                // Q-learning bootstraps from the row's maximum: the greedy tree's value.
-                let q_next = match t.update {
-                    crate::engine::Update::Sarsa => chosen[0],
-                    crate::engine::Update::QLearning => best[0],
-                };
-
-                // SARSA: q += α (r + γ q' − q), the operations of the reference in order.
-                let cell = _mm512_add_epi32(lane_base, pair);
-                let q_sa = _mm512_i32gather_ps::<4>(cell, q.cast_const().cast());
-                let reward = _mm512_castsi512_ps(StateTable::load(&w.reward).get(next));
-                let target = _mm512_add_ps(reward, _mm512_mul_ps(_mm512_set1_ps(t.gamma), q_next));
-                let updated = _mm512_add_ps(
-                    q_sa,
-                    _mm512_mul_ps(_mm512_set1_ps(t.alpha), _mm512_sub_ps(target, q_sa)),
-                );
-                // Entering the failed state may set Q(s, a) to a fixed value instead.
-                let updated = match t.failure_q {
-                    Some(value) => _mm512_mask_blend_ps(
-                        _mm512_cmpeq_epi32_mask(
-                            next,
-                            _mm512_set1_epi32(crate::task::FAILED as i32),
-                        ),
-                        updated,
-                        _mm512_set1_ps(value),
-                    ),
-                    None => updated,
-                };
-                // A scatter: the next pass reads the rows with plain loads, and 16 scalar stores
-                // took each lane out with 2 shuffle-port uops (aff 297 → 314 M env-steps/s).
-                _mm512_i32scatter_ps::<4>(q.cast(), cell, updated);
-
-                let pair = _mm512_add_epi32(_mm512_slli_epi32::<3>(next), action);
-                _mm256_storeu_si256(chunk.pair.as_mut_ptr().cast(), _mm512_cvtepi32_epi16(pair));
-                let steps = _mm512_add_epi32(
-                    _mm512_loadu_si512(chunk.steps.as_ptr().cast()),
-                    _mm512_set1_epi32(1),
-                );
-                _mm512_storeu_si512(chunk.steps.as_mut_ptr().cast(), steps);
-                let truncated =
-                    _mm512_cmpeq_epi32_mask(steps, _mm512_set1_epi32(t.max_steps as i32));
-                let idle = _mm_loadu_si128(chunk.idle.as_ptr().cast());
-                let idle = _mm_test_epi8_mask(idle, idle);
-                (stop | truncated) & !idle
+            // Greedy: a tree of pairwise maxima; the right side wins only when strictly
+            // greater, so ties go to the lowest code.
+            let mut best = v;
+            let mut index = [_mm512_setzero_si512(); ACTIONS];
+            for (a, i) in index.iter_mut().enumerate() {
+                *i = _mm512_set1_epi32(a as i32);
             }
+            let mut width = ACTIONS;
+            while width > 1 {
+                for i in 0..width / 2 {
+                    let (l, r) = (2 * i, 2 * i + 1);
+                    let right = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(best[r], best[l]);
+                    best[i] = _mm512_mask_blend_ps(right, best[l], best[r]);
+                    index[i] = _mm512_mask_blend_epi32(right, index[l], index[r]);
+                }
+                width /= 2;
+            }
+            let greedy = index[0];
+
+            // ε coin from the high 32 bits of x, random afforded action from the low ones.
+            let explore_thr = _mm512_set1_epi64(t.explore.threshold() as i64);
+            let explore = below(
+                _mm512_srli_epi64::<32>(x_lo),
+                _mm512_srli_epi64::<32>(x_hi),
+                explore_thr,
+                explore_thr,
+            );
+            let (count_lo, count_hi) = widen(count);
+            let pick = low_halves(
+                _mm512_srli_epi64::<32>(_mm512_mul_epu32(x_lo, count_lo)),
+                _mm512_srli_epi64::<32>(_mm512_mul_epu32(x_hi, count_hi)),
+            );
+            let afforded = StateTable::load(&w.actions).get(next);
+            let random = _mm512_and_si512(
+                _mm512_srlv_epi32(afforded, _mm512_slli_epi32::<2>(pick)),
+                _mm512_set1_epi32(0xf),
+            );
+            let mut action = _mm512_mask_blend_epi32(explore, greedy, random);
+
+            if IRL {
+                let y_lo = draw8(&mut chunk.rng, 0);
+                let y_hi = draw8(&mut chunk.rng, 8);
+                let episode = _mm512_loadu_si512(chunk.episode.as_ptr().cast());
+                let feedback = w.feedback.as_ptr().cast();
+                let thr_lo = _mm512_i32gather_epi64::<8>(_mm512_castsi512_si256(episode), feedback);
+                let thr_hi =
+                    _mm512_i32gather_epi64::<8>(_mm512_extracti64x4_epi64::<1>(episode), feedback);
+                let asked = below(
+                    _mm512_srli_epi64::<32>(y_lo),
+                    _mm512_srli_epi64::<32>(y_hi),
+                    thr_lo,
+                    thr_hi,
+                ) & !stop;
+                let low32 = _mm512_set1_epi64(0xffff_ffff);
+                let consistency_thr = _mm512_set1_epi64(
+                    t.advice.as_ref().map_or(0, |a| a.consistency.threshold()) as i64,
+                );
+                let consistent = below(
+                    _mm512_and_si512(y_lo, low32),
+                    _mm512_and_si512(y_hi, low32),
+                    consistency_thr,
+                    consistency_thr,
+                );
+                let both = StateTable::load(&w.advised).get(next);
+                let advised = _mm512_mask_blend_epi32(
+                    consistent,
+                    _mm512_srli_epi32::<8>(both),
+                    _mm512_and_si512(both, _mm512_set1_epi32(0xff)),
+                );
+                action = _mm512_mask_blend_epi32(asked, action, advised);
+                let count = _mm512_loadu_si512(chunk.advised.as_ptr().cast());
+                let count = _mm512_mask_add_epi32(count, asked, count, _mm512_set1_epi32(1));
+                _mm512_storeu_si512(chunk.advised.as_mut_ptr().cast(), count);
+            }
+
+            // Q(s', a') of the chosen action, from the values gathered before the update.
+            let mut chosen = v;
+            let mut width = ACTIONS;
+            let mut bit = 0;
+            while width > 1 {
+                let odd = _mm512_test_epi32_mask(action, _mm512_set1_epi32(1 << bit));
+                for i in 0..width / 2 {
+                    chosen[i] = _mm512_mask_blend_ps(odd, chosen[2 * i], chosen[2 * i + 1]);
+                }
+                width /= 2;
+                bit += 1;
+            }
+            // Q-learning bootstraps from the row's maximum: the greedy tree's value.
+            let q_next = match t.update {
+                crate::engine::Update::Sarsa => chosen[0],
+                crate::engine::Update::QLearning => best[0],
+            };
+
+            // SARSA: q += α (r + γ q' − q), the operations of the reference in order.
+            let cell = _mm512_add_epi32(lane_base, pair);
+            let q_sa = _mm512_i32gather_ps::<4>(cell, q.cast_const().cast());
+            let reward = _mm512_castsi512_ps(StateTable::load(&w.reward).get(next));
+            let target = _mm512_add_ps(reward, _mm512_mul_ps(_mm512_set1_ps(t.gamma), q_next));
+            let updated = _mm512_add_ps(
+                q_sa,
+                _mm512_mul_ps(_mm512_set1_ps(t.alpha), _mm512_sub_ps(target, q_sa)),
+            );
+            // Entering the failed state may set Q(s, a) to a fixed value instead.
+            let updated = match t.failure_q {
+                Some(value) => _mm512_mask_blend_ps(
+                    _mm512_cmpeq_epi32_mask(next, _mm512_set1_epi32(crate::task::FAILED as i32)),
+                    updated,
+                    _mm512_set1_ps(value),
+                ),
+                None => updated,
+            };
+            // A scatter: the next pass reads the rows with plain loads, and 16 scalar stores
+            // took each lane out with 2 shuffle-port uops (aff 297 → 314 M env-steps/s).
+            _mm512_i32scatter_ps::<4>(q.cast(), cell, updated);
+
+            let pair = _mm512_add_epi32(_mm512_slli_epi32::<3>(next), action);
+            _mm256_storeu_si256(chunk.pair.as_mut_ptr().cast(), _mm512_cvtepi32_epi16(pair));
+            let steps = _mm512_add_epi32(
+                _mm512_loadu_si512(chunk.steps.as_ptr().cast()),
+                _mm512_set1_epi32(1),
+            );
+            _mm512_storeu_si512(chunk.steps.as_mut_ptr().cast(), steps);
+            let truncated = _mm512_cmpeq_epi32_mask(steps, _mm512_set1_epi32(t.max_steps as i32));
+            let idle = _mm_loadu_si128(chunk.idle.as_ptr().cast());
+            let idle = _mm_test_epi8_mask(idle, idle);
+            (stop | truncated) & !idle
         }
     }
+}
