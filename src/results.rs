@@ -5,69 +5,168 @@
 //! Tallies merge by addition, so the aggregate — and every byte of `episodes.csv` — is the same
 //! however runs were split over threads, batches, jobs or workers.
 
+use crate::engine::external::AdviceTraffic;
 use crate::engine::{EpisodeRecord, Outcome, Sink};
-use crate::output::Cells;
-use irlab_schemas::rows::{EpisodeRow, RunRow};
+use crate::output::{Cells, write_csv, write_csv_parallel};
+use irlab_schemas::ipc::EpisodeSums;
+use irlab_schemas::manifest::AdviceSummary;
+use irlab_schemas::rows::{EpisodeRow, EvalRow, RunRow, SummaryRow};
 use statrs::distribution::{ContinuousCDF, StudentsT};
+use std::path::Path;
 
-/// Integer sums over the runs of one episode.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
-pub struct EpisodeTally {
-    pub runs: u64,
-    pub successes: u64,
-    pub failures: u64,
-    pub truncations: u64,
-    pub steps: u64,
-    pub steps_sq: u128,
-    pub success_steps: u64,
-    pub reward_centi: i64,
-    pub reward_centi_sq: u128,
-    pub advised: u64,
-    pub asked: u64,
-    pub answered: u64,
-    pub timed_out: u64,
-    pub rejected: u64,
+macro_rules! define_tally {
+    ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
+        /// Integer sums over the runs of one episode; its fields are those of
+        /// `irlab_schemas::episode_sum_fields!`.
+        #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+        pub struct EpisodeTally {
+            $($(#[doc = $doc])* pub $name: $aggregate,)*
+        }
+
+        impl EpisodeTally {
+            pub fn merge(&mut self, other: &EpisodeTally) {
+                $(self.$name += other.$name;)*
+            }
+
+            /// The message and journal form of this tally.
+            pub fn to_sums(&self) -> EpisodeSums {
+                EpisodeSums {
+                    $($name: self.$name.into(),)*
+                }
+            }
+
+            pub fn from_sums(sums: &EpisodeSums) -> EpisodeTally {
+                EpisodeTally {
+                    $($name: sums.$name.into(),)*
+                }
+            }
+        }
+    };
 }
 
+irlab_schemas::episode_sum_fields!(define_tally);
+
 impl EpisodeTally {
-    pub fn add(&mut self, record: &EpisodeRecord) {
+    /// The tally of one episode of one run. Every field is named (no `..` rest), so a field
+    /// added to the list does not compile until it says where its value comes from.
+    pub fn of(record: &EpisodeRecord) -> EpisodeTally {
         let steps = record.steps as u64;
         let reward = record.outcome.reward_centi(record.steps);
-        self.runs += 1;
-        match record.outcome {
-            Outcome::Success => {
-                self.successes += 1;
-                self.success_steps += steps;
-            }
-            Outcome::Failure => self.failures += 1,
-            Outcome::Truncated => self.truncations += 1,
+        let success = record.outcome == Outcome::Success;
+        let t = &record.teaching;
+        let eval = record.eval;
+        let e = eval.unwrap_or_default();
+        let run = record.run_total;
+        let r = run.unwrap_or_default();
+        EpisodeTally {
+            runs: 1,
+            successes: success as u64,
+            failures: (record.outcome == Outcome::Failure) as u64,
+            truncations: (record.outcome == Outcome::Truncated) as u64,
+            steps,
+            steps_sq: (steps as u128).pow(2),
+            success_steps: if success { steps } else { 0 },
+            reward_centi: reward,
+            reward_centi_sq: (reward.unsigned_abs() as u128).pow(2),
+            advised: record.advised as u64,
+            asked: record.advice.asked as u64,
+            answered: record.advice.answered as u64,
+            timed_out: record.advice.timed_out as u64,
+            rejected: record.advice.rejected as u64,
+            given: t.given as u64,
+            asks: t.asks as u64,
+            attention: t.attention as u64,
+            budget_left: t.budget_left.unwrap_or(0),
+            budget_runs: t.budget_left.is_some() as u64,
+            budget_out: t.budget_out as u64,
+            feedback_given: t.feedback_given as u64,
+            feedback_right: t.feedback_right as u64,
+            feedback_wrong: t.feedback_wrong as u64,
+            eval_runs: eval.is_some() as u64,
+            eval_episodes: e.episodes as u64,
+            eval_successes: e.successes as u64,
+            eval_failures: e.failures as u64,
+            eval_truncations: e.truncations as u64,
+            eval_steps: e.steps,
+            eval_steps_sq: (e.steps as u128).pow(2),
+            eval_reward_centi: e.reward_centi,
+            eval_reward_centi_sq: (e.reward_centi.unsigned_abs() as u128).pow(2),
+            run_ends: run.is_some() as u64,
+            run_reward_centi: r.reward_centi,
+            run_reward_centi_sq: (r.reward_centi.unsigned_abs() as u128).pow(2),
+            run_eval_reward_centi: r.eval_reward_centi,
         }
-        self.steps += steps;
-        self.steps_sq += (steps as u128) * (steps as u128);
-        self.reward_centi += reward;
-        self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
-        self.advised += record.advised as u64;
-        self.asked += record.advice.asked as u64;
-        self.answered += record.advice.answered as u64;
-        self.timed_out += record.advice.timed_out as u64;
-        self.rejected += record.advice.rejected as u64;
     }
 
-    pub fn merge(&mut self, other: &EpisodeTally) {
-        self.runs += other.runs;
-        self.successes += other.successes;
-        self.failures += other.failures;
-        self.truncations += other.truncations;
-        self.steps += other.steps;
-        self.steps_sq += other.steps_sq;
-        self.success_steps += other.success_steps;
-        self.reward_centi += other.reward_centi;
-        self.reward_centi_sq += other.reward_centi_sq;
-        self.advised += other.advised;
-        self.asked += other.asked;
-        self.answered += other.answered;
-        self.timed_out += other.timed_out;
-        self.rejected += other.rejected;
+    pub fn add(&mut self, record: &EpisodeRecord) {
+        self.merge(&EpisodeTally::of(record));
+    }
+
+    /// Whether these sums are what `runs` runs of at most `max_steps` actions can give: the
+    /// outcomes add up to the runs, the steps fit, the reward is the one the outcomes and
+    /// steps decide, and the sums of squares lie between what the sums allow (Cauchy–Schwarz:
+    /// so the statistics' `n Σx² − (Σx)²` is never negative). Sums read from a file or another
+    /// process are checked with it before they are aggregated.
+    pub fn check(&self, runs: u64, max_steps: u32) -> Result<(), String> {
+        let wide = |v: u64| v as u128;
+        if self.runs != runs {
+            return Err(format!("sums of {} runs, not {runs}", self.runs));
+        }
+        let outcomes = wide(self.successes) + wide(self.failures) + wide(self.truncations);
+        if outcomes != wide(runs) {
+            return Err(format!(
+                "{} successes, {} failures and {} truncations in {runs} runs",
+                self.successes, self.failures, self.truncations
+            ));
+        }
+        let most = wide(runs) * max_steps as u128;
+        if wide(self.steps) < wide(runs) || wide(self.steps) > most {
+            return Err(format!(
+                "{} actions in {runs} runs of 1 to {max_steps} actions",
+                self.steps
+            ));
+        }
+        if self.success_steps > self.steps || self.advised > self.steps {
+            return Err(format!(
+                "{} actions, of them {} in successful runs and {} advised",
+                self.steps, self.success_steps, self.advised
+            ));
+        }
+        let reward = 101 * self.successes as i128 - 99 * self.failures as i128 - self.steps as i128;
+        if self.reward_centi as i128 != reward {
+            return Err(format!(
+                "a reward of {} hundredths where the outcomes and actions give {reward}",
+                self.reward_centi
+            ));
+        }
+        let squares = [
+            (
+                "actions",
+                wide(self.steps),
+                self.steps_sq,
+                max_steps as u128,
+            ),
+            (
+                "rewards",
+                self.reward_centi.unsigned_abs() as u128,
+                self.reward_centi_sq,
+                max_steps as u128 + 100,
+            ),
+        ];
+        for (what, sum, sum_sq, largest) in squares {
+            // (Σx)² ≤ n Σx² and Σx² ≤ max |x| Σ|x| ≤ n max² (all within u128 for bounded runs).
+            let at_least = wide(runs)
+                .checked_mul(sum_sq)
+                .is_none_or(|n_sq| n_sq >= sum * sum);
+            let at_most = sum_sq <= wide(runs).saturating_mul(largest * largest);
+            let fits = at_least && at_most;
+            if !fits {
+                return Err(format!(
+                    "a sum of squared {what} {sum_sq} that no {runs} runs with a sum of {sum} give"
+                ));
+            }
+        }
+        Ok(())
     }
 
     /// The `episodes.csv` row of this tally; `episode` is 1-based.
@@ -99,7 +198,45 @@ impl EpisodeTally {
             advice_answered: self.answered,
             advice_timed_out: self.timed_out,
             advice_rejected: self.rejected,
+            advice_given: self.given,
+            advice_followed: self.advised,
+            asks: self.asks,
+            attention: self.attention,
+            budget_left: (self.budget_runs > 0)
+                .then(|| self.budget_left as f64 / self.budget_runs as f64),
+            feedback_given: self.feedback_given,
+            feedback_right: self.feedback_right,
+            feedback_wrong: self.feedback_wrong,
         }
+    }
+
+    /// The `evals.csv` row of the evaluation after this episode (1-based `episode`), if one
+    /// was run.
+    pub fn eval_row(&self, episode: u32) -> Option<EvalRow> {
+        let n = self.eval_runs;
+        if n == 0 {
+            return None;
+        }
+        // Every run has the same number of evaluation episodes.
+        let per_run = (self.eval_episodes / n) as f64;
+        let steps = Moments::new(n, self.eval_steps as i128, self.eval_steps_sq, per_run);
+        let reward = Moments::new(
+            n,
+            self.eval_reward_centi as i128,
+            self.eval_reward_centi_sq,
+            100.0 * per_run,
+        );
+        let rate = |k: u64| k as f64 / self.eval_episodes as f64;
+        Some(EvalRow {
+            after_episode: episode,
+            runs: n,
+            success_rate: rate(self.eval_successes),
+            mean_steps: steps.mean,
+            ci95_steps: steps.ci95,
+            mean_reward: reward.mean,
+            ci95_reward: reward.ci95,
+            truncated_rate: rate(self.eval_truncations),
+        })
     }
 }
 
@@ -180,6 +317,103 @@ impl Tallies {
             .enumerate()
             .map(|(e, tally)| tally.row(e as u32 + 1))
     }
+
+    /// The rows of `evals.csv`: the episodes after which runs were evaluated.
+    pub fn eval_rows(&self) -> impl Iterator<Item = EvalRow> + '_ {
+        self.episodes
+            .iter()
+            .enumerate()
+            .filter_map(|(e, tally)| tally.eval_row(e as u32 + 1))
+    }
+
+    /// Whether any run was evaluated (the experiment writes `evals.csv`).
+    pub fn has_evaluations(&self) -> bool {
+        self.episodes.iter().any(|t| t.eval_runs > 0)
+    }
+
+    /// The experiment in a few numbers (`summary.csv`); `threshold_steps` is the level of
+    /// `episode_to_threshold`.
+    pub fn summary(&self, threshold_steps: f64) -> SummaryRow {
+        let mut total = EpisodeTally::default();
+        for t in &self.episodes {
+            total.merge(t);
+        }
+        let runs = total.run_ends;
+        let per_run = |sum: u64| {
+            if runs == 0 {
+                0.0
+            } else {
+                sum as f64 / runs as f64
+            }
+        };
+        let auc = Moments::new(
+            runs.max(1),
+            total.run_reward_centi as i128,
+            total.run_reward_centi_sq,
+            100.0,
+        );
+        let rows: Vec<EpisodeRow> = self.rows().collect();
+        let mean_reward = |window: &[EpisodeRow]| {
+            window.iter().map(|r| r.mean_reward).sum::<f64>() / window.len().max(1) as f64
+        };
+        let episodes = rows.len();
+        let last_tenth = episodes.div_ceil(10).max(1).min(episodes);
+        let steps: Vec<f64> = rows.iter().map(|r| r.mean_steps).collect();
+        let evaluated = self.has_evaluations();
+        SummaryRow {
+            runs,
+            episodes: episodes as u32,
+            auc_reward: auc.mean,
+            auc_reward_ci95: auc.ci95,
+            reward_first_10: mean_reward(&rows[..episodes.min(10)]),
+            reward_last_10pct: mean_reward(&rows[episodes - last_tenth..]),
+            episode_to_threshold: episode_to_threshold(&steps, threshold_steps),
+            advice_given: per_run(total.given),
+            advice_followed: per_run(total.advised),
+            asks: per_run(total.asks),
+            attention: per_run(total.attention),
+            budget_spent_by_episode: {
+                let out: u64 = self.episodes.iter().map(|t| t.budget_out).sum();
+                let weighted: u64 = (1..)
+                    .zip(&self.episodes)
+                    .map(|(e, t)| e * t.budget_out)
+                    .sum();
+                (out > 0).then(|| weighted as f64 / out as f64)
+            },
+            feedback_given: per_run(total.feedback_given),
+            feedback_right: per_run(total.feedback_right),
+            feedback_wrong: per_run(total.feedback_wrong),
+            eval_auc_reward: evaluated.then(|| {
+                // Each evaluation point's reward is a run's mean over its evaluation episodes.
+                let per_point = self
+                    .episodes
+                    .iter()
+                    .find(|t| t.eval_runs > 0)
+                    .map_or(1, |t| t.eval_episodes / t.eval_runs);
+                total.run_eval_reward_centi as f64 / (runs.max(1) * per_point) as f64 / 100.0
+            }),
+        }
+    }
+}
+
+/// Width of the moving average of `episode_to_threshold`.
+pub const THRESHOLD_WINDOW: usize = 10;
+
+/// The first episode (1-based) from which the trailing `THRESHOLD_WINDOW`-episode moving
+/// average of `steps` stays at or below `level` to the end; `None` if the last one is above.
+pub fn episode_to_threshold(steps: &[f64], level: f64) -> Option<u32> {
+    let average = |e: usize| {
+        let from = (e + 1).saturating_sub(THRESHOLD_WINDOW);
+        steps[from..=e].iter().sum::<f64>() / (e + 1 - from) as f64
+    };
+    let mut first = None;
+    for e in (0..steps.len()).rev() {
+        if average(e) > level {
+            break;
+        }
+        first = Some(e as u32 + 1);
+    }
+    first
 }
 
 impl Sink for Tallies {
@@ -208,6 +442,13 @@ impl RunRecords {
                 outcome: record.outcome.name().into(),
                 reward: record.outcome.reward_centi(record.steps) as f64 / 100.0,
                 advised: record.advised,
+                advice_given: record.teaching.given,
+                asks: record.teaching.asks,
+                attention: record.teaching.attention,
+                budget_left: record.teaching.budget_left,
+                feedback_given: record.teaching.feedback_given,
+                feedback_right: record.teaching.feedback_right,
+                feedback_wrong: record.teaching.feedback_wrong,
             })
     }
 }
@@ -245,7 +486,7 @@ impl<S: Sink> Sink for Option<S> {
 }
 
 /// Column names of `episodes.csv`.
-pub const EPISODE_COLUMNS: [&str; 17] = [
+pub const EPISODE_COLUMNS: [&str; 25] = [
     "episode",
     "runs",
     "success_rate",
@@ -263,6 +504,14 @@ pub const EPISODE_COLUMNS: [&str; 17] = [
     "advice_answered",
     "advice_timed_out",
     "advice_rejected",
+    "advice_given",
+    "advice_followed",
+    "asks",
+    "attention",
+    "budget_left",
+    "feedback_given",
+    "feedback_right",
+    "feedback_wrong",
 ];
 
 /// Appends the cells of an `episodes.csv` row in column order.
@@ -284,11 +533,99 @@ pub fn episode_cells(cells: &mut Cells, row: &EpisodeRow) {
         .int(row.advice_asked)
         .int(row.advice_answered)
         .int(row.advice_timed_out)
-        .int(row.advice_rejected);
+        .int(row.advice_rejected)
+        .int(row.advice_given)
+        .int(row.advice_followed)
+        .int(row.asks)
+        .int(row.attention)
+        .maybe(row.budget_left)
+        .int(row.feedback_given)
+        .int(row.feedback_right)
+        .int(row.feedback_wrong);
+}
+
+/// Column names of `evals.csv`.
+pub const EVAL_COLUMNS: [&str; 8] = [
+    "after_episode",
+    "runs",
+    "success_rate",
+    "mean_steps",
+    "ci95_steps",
+    "mean_reward",
+    "ci95_reward",
+    "truncated_rate",
+];
+
+pub fn eval_cells(cells: &mut Cells, row: &EvalRow) {
+    cells
+        .int(row.after_episode)
+        .int(row.runs)
+        .float(row.success_rate)
+        .float(row.mean_steps)
+        .maybe(row.ci95_steps)
+        .float(row.mean_reward)
+        .maybe(row.ci95_reward)
+        .float(row.truncated_rate);
+}
+
+/// Column names of `summary.csv`.
+pub const SUMMARY_COLUMNS: [&str; 17] = [
+    "runs",
+    "episodes",
+    "auc_reward",
+    "auc_reward_ci95",
+    "reward_first_10",
+    "reward_last_10pct",
+    "episode_to_threshold",
+    "advice_given",
+    "advice_followed",
+    "asks",
+    "attention",
+    "budget_spent_by_episode",
+    "feedback_given",
+    "feedback_right",
+    "feedback_wrong",
+    "eval_auc_reward",
+    "threshold_steps",
+];
+
+pub fn summary_cells(cells: &mut Cells, row: &SummaryRow, threshold_steps: f64) {
+    cells
+        .int(row.runs)
+        .int(row.episodes)
+        .float(row.auc_reward)
+        .maybe(row.auc_reward_ci95)
+        .float(row.reward_first_10)
+        .float(row.reward_last_10pct)
+        .maybe_int(row.episode_to_threshold)
+        .float(row.advice_given)
+        .float(row.advice_followed)
+        .float(row.asks)
+        .float(row.attention)
+        .maybe(row.budget_spent_by_episode)
+        .float(row.feedback_given)
+        .float(row.feedback_right)
+        .float(row.feedback_wrong)
+        .maybe(row.eval_auc_reward)
+        .float(threshold_steps);
 }
 
 /// Column names of `runs.csv`.
-pub const RUN_COLUMNS: [&str; 6] = ["run", "episode", "steps", "outcome", "reward", "advised"];
+pub const RUN_COLUMNS: [&str; 13] = [
+    "run",
+    "episode",
+    "steps",
+    "outcome",
+    "reward",
+    "advised",
+    "advice_given",
+    "asks",
+    "attention",
+    "budget_left",
+    "feedback_given",
+    "feedback_right",
+    "feedback_wrong",
+];
 
 pub fn run_cells(cells: &mut Cells, row: &RunRow) {
     cells
@@ -297,7 +634,114 @@ pub fn run_cells(cells: &mut Cells, row: &RunRow) {
         .int(row.steps)
         .text(&row.outcome)
         .float(row.reward)
-        .int(row.advised);
+        .int(row.advised)
+        .int(row.advice_given)
+        .int(row.asks)
+        .int(row.attention)
+        .maybe_int(row.budget_left)
+        .int(row.feedback_given)
+        .int(row.feedback_right)
+        .int(row.feedback_wrong);
+}
+
+/// Files of an experiment's results.
+pub use crate::output::names::{
+    EPISODES as EPISODES_CSV, EVALS as EVALS_CSV, SUMMARY as SUMMARY_CSV,
+};
+
+/// Writes one experiment's `episodes.csv`, `summary.csv` and, when runs were evaluated,
+/// `evals.csv` into `dir`.
+pub fn write_experiment(dir: &Path, tallies: &Tallies, threshold_steps: f64) -> anyhow::Result<()> {
+    write_csv(
+        &dir.join(EPISODES_CSV),
+        &EPISODE_COLUMNS,
+        tallies.rows(),
+        |cells, r| episode_cells(cells, &r),
+    )?;
+    write_csv(
+        &dir.join(SUMMARY_CSV),
+        &SUMMARY_COLUMNS,
+        [tallies.summary(threshold_steps)],
+        |cells, r| summary_cells(cells, &r, threshold_steps),
+    )?;
+    if tallies.has_evaluations() {
+        write_csv(
+            &dir.join(EVALS_CSV),
+            &EVAL_COLUMNS,
+            tallies.eval_rows(),
+            |cells, r| eval_cells(cells, &r),
+        )?;
+    }
+    Ok(())
+}
+
+/// One point of a sweep for its files: its id, its tallies, its `threshold_steps`.
+pub type PointTallies<'a> = (u32, &'a Tallies, f64);
+
+/// Writes a sweep's `episodes.csv`, `summary.csv` and, when a point's runs were evaluated,
+/// `evals.csv` into `dir`: the experiment files with a leading `point` column.
+pub fn write_sweep(dir: &Path, points: &[PointTallies]) -> anyhow::Result<()> {
+    let with_point = |columns: &[&'static str]| {
+        let mut header = vec!["point"];
+        header.extend(columns);
+        header
+    };
+    let rows: Vec<(u32, u32, &EpisodeTally)> = points
+        .iter()
+        .flat_map(|&(id, tallies, _)| (1..).zip(&tallies.episodes).map(move |(e, t)| (id, e, t)))
+        .collect();
+    write_csv_parallel(
+        &dir.join(EPISODES_CSV),
+        &with_point(&EPISODE_COLUMNS),
+        &rows,
+        |cells, &(id, episode, tally)| episode_cells(cells.int(id), &tally.row(episode)),
+    )?;
+    write_csv(
+        &dir.join(SUMMARY_CSV),
+        &with_point(&SUMMARY_COLUMNS),
+        points.iter(),
+        |cells, &(id, tallies, threshold)| {
+            summary_cells(cells.int(id), &tallies.summary(threshold), threshold)
+        },
+    )?;
+    if points.iter().any(|(_, t, _)| t.has_evaluations()) {
+        let rows: Vec<(u32, EvalRow)> = points
+            .iter()
+            .flat_map(|&(id, tallies, _)| tallies.eval_rows().map(move |r| (id, r)))
+            .collect();
+        write_csv(
+            &dir.join(EVALS_CSV),
+            &with_point(&EVAL_COLUMNS),
+            rows,
+            |cells, (id, r)| eval_cells(cells.int(id), &r),
+        )?;
+    }
+    Ok(())
+}
+
+/// Totals of the advice of an experiment for its manifest.
+pub fn advice_summary(
+    tallies: &Tallies,
+    traffic: Option<&AdviceTraffic>,
+    timeout_ms: Option<u64>,
+) -> AdviceSummary {
+    let sum = |f: fn(&EpisodeTally) -> u64| tallies.episodes.iter().map(f).sum();
+    AdviceSummary {
+        advisor: if traffic.is_some() {
+            "external"
+        } else {
+            "builtin"
+        }
+        .into(),
+        timeout_ms,
+        asked: sum(|t| t.asked),
+        answered: sum(|t| t.answered),
+        timed_out: sum(|t| t.timed_out),
+        rejected: sum(|t| t.rejected),
+        late_or_duplicate: traffic.map_or(0, |t| t.late_or_duplicate),
+        latency_p50_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.5)),
+        latency_p99_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.99)),
+    }
 }
 
 #[cfg(test)]
@@ -310,7 +754,10 @@ mod tests {
             steps,
             outcome,
             advised: steps / 2,
+            teaching: crate::engine::TeachingCounts::random(steps / 2),
             advice: crate::engine::AdviceCounts::builtin(steps / 2),
+            eval: None,
+            run_total: None,
         }
     }
 

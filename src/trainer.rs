@@ -6,7 +6,7 @@ use crate::affordances::Affordances;
 use crate::engine::{EpisodeRecord, Method, Sink, greedy, parallel};
 use crate::fileformat::{self, FileError, Kind};
 use crate::params::{ExperimentSpec, ParamError, Reading};
-use crate::task::{self, ACTING_STATES, ACTIONS, FINAL, REGULAR_STATES};
+use crate::task::{self, ACTIONS, FINAL, REGULAR_STATES};
 use irlab_schemas::files::{
     TRAINER_MAGIC, TRAINER_VERSION, TrainerFile, TrainerFileV1, TrainerTraining,
 };
@@ -16,6 +16,8 @@ const KIND: Kind = Kind {
     magic: TRAINER_MAGIC,
     version: TRAINER_VERSION,
     name: "trainer",
+    // 368 values and a few names: about 1.6 KB.
+    max_bytes: 1 << 16,
 };
 const KIND_V1: Kind = Kind { version: 1, ..KIND };
 
@@ -47,13 +49,17 @@ pub enum TrainerError {
     #[error("{0}")]
     Params(#[from] ParamError),
     #[error(
-        "the trained agent (seed {seed}, {episodes} episodes) is not a usable trainer: its greedy policy {problem}; train longer (--episodes) or with another --seed"
+        "the trained agent (seed {seed}, {episodes} episodes) is not a usable trainer: {problem}; train longer (--episodes) or with another --seed"
     )]
     NotSolved {
         seed: u64,
         episodes: u32,
         problem: String,
     },
+    #[error(
+        "{path} holds no usable trainer: {problem}; a trainer's greedy policy over the afforded actions completes the task in the shortest {SHORTEST_SOLUTION} actions"
+    )]
+    Unusable { path: String, problem: String },
     #[error("cannot write {path}: {source}")]
     Write {
         path: String,
@@ -150,34 +156,10 @@ impl Trainer {
         self.checksum
     }
 
-    /// Follows the greedy policy over A_s from the initial state; `Ok` iff it reaches the final
-    /// state in exactly the shortest number of actions.
+    /// Follows the greedy policy over A_s from the initial state; `Ok` iff every value is
+    /// finite and the policy reaches the final state in exactly the shortest number of actions.
     pub fn check_solves(&self, affordances: &Affordances) -> Result<(), String> {
-        let mut state = task::INITIAL;
-        let mut path = Vec::new();
-        while state != FINAL {
-            if path.len() as u32 >= SHORTEST_SOLUTION {
-                return Err(format!(
-                    "does not reach the final state within {SHORTEST_SOLUTION} actions ({})",
-                    names(&path)
-                ));
-            }
-            let s = state as usize;
-            let action = greedy(
-                &self.q[s * ACTIONS..(s + 1) * ACTIONS],
-                affordances.mask(state),
-            );
-            path.push(action);
-            state = task::next_state(state, action);
-            if state == task::FAILED {
-                return Err(format!(
-                    "fails after {} actions ({})",
-                    path.len(),
-                    names(&path)
-                ));
-            }
-        }
-        Ok(())
+        check_table(&self.q, affordances)
     }
 
     fn encode(&self) -> Vec<u8> {
@@ -200,6 +182,9 @@ impl Trainer {
         })
     }
 
+    /// Reads a trainer file and checks what it holds: the shape, and a table that solves the
+    /// task by its own rules (`check_table` with the task's affordances). Every command that
+    /// takes a trainer file loads it here.
     pub fn load(path: &Path) -> Result<Trainer, TrainerError> {
         let (file, checksum): (TrainerFile, u32) = match fileformat::read(KIND, path) {
             Err(FileError::Version { found: 1, .. }) => {
@@ -218,12 +203,58 @@ impl Trainer {
                 actions: file.actions,
             });
         }
+        check_table(&file.q, &Affordances::oracle()).map_err(|problem| TrainerError::Unusable {
+            path: path.display().to_string(),
+            problem,
+        })?;
         Ok(Trainer {
             q: file.q,
             training: file.training,
             checksum,
         })
     }
+}
+
+/// Checks a trainer table (46 × 8, row-major) for use with `affordances`: every value finite,
+/// and the greedy policy over A_s goes from the initial state to the final one in exactly the
+/// shortest number of actions. The error completes "the trainer is not usable: …".
+pub fn check_table(q: &[f32], affordances: &Affordances) -> Result<(), String> {
+    if q.len() != REGULAR_STATES * ACTIONS {
+        return Err(format!(
+            "its table has {} values, not {REGULAR_STATES} × {ACTIONS}",
+            q.len()
+        ));
+    }
+    if let Some(i) = q.iter().position(|v| !v.is_finite()) {
+        return Err(format!(
+            "its table holds Q(state {}, action {}) = {}, not a finite number",
+            i / ACTIONS,
+            i % ACTIONS,
+            q[i]
+        ));
+    }
+    let mut state = task::INITIAL;
+    let mut path = Vec::new();
+    while state != FINAL {
+        if path.len() as u32 >= SHORTEST_SOLUTION {
+            return Err(format!(
+                "its greedy policy does not reach the final state within {SHORTEST_SOLUTION} actions ({})",
+                names(&path)
+            ));
+        }
+        let s = state as usize;
+        let action = greedy(&q[s * ACTIONS..(s + 1) * ACTIONS], affordances.mask(state));
+        path.push(action);
+        state = task::next_state(state, action);
+        if state == task::FAILED {
+            return Err(format!(
+                "its greedy policy fails after {} actions ({})",
+                path.len(),
+                names(&path)
+            ));
+        }
+    }
+    Ok(())
 }
 
 /// A version 1 trainer file: trained before other readings existed, so under the text's rules.
@@ -260,63 +291,7 @@ fn names(actions: &[u8]) -> String {
         .join(", ")
 }
 
-/// The best and the worst action of a trainer's row over the actions in `mask`, ties to the
-/// lowest code (Algorithm 4); (0, 0) for an empty mask.
-pub fn best_and_worst(row: &[f32], mask: u8) -> (u8, u8) {
-    let best = greedy(row, mask);
-    let mut worst = 0;
-    let mut lowest = f32::INFINITY;
-    for a in (0..ACTIONS).filter(|a| mask >> a & 1 == 1) {
-        if row[a] < lowest {
-            lowest = row[a];
-            worst = a as u8;
-        }
-    }
-    (best, worst)
-}
-
-/// What the trainer advises in each acting state (Algorithm 4): the best and the worst afforded
-/// action by its Q-values, ties to the lowest code. Derived from a trainer table that stays where
-/// it is (a file, or another process's shared memory); 90 bytes, not a copy of the table.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct AdvicePolicy {
-    best: [u8; ACTING_STATES],
-    worst: [u8; ACTING_STATES],
-}
-
-impl AdvicePolicy {
-    /// `q` is a trainer table (46 × 8, row-major), `affordances` the apprentice's A_s.
-    pub fn new(q: &[f32], affordances: &Affordances) -> AdvicePolicy {
-        assert!(
-            q.len() >= ACTING_STATES * ACTIONS,
-            "trainer table too short"
-        );
-        let mut best = [0u8; ACTING_STATES];
-        let mut worst = [0u8; ACTING_STATES];
-        for s in 0..ACTING_STATES {
-            let row = &q[s * ACTIONS..(s + 1) * ACTIONS];
-            (best[s], worst[s]) = best_and_worst(row, affordances.mask(s as u8));
-        }
-        AdvicePolicy { best, worst }
-    }
-
-    pub fn best(&self) -> &[u8; ACTING_STATES] {
-        &self.best
-    }
-
-    pub fn worst(&self) -> &[u8; ACTING_STATES] {
-        &self.worst
-    }
-
-    /// Algorithm 4 for one state given the consistency coin.
-    pub fn advise(&self, state: u8, consistent: bool) -> u8 {
-        if consistent {
-            self.best[state as usize]
-        } else {
-            self.worst[state as usize]
-        }
-    }
-}
+pub use crate::engine::teach::{AdvicePolicy, best_and_worst};
 
 #[cfg(test)]
 mod tests {
@@ -339,22 +314,6 @@ mod tests {
         let msg = err.to_string();
         assert!(msg.contains("greedy policy"), "{msg}");
         assert!(msg.contains("--episodes"), "{msg}");
-    }
-
-    #[test]
-    fn advice_policy_best_and_worst_ties_to_lowest() {
-        let mut q = vec![0f32; REGULAR_STATES * ACTIONS];
-        // State 0 affords 0, 5, 6.
-        q[0] = 0.5;
-        q[5] = 0.5;
-        q[6] = 0.2;
-        q[1] = 9.0; // not afforded: never advised
-        let p = AdvicePolicy::new(&q, &Affordances::oracle());
-        assert_eq!(p.advise(0, true), 0);
-        assert_eq!(p.advise(0, false), 6);
-        q[6] = 0.5;
-        let p = AdvicePolicy::new(&q, &Affordances::oracle());
-        assert_eq!((p.advise(0, true), p.advise(0, false)), (0, 0));
     }
 
     #[test]

@@ -1,6 +1,6 @@
 //! The `irlab` binary: outputs, and clear errors with exit code 2 for bad input.
 
-use crate::common::{irlab, irlab_command, stderr};
+use crate::common::{assert_refused, assert_refused_with, irlab, irlab_command, stderr};
 use std::fs;
 
 fn out_dir() -> tempfile::TempDir {
@@ -28,12 +28,14 @@ fn run_writes_episodes_runs_and_manifest() {
     let mut lines = episodes.lines();
     assert_eq!(
         lines.next().unwrap(),
-        "episode,runs,success_rate,failure_rate,truncated_rate,mean_steps,std_steps,ci95_steps,mean_steps_success,mean_reward,std_reward,ci95_reward,advice_rate,advice_asked,advice_answered,advice_timed_out,advice_rejected"
+        "episode,runs,success_rate,failure_rate,truncated_rate,mean_steps,std_steps,ci95_steps,mean_steps_success,mean_reward,std_reward,ci95_reward,advice_rate,advice_asked,advice_answered,advice_timed_out,advice_rejected,advice_given,advice_followed,asks,attention,budget_left,feedback_given,feedback_right,feedback_wrong"
     );
     assert_eq!(lines.count(), 12);
     let runs = fs::read_to_string(out.join("runs.csv")).unwrap();
     assert_eq!(runs.lines().count(), 1 + 7 * 12);
-    assert!(runs.starts_with("run,episode,steps,outcome,reward,advised\n0,1,"));
+    assert!(runs.starts_with(
+        "run,episode,steps,outcome,reward,advised,advice_given,asks,attention,budget_left,feedback_given,feedback_right,feedback_wrong\n0,1,"
+    ));
     let manifest: toml::Table = fs::read_to_string(out.join("run.toml"))
         .unwrap()
         .parse()
@@ -46,7 +48,70 @@ fn run_writes_episodes_runs_and_manifest() {
         .map(|e| e.unwrap().file_name().into_string().unwrap())
         .collect();
     names.sort();
-    assert_eq!(names, ["episodes.csv", "run.toml", "runs.csv"]);
+    assert_eq!(
+        names,
+        ["episodes.csv", "run.toml", "runs.csv", "summary.csv"]
+    );
+}
+
+#[test]
+fn a_reading_is_recorded_with_the_rules_it_resolved_to() {
+    let dir = out_dir();
+    let out = dir.path().join("r");
+    let o = irlab(&[
+        "run",
+        "--method",
+        "irl",
+        "--runs",
+        "3",
+        "--episodes",
+        "5",
+        "--reading",
+        "authors",
+        "--update",
+        "q-learning",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let manifest: toml::Table = fs::read_to_string(out.join("run.toml"))
+        .unwrap()
+        .parse()
+        .unwrap();
+    let e = &manifest["experiment"];
+    assert_eq!(e["reading"].as_str(), Some("authors"));
+    assert_eq!(e["q_init_max"].as_float(), Some(0.01));
+    assert_eq!(e["failure_q"].as_float(), Some(-0.1));
+    // The explicit value overrides the reading's.
+    assert_eq!(e["update"].as_str(), Some("q-learning"));
+    // The default trainer was trained under the experiment's reading.
+    let detail = manifest["trainer"]["detail"].as_str().unwrap();
+    assert!(detail.contains("authors reading"), "{detail}");
+    // The rerun command gives the same results.
+    let rerun = manifest["rerun"].as_str().unwrap();
+    assert!(
+        rerun.contains("--reading authors --q-init-max 0.01 --failure-q -0.1 --update q-learning"),
+        "{rerun}"
+    );
+    let again = dir.path().join("again");
+    let args: Vec<String> = rerun
+        .split_whitespace()
+        .skip(1)
+        .map(|a| {
+            if a == out.to_str().unwrap() {
+                again.to_str().unwrap().to_string()
+            } else {
+                a.to_string()
+            }
+        })
+        .collect();
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let o = irlab(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(
+        fs::read(out.join("episodes.csv")).unwrap(),
+        fs::read(again.join("episodes.csv")).unwrap()
+    );
 }
 
 #[test]
@@ -115,18 +180,7 @@ fn the_same_command_gives_the_same_bytes_whatever_the_threads() {
 }
 
 fn assert_bad_input(args: &[&str], expected: &[&str]) {
-    let o = irlab(args);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
-    assert_eq!(
-        err.trim_end().lines().count(),
-        1,
-        "{args:?}: not one line: {err}"
-    );
-    for e in expected {
-        assert!(err.contains(e), "{args:?}: {err:?} lacks {e:?}");
-    }
-    assert!(!err.contains("panicked"), "{err}");
+    assert_refused(args, expected);
 }
 
 #[test]
@@ -180,6 +234,160 @@ fn bad_values_exit_with_code_2_and_one_line() {
             &["--method", "rl", "--trainer", "x.bin"],
             &["--trainer", "irl"],
         ),
+        (
+            &["--method", "aff", "--reading", "paper"],
+            &["--reading paper", "text, authors"],
+        ),
+        (
+            &["--method", "aff", "--q-init-max", "0"],
+            &["--q-init-max 0", "(0, 1e30]"],
+        ),
+        (
+            &["--method", "aff", "--q-init-max", "inf"],
+            &["--q-init-max inf"],
+        ),
+        (
+            &["--method", "rl", "--failure-q", "x"],
+            &["--failure-q x", "number"],
+        ),
+        (
+            &["--method", "rl", "--update", "td"],
+            &["--update td", "sarsa, q-learning"],
+        ),
+        (
+            &["--method", "aff", "--max-steps", "-3"],
+            &["--max-steps -3"],
+        ),
+        (
+            &["--method", "irl", "--advice", "mistke"],
+            &["--advice mistke", "did you mean mistake?", "ask-uncertain"],
+        ),
+        (
+            &["--method", "aff", "--advice", "early"],
+            &["--advice early", "only to method irl"],
+        ),
+        (
+            &["--method", "irl", "--advice", "early", "--feedback", "0.5"],
+            &["--feedback 0.5", "random and advise", "--advice early"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "importance",
+                "--ask-threshold",
+                "0.1",
+            ],
+            &["--ask-threshold 0.1", "ask-uncertain"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "random",
+                "--threshold",
+                "0.1",
+            ],
+            &["--threshold 0.1", "importance"],
+        ),
+        (
+            &["--method", "irl", "--advice", "early", "--budget", "-1"],
+            &["--budget -1"],
+        ),
+        (
+            &["--method", "irl", "--advice", "early", "--follow", "1.5"],
+            &["--follow 1.5", "[0, 1]"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "early",
+                "--bad-advice",
+                "best",
+            ],
+            &["--bad-advice best", "worst, random"],
+        ),
+        (
+            &["--method", "irl", "--advice", "joint", "--threshold", "nan"],
+            &["--threshold NaN"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "advise",
+                "--assumed-consistency",
+                "0.4",
+            ],
+            &["--assumed-consistency 0.4", "(0.5, 1]"],
+        ),
+        (
+            &[
+                "--method",
+                "irl",
+                "--advice",
+                "advise",
+                "--consistency",
+                "0.3",
+            ],
+            &["--assumed-consistency 0.3", "defaults to consistency"],
+        ),
+        (
+            &["--method", "irl", "--advice", "advise", "--budget", "5"],
+            &["--budget 5", "advise"],
+        ),
+        (
+            &["--method", "aff", "--exploration", "softmax", "--tau", "0"],
+            &["--tau 0", "[1e-30, 1e30]"],
+        ),
+        (
+            &[
+                "--method",
+                "aff",
+                "--exploration",
+                "softmax",
+                "--epsilon",
+                "0.1",
+            ],
+            &["--epsilon 0.1", "egreedy"],
+        ),
+        (
+            &["--method", "rl", "--exploration", "vdbe", "--tau", "0.5"],
+            &["--tau 0.5", "softmax"],
+        ),
+        (
+            &["--method", "rl", "--exploration", "greedy"],
+            &["--exploration greedy", "did you mean egreedy?"],
+        ),
+        (&["--method", "aff", "--sigma", "2"], &["--sigma 2", "vdbe"]),
+        (
+            &[
+                "--method",
+                "aff",
+                "--exploration",
+                "vdbe",
+                "--vdbe-epsilon0",
+                "2",
+            ],
+            &["--vdbe-epsilon0 2", "[0, 1]"],
+        ),
+        (
+            &["--method", "aff", "--eval-episodes", "3"],
+            &["--eval-episodes 3", "eval_every"],
+        ),
+        (
+            &["--method", "aff", "--eval-every", "5", "--episodes", "2"],
+            &["--eval-every 5", "larger than episodes"],
+        ),
+        (
+            &["--method", "aff", "--threshold-steps", "0"],
+            &["--threshold-steps 0", "positive"],
+        ),
     ];
     for (extra, expected) in cases {
         assert_bad_input(&base(extra), expected);
@@ -205,11 +413,28 @@ fn an_output_directory_with_results_is_refused_unless_forced() {
         "--out",
         out.to_str().unwrap(),
     ];
-    assert!(irlab(&args).status.success());
+    let mut per_run = args.to_vec();
+    per_run.push("--per-run");
+    assert!(irlab(&per_run).status.success());
+    assert!(out.join("runs.csv").exists());
+    let before = fs::read(out.join("episodes.csv")).unwrap();
     assert_bad_input(&args, &["already holds results", "--force"]);
+    assert_eq!(fs::read(out.join("episodes.csv")).unwrap(), before);
+    // Forced without --per-run: the earlier run's runs.csv must not stay beside the new
+    // results, nor a temporary file a killed command left.
+    fs::write(out.join("episodes.csv.tmp4242"), "partial").unwrap();
     let mut forced = args.to_vec();
-    forced.push("--force");
+    forced.extend(["--seed", "2", "--force"]);
     assert!(irlab(&forced).status.success());
+    let mut names: Vec<_> = fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["episodes.csv", "run.toml", "summary.csv"]);
+    assert_ne!(fs::read(out.join("episodes.csv")).unwrap(), before);
+    let manifest = fs::read_to_string(out.join("run.toml")).unwrap();
+    assert!(manifest.contains("--seed 2"), "{manifest}");
 }
 
 #[test]
@@ -283,14 +508,16 @@ fn bad_trainer_files_are_refused_clearly() {
 fn a_trainer_that_does_not_solve_the_task_is_refused() {
     let dir = out_dir();
     let path = dir.path().join("t.bin");
-    let o = irlab(&[
-        "train-trainer",
-        "--episodes",
-        "2",
-        "--out",
-        path.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    let o = assert_refused(
+        &[
+            "train-trainer",
+            "--episodes",
+            "2",
+            "--out",
+            path.to_str().unwrap(),
+        ],
+        &["greedy policy"],
+    );
     assert!(stderr(&o).contains("15 actions") || stderr(&o).contains("fails after"));
     assert!(!path.exists());
 }
@@ -326,11 +553,11 @@ fn env_with(key: &str, value: &str) -> std::process::Output {
 
 /// An environment variable whose value is refused: exit code 2 naming it and `allowed`.
 fn assert_bad_env(key: &str, value: &str, allowed: &str) {
-    let o = env_with(key, value);
-    let err = stderr(&o);
-    assert_eq!(o.status.code(), Some(2), "{err}");
-    assert!(err.contains(&format!("{key}={value}")), "{err}");
-    assert!(err.contains(allowed), "{err}");
+    assert_refused_with(
+        &[(key, value)],
+        &["env", "--format", "csv"],
+        &[&format!("{key}={value}"), allowed],
+    );
 }
 
 #[test]
@@ -368,16 +595,42 @@ fn bench_measures_every_kernel_on_the_same_work() {
         "{lines:?}"
     );
     assert!(engines.iter().any(|m| m["impl"] == "portable"), "{lines:?}");
+    // The work measured is the experiment it names: `irlab run` of the same parameters takes
+    // exactly as many env-steps (the sum over episodes of mean steps × runs).
+    let dir = out_dir();
+    let out = dir.path().join("irl");
+    let (runs, episodes) = (engines[0]["runs"].as_u64(), engines[0]["episodes"].as_u64());
+    let (runs, episodes) = (runs.unwrap().to_string(), episodes.unwrap().to_string());
+    let o = irlab(&[
+        "run",
+        "--method",
+        "irl",
+        "--feedback",
+        "0.5",
+        "--consistency",
+        "1",
+        "--affordances",
+        "oracle",
+        "--runs",
+        &runs,
+        "--episodes",
+        &episodes,
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let steps: f64 = csv::Reader::from_path(out.join("episodes.csv"))
+        .unwrap()
+        .deserialize::<irlab_schemas::rows::EpisodeRow>()
+        .map(|r| {
+            let r = r.unwrap();
+            r.mean_steps * r.runs as f64
+        })
+        .sum();
     for m in &engines {
         // Every implementation gives the reference's bits, so the same number of env-steps.
-        assert_eq!(m["steps"], engines[0]["steps"], "{m}");
-        assert!(m["steps"].as_u64().unwrap() > 0);
-        let (s, rate) = (
-            m["seconds"].as_f64().unwrap(),
-            m["msteps_per_s"].as_f64().unwrap(),
-        );
-        let expected = m["steps"].as_f64().unwrap() / s / 1e6;
-        assert!((rate - expected).abs() <= 1e-9 * expected, "{m}");
+        assert_eq!(m["steps"].as_f64().unwrap(), steps.round(), "{m}");
+        assert!(m["seconds"].as_f64().unwrap() > 0.0, "{m}");
         assert_eq!(m["repetitions"], 1);
         assert_eq!(m["threads"], 1);
     }

@@ -3,16 +3,18 @@
 use super::write_toml;
 use super::{ExperimentFlags, SpecArgs, input_error, parse_method};
 use crate::advice;
-use crate::engine::external::{AdviceTraffic, ExternalAdvice};
+use crate::engine::external::ExternalAdvice;
 use crate::engine::parallel::{DEFAULT_BATCH, run_threads};
 use crate::engine::{Experiment, Method};
 use crate::inputs::{self, AffordanceChoice, ResolvedAffordances, TrainerChoice};
 use crate::ipc::Scope;
-use crate::output;
+use crate::output::{self, Intent, OutputDir};
 use crate::params::{ExperimentSpec, check_runs, defaults};
+use crate::progress;
+use crate::results::advice_summary;
 use crate::results::{self, RunRecords, Tallies};
 use irlab_schemas::files::TRAINER_VERSION;
-use irlab_schemas::manifest::{AdviceSummary, Execution, ExperimentParams, RunManifest, Versions};
+use irlab_schemas::manifest::{Execution, ExperimentParams, RunManifest, Versions};
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 use std::time::Instant;
@@ -122,6 +124,13 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         if args.advice_timeout_ms == 0 {
             return Err(input_error("--advice-timeout-ms 0: must be at least 1"));
         }
+        // What the external engine steps depends on the parameters only: check it with the
+        // task's affordances, before any input is resolved.
+        let provisional = spec
+            .build(crate::affordances::Affordances::oracle(), None)
+            .map_err(|e| input_error(e.as_flag()))?;
+        crate::engine::external::supports(&provisional)
+            .map_err(|e| input_error(format!("--advisor external: {e}")))?;
     }
     let threads = args.threads.unwrap_or_else(default_threads);
     if threads == 0 {
@@ -130,7 +139,29 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     if args.batch == 0 {
         return Err(input_error("--batch 0: must be at least 1"));
     }
-    output::prepare_dir(&args.out, args.force).map_err(input_error)?;
+    crate::limits::check_run(&crate::limits::RunSize {
+        runs: args.runs,
+        episodes: spec.episodes,
+        max_steps: spec.max_steps,
+        threads,
+        batch: args.batch,
+        per_run: args.per_run,
+        external,
+        advice_timeout_ms: args.advice_timeout_ms,
+    })
+    .map_err(|e| input_error(e.as_flags()))?;
+    // Check, then act: nothing is written or removed until every check below has passed.
+    let intent = if args.force {
+        Intent::Force
+    } else {
+        Intent::New
+    };
+    let mut out = OutputDir::check(
+        &args.out,
+        intent,
+        "use --force to overwrite, or another --out",
+    )
+    .map_err(input_error)?;
 
     let affordances = affordances_for(spec.method, args.affordances.as_deref())?;
     let trainer = match spec.method {
@@ -153,42 +184,58 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         )
         .map_err(|e| input_error(e.as_flag()))?;
     warn_dead_ends(&exp);
+    // Tidied on every way out (a refusal, an error, a signal).
+    let scope = external.then(|| Scope::enter(&args.out)).transpose()?;
+    if let Some(scope) = &scope {
+        advice::require_advisor(scope, args.wait_for_advisor)?;
+    }
+    if let Some(estimate) = crate::estimate::of(&[(&exp, args.runs)], threads) {
+        eprintln!(
+            "{}: a long experiment: {}",
+            spec.method,
+            estimate.describe()
+        );
+    }
+    out.claim("irlab run").map_err(input_error)?;
 
+    let counter = progress::Counter::default();
     let make_sink = || {
-        (
-            Tallies::new(exp.episodes),
-            args.per_run.then(RunRecords::default),
+        progress::Counting::new(
+            (
+                Tallies::new(exp.episodes),
+                args.per_run.then(RunRecords::default),
+            ),
+            &counter,
         )
     };
     let start = Instant::now();
-    let (parts, traffic) = if external {
-        let scope = Scope::for_dir(&args.out)?;
-        advice::require_advisor(&scope, args.wait_for_advisor)?;
-        let timeout = Duration::from_millis(args.advice_timeout_ms);
-        let settings = ExternalAdvice { timeout, point: 0 };
-        let result = advice::run_threads(
-            &scope,
-            &exp,
-            0..args.runs,
-            threads,
-            args.batch,
-            &settings,
-            args.wait_for_advisor,
-            make_sink,
-        );
-        scope.tidy();
-        let (parts, traffic) = result?;
-        (parts, Some(traffic))
-    } else {
-        (
+    let episodes = args.runs.saturating_mul(exp.episodes as u64);
+    let (parts, traffic) = progress::show_while(episodes, &counter, || match &scope {
+        Some(scope) => {
+            let timeout = Duration::from_millis(args.advice_timeout_ms);
+            let settings = ExternalAdvice { timeout, point: 0 };
+            advice::run_threads(
+                scope,
+                &exp,
+                0..args.runs,
+                threads,
+                args.batch,
+                &settings,
+                args.wait_for_advisor,
+                make_sink,
+            )
+            .map(|(parts, traffic)| (parts, Some(traffic)))
+        }
+        None => Ok((
             run_threads(&exp, 0..args.runs, threads, args.batch, make_sink),
             None,
-        )
-    };
+        )),
+    })?;
+    drop(scope);
     let wall_seconds = start.elapsed().as_secs_f64();
     let mut tallies = Tallies::new(exp.episodes);
     let mut records = RunRecords::default();
-    for (t, r) in parts {
+    for (t, r) in parts.into_iter().map(|p| p.inner) {
         tallies.merge(&t);
         if let Some(r) = r {
             records.records.extend(r.records);
@@ -196,10 +243,14 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let env_steps: u64 = tallies.episodes.iter().map(|t| t.steps).sum();
 
-    write_episodes(&args.out.join("episodes.csv"), &tallies)?;
+    results::write_experiment(
+        &args.out,
+        &tallies,
+        spec.threshold_steps.unwrap_or(defaults::THRESHOLD_STEPS),
+    )?;
     if args.per_run {
         output::write_csv(
-            &args.out.join("runs.csv"),
+            &args.out.join(output::names::RUNS),
             &results::RUN_COLUMNS,
             records.into_rows(),
             |cells, r| results::run_cells(cells, &r),
@@ -231,7 +282,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             trainer_format: TRAINER_VERSION,
         },
     };
-    write_toml(&args.out.join("run.toml"), &manifest)?;
+    write_toml(&args.out.join(output::names::RUN_MANIFEST), &manifest)?;
     eprintln!(
         "{}: {} runs × {} episodes, {} env-steps in {:.3} s ({:.1} M steps/s); results in {}",
         spec.method,
@@ -260,31 +311,6 @@ pub fn affordances_for(method: Method, named: Option<&str>) -> anyhow::Result<Re
     }
 }
 
-/// Totals of the advice of an experiment for its manifest.
-pub fn advice_summary(
-    tallies: &Tallies,
-    traffic: Option<&AdviceTraffic>,
-    timeout_ms: Option<u64>,
-) -> AdviceSummary {
-    let sum = |f: fn(&crate::results::EpisodeTally) -> u64| tallies.episodes.iter().map(f).sum();
-    AdviceSummary {
-        advisor: if traffic.is_some() {
-            "external"
-        } else {
-            "builtin"
-        }
-        .into(),
-        timeout_ms,
-        asked: sum(|t| t.asked),
-        answered: sum(|t| t.answered),
-        timed_out: sum(|t| t.timed_out),
-        rejected: sum(|t| t.rejected),
-        late_or_duplicate: traffic.map_or(0, |t| t.late_or_duplicate),
-        latency_p50_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.5)),
-        latency_p99_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.99)),
-    }
-}
-
 /// Logs the states where the agent has no afforded action (episodes end there, truncated).
 pub fn warn_dead_ends(exp: &Experiment) {
     let dead = exp.dead_ends();
@@ -294,17 +320,6 @@ pub fn warn_dead_ends(exp: &Experiment) {
             "the affordances allow no action in these states; episodes that reach one end as truncated"
         );
     }
-}
-
-/// Writes `episodes.csv` from merged tallies.
-pub fn write_episodes(path: &Path, tallies: &Tallies) -> anyhow::Result<()> {
-    output::write_csv(
-        path,
-        &results::EPISODE_COLUMNS,
-        tallies.rows(),
-        |cells, r| results::episode_cells(cells, &r),
-    )?;
-    Ok(())
 }
 
 /// The parameters that decided the results, resolved. An external advisor's consistency is its

@@ -13,7 +13,9 @@
 use super::kernel::layout::{FULL, Layout, ROWS, record};
 use super::kernel::simd::Simd;
 use super::kernel::{Kernel, layout::BLOCK};
-use super::{AdviceCounts, EpisodeRecord, Experiment, Outcome, Sink, Tables};
+use super::{
+    AdviceCounts, EpisodeRecord, Experiment, Outcome, RunTotal, Sink, Tables, TeachingCounts,
+};
 use crate::rng::{self, xoshiro_next};
 
 /// Where a batch gets its runs from.
@@ -54,6 +56,8 @@ pub struct Chunk<const L: usize> {
     /// Lanes with a run (bit k: lane k).
     pub(crate) active: u32,
     pub(crate) run: [u64; L],
+    /// Σ reward of the run's episodes so far, in hundredths.
+    pub(crate) reward_total: [i64; L],
     /// This block's draws: for step i, draw d of the lanes in rows `2 (k i + d)` and the next.
     pub(crate) draws: Box<[Row<u32, L>]>,
     pub(crate) records: Records,
@@ -82,6 +86,7 @@ impl<const L: usize> Chunk<L> {
             advised: Row([0; L]),
             active: 0,
             run: [0; L],
+            reward_total: [0; L],
             draws: vec![Row([0; L]); 2 * BLOCK * layout.draws_per_choice()].into_boxed_slice(),
             records: Records {
                 steps: vec![0; records].into_boxed_slice(),
@@ -114,6 +119,7 @@ impl<const L: usize> Chunk<L> {
             episode: self.episode.0[k],
             advised: self.advised.0[k],
             run: self.run[k],
+            reward_total: self.reward_total[k],
         }
     }
 
@@ -127,6 +133,7 @@ impl<const L: usize> Chunk<L> {
         self.episode.0[k] = lane.episode;
         self.advised.0[k] = lane.advised;
         self.run[k] = lane.run;
+        self.reward_total[k] = lane.reward_total;
         self.active |= 1 << k;
     }
 
@@ -139,6 +146,46 @@ impl<const L: usize> Chunk<L> {
             self.rng[w][k] = value;
         }
     }
+}
+
+/// Reports lane `k`'s episode to the sink, as every engine describes it, and counts it.
+fn report<const L: usize, const ADVICE: bool>(
+    chunk: &mut Chunk<L>,
+    k: usize,
+    layout: &Layout,
+    steps: u32,
+    outcome: Outcome,
+    advised: u32,
+    sink: &mut impl Sink,
+) {
+    chunk.reward_total[k] += outcome.reward_centi(steps);
+    let episode = chunk.episode.0[k];
+    let last = episode + 1 == layout.episodes;
+    sink.episode(
+        chunk.run[k],
+        episode,
+        EpisodeRecord {
+            steps,
+            outcome,
+            advised,
+            teaching: if ADVICE {
+                TeachingCounts::random(advised)
+            } else {
+                TeachingCounts::NONE
+            },
+            advice: if ADVICE {
+                AdviceCounts::builtin(advised)
+            } else {
+                AdviceCounts::default()
+            },
+            eval: None,
+            run_total: last.then_some(RunTotal {
+                reward_centi: chunk.reward_total[k],
+                eval_reward_centi: 0,
+            }),
+        },
+    );
+    chunk.episode.0[k] += 1;
 }
 
 /// Rows of 16 floats as one slice.
@@ -158,16 +205,20 @@ struct Lane {
     episode: u32,
     advised: u32,
     run: u64,
+    reward_total: i64,
 }
 
-/// Bytes one environment of the batch engine holds with `kernel`'s chunks for an experiment
-/// whose rows are `stride` floats: its table, stream, lane fields, draws and record room.
-pub fn bytes_per_environment(stride: usize, advice: bool) -> (usize, usize) {
+/// Bytes one environment of the batch engine holds for an experiment whose rows are `stride`
+/// floats: its table, and everything (stream, lane fields, draws, record room, initial table).
+pub const fn bytes_per_environment(stride: usize, advice: bool) -> (usize, usize) {
     let q = ROWS * stride * 4;
     let draws = 2 * BLOCK * (1 + advice as usize) * 4;
-    let lane = 4 * 8 + 6 * 4 + 8 + 3 * 4 * (BLOCK + 1) + 4 * FULL;
+    let lane = 4 * 8 + 6 * 4 + 8 + 8 + 3 * 4 * (BLOCK + 1) + 4 * FULL;
     (q, q + draws + lane)
 }
+
+/// The most bytes an environment of the batch engine holds (rows of 8, with a trainer).
+pub const ENVIRONMENT_BYTES: usize = bytes_per_environment(8, true).1;
 
 /// Runs every run the queue hands out, `batch` at a time, with the best kernel this processor
 /// has, and reports to `sink`.
@@ -184,6 +235,11 @@ pub fn run_with(
     sink: &mut impl Sink,
 ) {
     assert!(kernel.is_available(), "kernel {kernel:?} is not available");
+    if !exp.batch_supported() {
+        // Strategies, explorations and evaluation the batch engine does not step yet.
+        super::run_reference_queue(exp, queue, sink);
+        return;
+    }
     assert!(
         exp.advice.as_ref().is_none_or(|a| a.policy.is_some()),
         "the batch engine advises with the built-in trainer; external advice runs in engine::external"
@@ -290,8 +346,8 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
     /// Hands the block's records of chunk `c` to the sink.
     fn drain(&mut self, c: usize, sink: &mut impl Sink) {
         let chunk = &mut *self.chunks[c];
-        let r = &chunk.records;
-        for i in 0..r.len {
+        for i in 0..chunk.records.len {
+            let r = &chunk.records;
             let (steps, meta) = if r.packed {
                 (
                     r.steps[i] & (record::PACKED_STEPS - 1),
@@ -300,24 +356,14 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             } else {
                 (r.steps[i], r.meta[i])
             };
+            let advised = if ADVICE { r.advised[i] } else { 0 };
             let lane = (meta & record::LANE_BITS) as usize;
             let outcome = match meta >> record::KIND_SHIFT {
                 1 => Outcome::Success,
                 2 => Outcome::Failure,
                 _ => Outcome::Truncated,
             };
-            let advised = if ADVICE { r.advised[i] } else { 0 };
-            sink.episode(
-                chunk.run[lane],
-                chunk.episode.0[lane],
-                EpisodeRecord {
-                    steps,
-                    outcome,
-                    advised,
-                    advice: AdviceCounts::builtin(advised),
-                },
-            );
-            chunk.episode.0[lane] += 1;
+            report::<L, ADVICE>(chunk, lane, self.layout, steps, outcome, advised, sink);
         }
         chunk.records.len = 0;
     }
@@ -331,18 +377,9 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             lanes &= lanes - 1;
             let chunk = &mut *self.chunks[c];
             if chunk.steps.0[k] == layout.max_steps {
-                let advised = if ADVICE { chunk.advised.0[k] } else { 0 };
-                sink.episode(
-                    chunk.run[k],
-                    chunk.episode.0[k],
-                    EpisodeRecord {
-                        steps: chunk.steps.0[k],
-                        outcome: Outcome::Truncated,
-                        advised,
-                        advice: AdviceCounts::builtin(advised),
-                    },
-                );
-                chunk.episode.0[k] += 1;
+                let (steps, advised) = (chunk.steps.0[k], chunk.advised.0[k]);
+                let advised = if ADVICE { advised } else { 0 };
+                report::<L, ADVICE>(chunk, k, layout, steps, Outcome::Truncated, advised, sink);
                 if chunk.episode.0[k] < layout.episodes {
                     // The truncated episode chose a next action; the new one draws afresh.
                     let mut words = chunk.stream(k);
@@ -382,6 +419,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         layout.init_table(&mut words, initial, q);
         chunk.run[k] = run;
         chunk.episode.0[k] = 0;
+        chunk.reward_total[k] = 0;
         chunk.active |= 1 << k;
         self.start_episode(c, k, &mut words);
         self.chunks[c].set_stream(k, words);

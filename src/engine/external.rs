@@ -9,8 +9,8 @@
 //! shared memory.
 
 use super::{
-    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_LEN, Sink, Tables, Update, greedy,
-    initial_q, sarsa,
+    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_LEN, RunTotal, Sink, Tables,
+    TeachingCounts, Update, greedy, initial_q, sarsa,
 };
 use crate::engine::batch::RunQueue;
 use crate::rng::{self, high, xoshiro_next};
@@ -146,8 +146,39 @@ struct Slot {
     run: u64,
     advised: u32,
     advice: AdviceCounts,
+    /// Σ reward of the run's episodes so far, in hundredths.
+    reward_total: i64,
     waiting: Option<Waiting>,
     idle: bool,
+}
+
+/// What this engine steps: the paper's strategy (`random`) with ε-greedy, without evaluation.
+/// `Err` says what it does not, for the front ends to refuse before any work.
+pub fn supports(exp: &Experiment) -> Result<(), String> {
+    let advice = exp
+        .advice
+        .as_ref()
+        .ok_or("external advice is for method irl")?;
+    if advice.strategy != super::Strategy::Random
+        || advice.budget.is_some()
+        || advice.follow != 1.0
+        || advice.bad_advice != super::BadAdvice::Worst
+    {
+        return Err(format!(
+            "external advisors answer the strategy random (with unlimited budget, follow 1 and bad advice worst); this experiment uses advice {}",
+            advice.strategy
+        ));
+    }
+    if !matches!(exp.exploration, super::Exploration::EGreedy { .. }) {
+        return Err(format!(
+            "with external advisors the student explores by egreedy; this experiment uses {}",
+            exp.exploration.name()
+        ));
+    }
+    if exp.evaluation.is_some() {
+        return Err("evaluation episodes (eval_every) are not run with external advisors".into());
+    }
+    Ok(())
 }
 
 /// Runs every run the queue hands out with questions going to `channel`.
@@ -215,6 +246,7 @@ impl Engine<'_> {
             run,
             advised: 0,
             advice: AdviceCounts::default(),
+            reward_total: 0,
             waiting: None,
             idle: false,
         };
@@ -412,6 +444,8 @@ impl Engine<'_> {
             FAILED => Outcome::Failure,
             _ => Outcome::Truncated,
         };
+        slot.reward_total += outcome.reward_centi(slot.steps);
+        let last = slot.episode + 1 == t.episodes;
         sink.episode(
             slot.run,
             slot.episode,
@@ -419,7 +453,17 @@ impl Engine<'_> {
                 steps: slot.steps,
                 outcome,
                 advised: slot.advised,
+                teaching: TeachingCounts {
+                    given: slot.advised,
+                    attention: slot.advice.asked,
+                    ..TeachingCounts::NONE
+                },
                 advice: slot.advice,
+                eval: None,
+                run_total: last.then_some(RunTotal {
+                    reward_centi: slot.reward_total,
+                    eval_reward_centi: 0,
+                }),
             },
         );
         slot.episode += 1;

@@ -38,6 +38,10 @@ pub struct PlanError {
 
 impl fmt::Display for PlanError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        if self.line == 0 {
+            // About the file as a whole (it cannot be read): the message names it.
+            return f.write_str(&self.message);
+        }
         write!(
             f,
             "{}:{}:{}: {}",
@@ -145,11 +149,20 @@ impl Locator<'_> {
 
 /// Reads and plans a sweep file. Relative trainer paths are relative to the file's directory.
 pub fn load(path: &Path) -> Result<SweepPlan, PlanError> {
-    let text = std::fs::read_to_string(path).map_err(|e| PlanError {
+    let unreadable = |message: String| PlanError {
         file: path.display().to_string(),
         line: 0,
         column: 0,
-        message: format!("cannot read the sweep file: {e}"),
+        message,
+    };
+    let bytes =
+        crate::limits::read_input(path, "a sweep file", crate::limits::MAX_SWEEP_FILE_BYTES)
+            .map_err(|e| unreadable(e.to_string()))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        unreadable(format!(
+            "{} is not UTF-8 text, as a sweep file is: {e}",
+            path.display()
+        ))
     })?;
     let base = path.parent().unwrap_or(Path::new("."));
     parse(&text, &path.display().to_string(), base)
@@ -168,6 +181,15 @@ pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanE
 
     if raw.name.get_ref().trim().is_empty() {
         return Err(loc.error(raw.name.span(), "name must not be empty"));
+    }
+    if raw.name.get_ref().chars().any(char::is_control) {
+        return Err(loc.error(
+            raw.name.span(),
+            format!(
+                "name = {:?}: must not hold control characters (it is printed and written to manifests)",
+                raw.name.get_ref()
+            ),
+        ));
     }
     let runs = top_integer(&loc, raw.runs.as_ref(), "runs", defaults::RUNS, 1)?;
     check_runs(runs).map_err(|e| loc.error(raw.runs.as_ref().unwrap().span(), e.to_string()))?;
@@ -224,6 +246,19 @@ pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanE
         }
     }
 
+    // Bounded before it is expanded: a grid's product can be astronomically large.
+    let grid_points = grid
+        .iter()
+        .map(|(_, values)| values.get_ref().len() as u128)
+        .try_fold(1u128, |n, len| n.checked_mul(len))
+        .unwrap_or(u128::MAX);
+    let listed = grid_points * !grid.is_empty() as u128 + raw.points.len() as u128;
+    crate::limits::check_points(listed).map_err(|message| {
+        let span = grid
+            .first()
+            .map_or_else(|| raw.points[0].span(), |(k, _)| k.span());
+        loc.error(span, message)
+    })?;
     let mut drafts = Vec::new();
     if !grid.is_empty() {
         let mut index = vec![0usize; grid.len()];
@@ -298,6 +333,76 @@ pub fn parse(text: &str, file: &str, base_dir: &Path) -> Result<SweepPlan, PlanE
         job_runs,
         points,
     })
+}
+
+/// One experiment from parameters given as (key, value) pairs — a sweep file's `[params]` table
+/// in another form (the Python package's keywords) — checked exactly as a sweep point is, with
+/// the same messages (without a location: the key names the value). Relative paths are relative
+/// to `base_dir`. `seed` is the experiment's; `episodes` is one of the keys.
+pub fn experiment(params: &[(String, Value)], seed: u64, base_dir: &Path) -> Result<Point, String> {
+    let loc = Locator {
+        file: String::new(),
+        text: "",
+    };
+    let mut draft = Draft {
+        spec: ExperimentSpec {
+            seed,
+            ..ExperimentSpec::default()
+        },
+        ..Draft::default()
+    };
+    for (key, value) in params {
+        let key = Spanned::new(0..0, key.clone());
+        draft
+            .set(
+                &loc,
+                &key,
+                &Spanned::new(0..0, value.clone()),
+                base_dir,
+                false,
+            )
+            .map_err(|e| e.message)?;
+    }
+    // Keys are the point's own: each must apply to it.
+    let (point, _) = draft.finish(&loc, 0, 0).map_err(|e| {
+        // Every message of a point starts with where it is; here there is one point.
+        let message = e.message.strip_prefix("point 0: ").unwrap_or(&e.message);
+        message.to_string()
+    })?;
+    Ok(point)
+}
+
+/// A sweep table to be read from elsewhere than the directory its paths are relative to (the
+/// Python package writes a plan given as a dict to a temporary file): its `trainer` and
+/// `affordances` paths made absolute against `base_dir`, as `parse` would resolve them.
+pub fn absolute_paths(sweep: &mut toml::Table, base_dir: &Path) {
+    let fix = |key: &str, value: &mut Value| match (key, value) {
+        ("trainer", Value::String(s)) if s != "default" => {
+            *s = base_dir.join(&*s).display().to_string()
+        }
+        ("affordances", Value::String(s)) => *s = AffordanceChoice::parse(s, base_dir).describe(),
+        _ => {}
+    };
+    let fix_table = |table: &mut toml::Table| {
+        for (key, value) in table.iter_mut() {
+            match value {
+                Value::Array(items) => items.iter_mut().for_each(|v| fix(key, v)),
+                value => fix(key, value),
+            }
+        }
+    };
+    for section in ["params", "grid"] {
+        if let Some(Value::Table(table)) = sweep.get_mut(section) {
+            fix_table(table);
+        }
+    }
+    if let Some(Value::Array(points)) = sweep.get_mut("points") {
+        for point in points {
+            if let Value::Table(table) = point {
+                fix_table(table);
+            }
+        }
+    }
 }
 
 fn top_integer(
@@ -475,6 +580,18 @@ impl Draft {
         self.spec.validate().map_err(|e: ParamError| {
             loc.error(at(&self.spans, e.name), format!("point {id}: {e}"))
         })?;
+        if external {
+            let provisional = self
+                .spec
+                .build(crate::affordances::Affordances::oracle(), None)
+                .map_err(|e| loc.error(at(&self.spans, e.name), format!("point {id}: {e}")))?;
+            crate::engine::external::supports(&provisional).map_err(|e| {
+                loc.error(
+                    at(&self.spans, "advisor"),
+                    format!("point {id}: advisor = \"external\": {e}"),
+                )
+            })?;
+        }
         let affordances = match self.spec.method {
             Method::Rl => None,
             _ => Some(
@@ -535,13 +652,11 @@ impl SweepPlan {
         out
     }
 
-    /// A 64-bit identity of everything that decides the results (not job sizes or workers).
-    pub fn hash(&self) -> u64 {
-        let text = self.resolved_toml();
-        let lo = crc32fast::hash(text.as_bytes()) as u64;
-        let mut h = crc32fast::Hasher::new_with_initial(0x9e37_79b9);
-        h.update(text.as_bytes());
-        lo | (h.finalize() as u64) << 32
+    /// A 64-bit identity of everything that decides the results (not job sizes or workers):
+    /// the resolved plan and `inputs`, the checksums of the files and models it resolved to.
+    pub fn hash(&self, inputs: &str) -> u64 {
+        let text = format!("{}\n{inputs}", self.resolved_toml());
+        crate::fileformat::fnv1a(text.as_bytes())
     }
 }
 
@@ -738,6 +853,36 @@ mod tests {
     }
 
     #[test]
+    fn key_value_pairs_are_checked_as_a_sweep_point_is() {
+        let pairs = |kv: &[(&str, Value)]| -> Vec<(String, Value)> {
+            kv.iter().map(|(k, v)| (k.to_string(), v.clone())).collect()
+        };
+        let base = Path::new("/base");
+        let p = experiment(
+            &pairs(&[("method", "irl".into()), ("feedback", 0.3.into())]),
+            7,
+            base,
+        )
+        .unwrap();
+        assert_eq!((p.spec.seed, p.spec.feedback), (7, Some(0.3)));
+        assert_eq!(p.trainer, Some(TrainerChoice::Default));
+        let e = experiment(&pairs(&[("alpah", 0.1.into())]), 1, base).unwrap_err();
+        assert!(
+            e.starts_with("unknown parameter alpah; did you mean alpha?"),
+            "{e}"
+        );
+        let e = experiment(&pairs(&[("alpha", 2.into())]), 1, base).unwrap_err();
+        assert_eq!(e, "alpha = 2: the learning rate α must be in (0, 1]");
+        let e = experiment(
+            &pairs(&[("method", "rl".into()), ("decay", 0.5.into())]),
+            1,
+            base,
+        )
+        .unwrap_err();
+        assert!(e.contains("only to method irl"), "{e}");
+    }
+
+    #[test]
     fn a_point_of_another_method_does_not_inherit_irl_parameters() {
         let p = plan(
             "name = \"x\"\n[params]\nmethod = \"irl\"\nconsistency = 0.5\ntrainer = \"t.bin\"\n[[points]]\n[[points]]\nmethod = \"aff\"\n",
@@ -749,12 +894,51 @@ mod tests {
     }
 
     #[test]
+    fn the_json_schema_lists_every_point_key() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("schemas/sweep.schema.json");
+        let schema: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        let keys = |v: &serde_json::Value| -> std::collections::BTreeSet<String> {
+            v.as_object().unwrap().keys().cloned().collect()
+        };
+        let expected: std::collections::BTreeSet<String> =
+            point_keys().iter().map(|k| k.to_string()).collect();
+        assert_eq!(keys(&schema["$defs"]["params"]["properties"]), expected);
+        assert_eq!(keys(&schema["properties"]["grid"]["properties"]), expected);
+    }
+
+    #[test]
+    fn a_shared_parameter_applies_where_it_can_and_must_apply_somewhere() {
+        let p = plan(
+            "name = \"x\"\n[params]\nfeedback = 0.3\nreading = \"authors\"\n[grid]\nmethod = [\"aff\", \"irl\"]\n",
+        )
+        .unwrap();
+        assert_eq!(p.points[0].spec.feedback, None);
+        assert_eq!(p.points[1].spec.feedback, Some(0.3));
+        assert!(
+            p.points
+                .iter()
+                .all(|q| q.spec.reading == crate::params::Reading::Authors)
+        );
+        let toml = p.resolved_toml();
+        assert!(toml.contains("reading = \"authors\""), "{toml}");
+        assert!(toml.contains("failure_q = -0.1"), "{toml}");
+        let e = err("name = \"x\"\n[params]\nmethod = \"aff\"\n[grid]\ndecay = [0.9, 1.0]\n");
+        assert_eq!(e.line, 5, "{e}");
+        assert!(e.message.contains("applies to no point"), "{e}");
+    }
+
+    #[test]
     fn the_plan_hash_follows_the_resolved_parameters_only() {
         let a = plan("name = \"x\"\n[params]\nmethod = \"aff\"\n").unwrap();
         let b =
             plan("name = \"x\"\njob_runs = 3\n[params]\nmethod = \"aff\"\nalpha = 0.3\n").unwrap();
         let c = plan("name = \"x\"\n[params]\nmethod = \"aff\"\nalpha = 0.4\n").unwrap();
-        assert_eq!(a.hash(), b.hash());
-        assert_ne!(a.hash(), c.hash());
+        assert_eq!(a.hash(""), b.hash(""));
+        assert_ne!(a.hash(""), c.hash(""));
+        assert_ne!(
+            a.hash("trainer t.bin 1234abcd"),
+            a.hash("trainer t.bin 1234abce")
+        );
     }
 }

@@ -10,7 +10,8 @@
 
 use super::super::batch::RunQueue;
 use super::super::{
-    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_ROWS, Sink, Tables, initial_q,
+    AdviceCounts, EpisodeRecord, Experiment, Outcome, Q_ROWS, RunTotal, Sink, Tables,
+    TeachingCounts, initial_q,
 };
 use crate::rng::{self, high, low, pick_index, xoshiro_next};
 use crate::task::{ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
@@ -34,6 +35,8 @@ struct Chunk {
     steps: [u32; LANES],
     episode: [u32; LANES],
     advised: [u32; LANES],
+    /// Σ reward of the run's episodes so far, in hundredths.
+    reward_total: [i64; LANES],
     /// The current state and pending action as one index, `state * 8 + action`: the flat
     /// position of Q(s, a) in the slot's table.
     pair: [u16; LANES],
@@ -52,6 +55,7 @@ impl Chunk {
             steps: [0; LANES],
             episode: [0; LANES],
             advised: [0; LANES],
+            reward_total: [0; LANES],
             pair: [0; LANES],
             idle: [true; LANES],
             run: [0; LANES],
@@ -76,6 +80,7 @@ struct Slot {
     steps: u32,
     episode: u32,
     advised: u32,
+    reward_total: i64,
     pair: u16,
     idle: bool,
     run: u64,
@@ -89,6 +94,7 @@ impl Chunk {
             steps: self.steps[k],
             episode: self.episode[k],
             advised: self.advised[k],
+            reward_total: self.reward_total[k],
             pair: self.pair[k],
             idle: self.idle[k],
             run: self.run[k],
@@ -101,6 +107,7 @@ impl Chunk {
         self.steps[k] = slot.steps;
         self.episode[k] = slot.episode;
         self.advised[k] = slot.advised;
+        self.reward_total[k] = slot.reward_total;
         self.pair[k] = slot.pair;
         self.idle[k] = slot.idle;
         self.run[k] = slot.run;
@@ -196,6 +203,7 @@ impl Batch<'_> {
         chunk.set_stream(k, words);
         chunk.run[k] = run;
         chunk.episode[k] = 0;
+        chunk.reward_total[k] = 0;
         chunk.idle[k] = false;
         let x = self.fresh_choice_draw(c, k);
         self.start_episode(c, k, x);
@@ -220,7 +228,7 @@ impl Batch<'_> {
         let action = self
             .t
             .choose(&chunk.q[k][INITIAL as usize].0, INITIAL as usize, x);
-        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
+        chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + (action & 7) as u16;
     }
 
     /// One lockstep step of every slot, a chunk at a time across lanes.
@@ -267,6 +275,8 @@ impl Batch<'_> {
             FAILED => Outcome::Failure,
             _ => Outcome::Truncated,
         };
+        chunk.reward_total[k] += outcome.reward_centi(chunk.steps[k]);
+        let last = chunk.episode[k] + 1 == t.episodes;
         sink.episode(
             chunk.run[k],
             chunk.episode[k],
@@ -274,7 +284,21 @@ impl Batch<'_> {
                 steps: chunk.steps[k],
                 outcome,
                 advised: chunk.advised[k],
-                advice: AdviceCounts::builtin(chunk.advised[k]),
+                teaching: if t.advice.is_some() {
+                    TeachingCounts::random(chunk.advised[k])
+                } else {
+                    TeachingCounts::NONE
+                },
+                advice: if t.advice.is_some() {
+                    AdviceCounts::builtin(chunk.advised[k])
+                } else {
+                    AdviceCounts::default()
+                },
+                eval: None,
+                run_total: last.then_some(RunTotal {
+                    reward_centi: chunk.reward_total[k],
+                    eval_reward_centi: 0,
+                }),
             },
         );
         chunk.episode[k] += 1;
@@ -297,7 +321,7 @@ impl Batch<'_> {
             t.actions[INITIAL as usize][pick_index(low(x), t.count[INITIAL as usize]) as usize];
         // SAFETY: this engine runs only where AVX2 exists.
         let greedy = unsafe { x86::greedy(row) };
-        let action = select(t.explore.hits(high(x)), random, greedy);
+        let action = select(t.explore.hits(high(x)), random, greedy) & 7;
         chunk.pair[k] = INITIAL as u16 * ACTIONS as u16 + action as u16;
     }
 
@@ -416,6 +440,7 @@ mod x86 {
     /// The maximum of the 8 lanes, in every lane.
     #[inline(always)]
     unsafe fn max_all(v: __m256) -> __m256 {
+        // SAFETY: register-only AVX instructions; callers run only where AVX2 exists.
         unsafe {
             let v = _mm256_max_ps(v, _mm256_permute2f128_ps(v, v, 1));
             let v = _mm256_max_ps(v, _mm256_permute_ps(v, 0b01_00_11_10));
@@ -427,6 +452,8 @@ mod x86 {
     /// equal maxima).
     #[inline(always)]
     pub(super) unsafe fn greedy(row: &QRow) -> u8 {
+        // SAFETY: a `QRow` is 8 f32 aligned to 32 bytes, one aligned 256-bit load; callers
+        // run only where AVX2 exists.
         unsafe {
             let q = _mm256_load_ps(row.0.as_ptr());
             let hits = _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_EQ_OQ>(q, max_all(q))) as u32;
@@ -463,6 +490,7 @@ mod x86 {
     /// `bits < threshold` in 64-bit lanes, both halves of a chunk: a 16-lane mask.
     #[inline(always)]
     unsafe fn below(lo: __m512i, hi: __m512i, thr_lo: __m512i, thr_hi: __m512i) -> __mmask16 {
+        // SAFETY: register-only AVX-512 instructions; callers run only where they exist.
         unsafe {
             let a = _mm512_cmplt_epu64_mask(lo, thr_lo) as u16;
             let b = _mm512_cmplt_epu64_mask(hi, thr_hi) as u16;
@@ -473,6 +501,7 @@ mod x86 {
     /// The 32-bit lanes holding the low halves of two vectors of 64-bit lanes.
     #[inline(always)]
     unsafe fn low_halves(lo: __m512i, hi: __m512i) -> __m512i {
+        // SAFETY: register-only AVX-512 instructions; callers run only where they exist.
         unsafe {
             let order =
                 _mm512_setr_epi32(0, 2, 4, 6, 8, 10, 12, 14, 16, 18, 20, 22, 24, 26, 28, 30);
@@ -483,6 +512,7 @@ mod x86 {
     /// 16 lanes of 32 bits widened to two vectors of 64-bit lanes.
     #[inline(always)]
     unsafe fn widen(v: __m512i) -> (__m512i, __m512i) {
+        // SAFETY: register-only AVX-512 instructions; callers run only where they exist.
         unsafe {
             (
                 _mm512_cvtepu32_epi64(_mm512_castsi512_si256(v)),
@@ -509,6 +539,8 @@ mod x86 {
         /// The entries of `states` (each below `Q_ROWS`).
         #[inline(always)]
         unsafe fn get(self, states: __m512i) -> __m512i {
+            // SAFETY: register-only AVX-512 permutes (an index picks a lane, never memory);
+            // callers run only where AVX-512 exists.
             unsafe {
                 // States 0–31 from the first two registers (5 index bits), 32–47 from the
                 // third (4 bits).
@@ -526,6 +558,8 @@ mod x86 {
     #[inline(always)]
     unsafe fn lanes(v: __m512i) -> [u32; LANES] {
         let mut out = [0u32; LANES];
+        // SAFETY: `out` is 16 × 4 bytes, one unaligned 512-bit store; callers run only where
+        // AVX-512 exists.
         unsafe { _mm512_storeu_si512(out.as_mut_ptr().cast(), v) };
         std::hint::black_box(out)
     }
@@ -541,6 +575,8 @@ mod x86 {
     /// Every `q + row[k]` must be the start of a `QRow`.
     #[inline(always)]
     unsafe fn load_rows(q: *const f32, row: __m512i) -> [__m512; ACTIONS] {
+        // SAFETY: every `q + at[k]` starts a `QRow` (this function's contract), 8 f32 aligned
+        // to 32 bytes: each load reads one row; the rest works on registers.
         unsafe {
             let at = lanes(row);
             let load = |k: usize| _mm256_load_ps(q.add(at[k] as usize));
@@ -594,6 +630,10 @@ mod x86 {
         w: &WideTables,
         chunk: &mut Chunk,
     ) -> u16 {
+        // SAFETY: the caller guarantees AVX-512 and that every pair's state has a Q row;
+        // loads and stores stay within the chunk's arrays (16 lanes each), gathers index the
+        // 48-row tables with states below `Q_ROWS`, and each lane's row lies within its own
+        // table.
         unsafe {
             let x_lo = draw8(&mut chunk.rng, 0);
             let x_hi = draw8(&mut chunk.rng, 8);
