@@ -306,15 +306,10 @@ impl Simd<L> for Avx512 {
         // SAFETY: see `halves`; the caller guarantees the indices. Slot pairs j, j + 1 are one
         // 64-bit element (rows start at even floats of an 8-byte aligned table).
         unsafe {
+            // Pairs of slots as 64-bit elements, an odd last slot with the padding after it:
+            // a gather costs about the same whatever its width or mask here, and two 64-bit
+            // gathers of 8 beat one 32-bit gather of 16.
             let mut out = [_mm512_setzero_ps(); S];
-            if S == 3 {
-                // Three slots as three 32-bit gathers: as fast as pairs here, without the
-                // permutes that split pairs.
-                for (j, o) in out.iter_mut().enumerate() {
-                    *o = _mm512_i32gather_ps::<4>(idx, base.add(j).cast());
-                }
-                return out;
-            }
             let (even, odd) = halves();
             let lo = _mm512_castsi512_si256(idx);
             let hi = _mm512_extracti64x4_epi64::<1>(idx);
