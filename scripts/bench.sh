@@ -48,15 +48,15 @@ engines = [m for m in rows if m["workload"] in ("rl", "aff", "irl")]
 if engines:
     out.append("### Kernels against the scalar reference (one thread)")
     out.append("")
-    out.append("| workload | implementation | env-steps | median s | min–max s | M env-steps/s | × reference |")
-    out.append("|---|---|---:|---:|---:|---:|---:|")
+    out.append("| workload | implementation | env-steps | median s | min–max s | M env-steps/s | cycles/step at 3.4 GHz | × reference |")
+    out.append("|---|---|---:|---:|---:|---:|---:|---:|")
     for w in ("rl", "aff", "irl"):
         ms = [m for m in engines if m["workload"] == w]
         ref = next((m for m in ms if m["impl"] == "reference"), None)
         for m in ms:
             ratio = m["msteps_per_s"] / ref["msteps_per_s"] if ref else float("nan")
             out.append(f"| {w} | {m['impl']} | {m['steps']} | {m['seconds']:.4f} | {spread(m)} | "
-                       f"{m['msteps_per_s']:.1f} | {ratio:.2f} |")
+                       f"{m['msteps_per_s']:.1f} | {3400 / m['msteps_per_s']:.1f} | {ratio:.2f} |")
     out.append("")
 
 sweep = [m for m in rows if m["workload"] == "sweep"]

@@ -133,6 +133,65 @@ fn in_order(v: __m256) -> __m256i {
     }
 }
 
+impl Avx2 {
+    /// The 8 rows of 8 floats that start at `base + idx[k]`.
+    ///
+    /// # Safety
+    /// Every row must be readable and start 32-byte aligned.
+    #[inline(always)]
+    unsafe fn rows(self, base: *const f32, idx: __m256i) -> [__m256; 8] {
+        let mut at = [0u32; L];
+        // SAFETY: see `sign`; the caller guarantees the rows.
+        unsafe {
+            _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
+            let mut rows = [_mm256_setzero_ps(); 8];
+            for (row, &at) in rows.iter_mut().zip(&at) {
+                *row = _mm256_load_ps(base.add(at as usize));
+            }
+            rows
+        }
+    }
+}
+
+/// Rows r[k] (lane k's 8 slots) into slots (slot j of the 8 lanes), by the usual three rounds
+/// of unpacks, shuffles and 128-bit permutes.
+#[inline(always)]
+fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
+    // SAFETY: see `sign`.
+    unsafe {
+        let t: [__m256; 8] = [
+            _mm256_unpacklo_ps(r[0], r[1]),
+            _mm256_unpackhi_ps(r[0], r[1]),
+            _mm256_unpacklo_ps(r[2], r[3]),
+            _mm256_unpackhi_ps(r[2], r[3]),
+            _mm256_unpacklo_ps(r[4], r[5]),
+            _mm256_unpackhi_ps(r[4], r[5]),
+            _mm256_unpacklo_ps(r[6], r[7]),
+            _mm256_unpackhi_ps(r[6], r[7]),
+        ];
+        let u: [__m256; 8] = [
+            _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+            _mm256_shuffle_ps::<0xee>(t[0], t[2]),
+            _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+            _mm256_shuffle_ps::<0xee>(t[1], t[3]),
+            _mm256_shuffle_ps::<0x44>(t[4], t[6]),
+            _mm256_shuffle_ps::<0xee>(t[4], t[6]),
+            _mm256_shuffle_ps::<0x44>(t[5], t[7]),
+            _mm256_shuffle_ps::<0xee>(t[5], t[7]),
+        ];
+        [
+            _mm256_permute2f128_ps::<0x20>(u[0], u[4]),
+            _mm256_permute2f128_ps::<0x20>(u[1], u[5]),
+            _mm256_permute2f128_ps::<0x20>(u[2], u[6]),
+            _mm256_permute2f128_ps::<0x20>(u[3], u[7]),
+            _mm256_permute2f128_ps::<0x31>(u[0], u[4]),
+            _mm256_permute2f128_ps::<0x31>(u[1], u[5]),
+            _mm256_permute2f128_ps::<0x31>(u[2], u[6]),
+            _mm256_permute2f128_ps::<0x31>(u[3], u[7]),
+        ]
+    }
+}
+
 impl Simd<L> for Avx2 {
     type U = __m256i;
     type F = __m256;
@@ -353,6 +412,16 @@ impl Simd<L> for Avx2 {
 
     #[inline(always)]
     unsafe fn gather_row<const S: usize>(self, base: *const f32, idx: __m256i) -> [__m256; S] {
+        if S == 8 {
+            // Rows of 8 are one aligned 256-bit load each: 8 loads and an 8 × 8 transpose cost
+            // less here than 8 gathers of 4.
+            // SAFETY: the caller guarantees every row; the rows of 8 start at multiples of 8
+            // floats of a 64-byte aligned table.
+            let rows = unsafe { transpose8(self.rows(base, idx)) };
+            let mut out = [rows[0]; S];
+            out.copy_from_slice(&rows[..S]);
+            return out;
+        }
         // SAFETY: see `sign`; the caller guarantees the indices. Slot pairs j, j + 1 are one
         // 64-bit element; gathering lanes 0, 1, 4, 5 and 2, 3, 6, 7 lets one shuffle per slot
         // put the lanes in order.

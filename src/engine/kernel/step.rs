@@ -146,12 +146,15 @@ fn needs_checks<V: Simd<L>, const L: usize>(
         .min(record::PACKED_STEPS)
         .saturating_sub(block);
     let episodes_from = layout.episodes.saturating_sub(block);
-    chunks.iter().any(|chunk| {
+    // (A loop, not `any` with a closure: see `greedy`.)
+    let mut near = 0;
+    for chunk in chunks {
         let active = v.m_from_bits(chunk.active);
         let safe_steps = v.lt_u(v.load_u(&chunk.steps), v.splat_u(steps_from));
         let safe_episodes = v.lt_u(v.load_u(&chunk.episode), v.splat_u(episodes_from));
-        v.m_bits(v.m_andnot(v.m_and(safe_steps, safe_episodes), active)) != 0
-    })
+        near |= v.m_bits(v.m_andnot(v.m_and(safe_steps, safe_episodes), active));
+    }
+    near != 0
 }
 
 /// What a step has read for a chunk before its arithmetic.
