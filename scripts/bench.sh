@@ -93,6 +93,21 @@ if advice:
                    f"{cell('latency_p50_ms', '{:.3f}')} | {cell('latency_p99_ms', '{:.3f}')} |")
     out.append("")
 
+strategies = [m for m in rows if m["workload"] == "strategies"]
+if strategies:
+    s0 = strategies[0]
+    out.append(f"### Teaching strategies ({s0['kernel']} kernel, irl, C = 1, unlimited budget, "
+               f"{s0['runs']} runs × {s0['episodes']} episodes, one thread)")
+    out.append("")
+    out.append("| strategy | env-steps | median s | min–max s | M env-steps/s | cycles/step at 3.4 GHz | × random |")
+    out.append("|---|---:|---:|---:|---:|---:|---:|")
+    random = next((m for m in strategies if m["impl"] == "random"), None)
+    for m in strategies:
+        ratio = m["msteps_per_s"] / random["msteps_per_s"] if random else float("nan")
+        out.append(f"| {m['impl']} | {m['steps']} | {m['seconds']:.4f} | {spread(m)} | "
+                   f"{m['msteps_per_s']:.1f} | {3400 / m['msteps_per_s']:.1f} | {ratio:.2f} |")
+    out.append("")
+
 scaling = [m for m in rows if m["workload"] == "scaling"]
 if scaling:
     out.append(f"### Scaling (aff, {scaling[0]['impl']} kernel, one thread)")

@@ -4,7 +4,8 @@
 //! Workloads: the engine kernels against the scalar reference (`rl`, `aff`, `irl`, one thread),
 //! the sweep server with 1 and 2 worker processes against the engine alone on the same work
 //! (`sweep`), advice round trips to an attached simulated advisor against the built-in advisor
-//! (`advice`), and how the cost grows with runs, episodes and batch size (`scaling`); and the
+//! (`advice`), every teaching strategy in the fastest kernel (`strategies`), and how the cost
+//! grows with runs, episodes and batch size (`scaling`); and the
 //! memory an environment takes (`memory_per_environment`, printed with every workload).
 
 use crate::affordances::Affordances;
@@ -404,6 +405,58 @@ pub fn advice(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
     }
     let _ = proxy.wait();
     result
+}
+
+/// Every advising teaching strategy in the fastest kernel, side by side with `random` in one
+/// run (repetitions interleaved): `irl`, C = 1, unlimited budget, always followed, L = 0.5 for
+/// `random`, the default thresholds t = t_ask = 0.05; 1000 runs × 100 episodes, one thread.
+pub fn strategies(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
+    use crate::engine::Strategy;
+    use crate::params::defaults;
+    let kernel = Kernel::detect();
+    let trainer = default_trainer()?;
+    let runs = 1000;
+    let mut points = Vec::new();
+    for strategy in Strategy::ALL.into_iter().filter(|s| s.advises()) {
+        let spec = ExperimentSpec {
+            method: Method::Irl,
+            episodes: 100,
+            advice: Some(strategy),
+            feedback: strategy.uses_feedback().then_some(0.5),
+            consistency: Some(1.0),
+            threshold: strategy.uses_threshold().then_some(defaults::THRESHOLD),
+            ask_threshold: strategy
+                .uses_ask_threshold()
+                .then_some(defaults::ASK_THRESHOLD),
+            ..ExperimentSpec::default()
+        };
+        let exp = spec.build(Affordances::oracle(), Some(trainer.q()))?;
+        anyhow::ensure!(
+            exp.batch_supported(),
+            "{strategy}: not stepped by the kernels"
+        );
+        points.push((strategy, exp));
+    }
+    let mut times = vec![Vec::new(); points.len()];
+    let mut steps = vec![0; points.len()];
+    for _ in 0..repetitions.max(1) {
+        for (i, (_, exp)) in points.iter().enumerate() {
+            let (s, t) = run_once(exp, runs, Implementation::Batch(kernel), batch_default());
+            steps[i] = s;
+            times[i].push(t);
+        }
+    }
+    let mut out = Vec::new();
+    for (((strategy, exp), t), s) in points.iter().zip(times).zip(steps) {
+        let mut m = summarize("strategies", strategy.name(), s, t);
+        m.threads = Some(1);
+        out.push(
+            m.with("kernel", kernel.name())
+                .with("runs", runs)
+                .with("episodes", exp.episodes),
+        );
+    }
+    Ok(out)
 }
 
 /// How the kernel's cost grows with runs, episodes and batch size (`aff`, one thread).

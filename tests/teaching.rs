@@ -2,7 +2,8 @@
 //! real runs, every engine against the reference, and their statistical behaviour with fixed
 //! seeds and tolerances from the standard error.
 
-use crate::common::{Everything, experiment, mean_and_se};
+use crate::common::{Everything, experiment, experiment_with, mean_and_se};
+use irlab::affordances::Affordances;
 use irlab::engine::batch;
 use irlab::engine::kernel::Kernel;
 use irlab::engine::parallel::{RangeQueue, run_threads};
@@ -262,6 +263,81 @@ fn every_engine_equals_the_reference_for_every_strategy_and_exploration() {
         let threads = Everything::merge(run_threads(&exp, 0..24, 3, 5, Everything::default));
         assert!(threads == expected, "{name}: 3 threads");
     }
+}
+
+/// Every advising strategy stepped by the kernels themselves (no fall-back to the reference):
+/// unlimited and with budgets that run out mid-run, followed always or partly, worst or random
+/// bad advice, constant and decaying L, rows of 3, 4 and 8 slots, truncations; every kernel,
+/// several batch sizes and thread counts, bit for bit against the reference.
+#[test]
+fn every_kernel_steps_every_advising_strategy_as_the_reference_does() {
+    let oracle = irlab::task::ORACLE_MASKS;
+    // A model that affords more: 4 actions in state 0 and 7 (rows of 4), 6 in state 12 (rows of
+    // 8 with −∞ beyond n), and episodes that fail.
+    let mut four = oracle;
+    four[7] = 0b0111_1000;
+    four[0] = 0b0110_1001;
+    let mut six = four;
+    six[12] = 0b1011_1101;
+    let mut ran_out_mid_run = 0;
+    for (masks_name, masks) in [("oracle", oracle), ("four", four), ("six", six)] {
+        for spec in every_strategy(30) {
+            let strategy = spec.advice.unwrap();
+            if !strategy.advises() {
+                continue;
+            }
+            let variants = [
+                ("unlimited", spec.clone()),
+                (
+                    "budget 25, C 0.8, L decaying",
+                    ExperimentSpec {
+                        budget: Some(25),
+                        consistency: Some(0.8),
+                        decay: strategy.uses_feedback().then_some(0.9),
+                        ..spec.clone()
+                    },
+                ),
+                (
+                    "budget 60, follow 0.6, random bad advice, truncated at 25",
+                    ExperimentSpec {
+                        budget: Some(60),
+                        follow: Some(0.6),
+                        bad_advice: Some(irlab::engine::BadAdvice::Random),
+                        consistency: Some(0.5),
+                        max_steps: 25,
+                        ..spec.clone()
+                    },
+                ),
+            ];
+            for (variant, spec) in variants {
+                let name = format!("{strategy}, {masks_name}, {variant}");
+                let exp = experiment_with(spec, Affordances::from_masks(masks));
+                assert!(exp.batch_supported(), "{name}: stepped by the kernels");
+                let expected = reference_all(&exp, 0..40);
+                ran_out_mid_run += expected
+                    .episodes
+                    .iter()
+                    .filter(|((_, e), r)| r.teaching.budget_out && e + 1 < exp.episodes)
+                    .count();
+                for kernel in Kernel::available() {
+                    for batch in [1, 9, 16, 40] {
+                        let mut got = Everything::default();
+                        batch::run_with(kernel, &exp, batch, &RangeQueue::new(0..40), &mut got);
+                        assert!(got == expected, "{name}: {kernel:?} batch {batch}");
+                    }
+                }
+                for threads in [2, 3] {
+                    let parts = run_threads(&exp, 0..40, threads, 16, Everything::default);
+                    let got = Everything::merge(parts);
+                    assert!(got == expected, "{name}: {threads} threads");
+                }
+            }
+        }
+    }
+    assert!(
+        ran_out_mid_run > 100,
+        "budgets ran out mid-run {ran_out_mid_run} times"
+    );
 }
 
 #[test]

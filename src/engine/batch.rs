@@ -35,6 +35,11 @@ pub struct Records {
     /// The lane number, and the kind of stop (`layout::record`), when not `packed`.
     pub(crate) meta: Box<[u32]>,
     pub(crate) advised: Box<[u32]>,
+    /// The teaching strategy's counts, and the budget left (`AdviceLayout::teaching`).
+    pub(crate) given: Box<[u32]>,
+    pub(crate) asks: Box<[u32]>,
+    pub(crate) attention: Box<[u32]>,
+    pub(crate) budget: Box<[u32]>,
     pub(crate) len: usize,
     pub(crate) packed: bool,
 }
@@ -52,7 +57,15 @@ pub struct Chunk<const L: usize> {
     pub(crate) steps: Row<u32, L>,
     /// Episodes the lane's run has finished (and reported to the sink).
     pub(crate) episode: Row<u32, L>,
+    /// The advice followed in the episode.
     pub(crate) advised: Row<u32, L>,
+    /// The teaching strategy's counts in the episode, and the budget left in the run.
+    pub(crate) given: Row<u32, L>,
+    pub(crate) asks: Row<u32, L>,
+    pub(crate) attention: Row<u32, L>,
+    pub(crate) budget: Row<u32, L>,
+    /// The budget left when the lane's episode started (to tell the episode it ran out in).
+    pub(crate) budget_before: [u32; L],
     /// Lanes with a run (bit k: lane k).
     pub(crate) active: u32,
     pub(crate) run: [u64; L],
@@ -63,6 +76,9 @@ pub struct Chunk<const L: usize> {
     pub(crate) records: Records,
     /// The lanes' tables, one after another (`Layout::table_len` floats each).
     pub(crate) q: Box<[Row<f32, 16>]>,
+    /// `predictive`: per lane, `ROWS` entries, the slot last seen taken in each state
+    /// (`NEVER_SEEN` before the first).
+    pub(crate) seen: Box<[u32]>,
     /// The lanes' initial tables as the reference keeps them (`FULL` floats each): where a
     /// run's final table takes the values of the actions it never chose from.
     pub(crate) initial: Box<[f32]>,
@@ -84,6 +100,11 @@ impl<const L: usize> Chunk<L> {
             steps: Row([0; L]),
             episode: Row([0; L]),
             advised: Row([0; L]),
+            given: Row([0; L]),
+            asks: Row([0; L]),
+            attention: Row([0; L]),
+            budget: Row([0; L]),
+            budget_before: [0; L],
             active: 0,
             run: [0; L],
             reward_total: [0; L],
@@ -92,10 +113,15 @@ impl<const L: usize> Chunk<L> {
                 steps: vec![0; records].into_boxed_slice(),
                 meta: vec![0; records].into_boxed_slice(),
                 advised: vec![0; records].into_boxed_slice(),
+                given: vec![0; records].into_boxed_slice(),
+                asks: vec![0; records].into_boxed_slice(),
+                attention: vec![0; records].into_boxed_slice(),
+                budget: vec![0; records].into_boxed_slice(),
                 len: 0,
                 packed: true,
             },
             q: vec![Row([0.0; 16]); q_len / 16].into_boxed_slice(),
+            seen: vec![NEVER_SEEN; L * ROWS].into_boxed_slice(),
             initial: vec![0.0; L * FULL].into_boxed_slice(),
         })
     }
@@ -118,6 +144,12 @@ impl<const L: usize> Chunk<L> {
             steps: self.steps.0[k],
             episode: self.episode.0[k],
             advised: self.advised.0[k],
+            given: self.given.0[k],
+            asks: self.asks.0[k],
+            attention: self.attention.0[k],
+            budget: self.budget.0[k],
+            budget_before: self.budget_before[k],
+            seen: std::array::from_fn(|s| self.seen[k * ROWS + s]),
             run: self.run[k],
             reward_total: self.reward_total[k],
         }
@@ -132,6 +164,12 @@ impl<const L: usize> Chunk<L> {
         self.steps.0[k] = lane.steps;
         self.episode.0[k] = lane.episode;
         self.advised.0[k] = lane.advised;
+        self.given.0[k] = lane.given;
+        self.asks.0[k] = lane.asks;
+        self.attention.0[k] = lane.attention;
+        self.budget.0[k] = lane.budget;
+        self.budget_before[k] = lane.budget_before;
+        self.seen[k * ROWS..(k + 1) * ROWS].copy_from_slice(&lane.seen);
         self.run[k] = lane.run;
         self.reward_total[k] = lane.reward_total;
         self.active |= 1 << k;
@@ -148,6 +186,16 @@ impl<const L: usize> Chunk<L> {
     }
 }
 
+/// What an episode of a lane counted beside its steps (irl).
+#[derive(Clone, Copy, Default)]
+struct Counts {
+    advised: u32,
+    given: u32,
+    asks: u32,
+    attention: u32,
+    budget: u32,
+}
+
 /// Reports lane `k`'s episode to the sink, as every engine describes it, and counts it.
 fn report<const L: usize, const ADVICE: bool>(
     chunk: &mut Chunk<L>,
@@ -155,26 +203,37 @@ fn report<const L: usize, const ADVICE: bool>(
     layout: &Layout,
     steps: u32,
     outcome: Outcome,
-    advised: u32,
+    counts: Counts,
     sink: &mut impl Sink,
 ) {
     chunk.reward_total[k] += outcome.reward_centi(steps);
     let episode = chunk.episode.0[k];
     let last = episode + 1 == layout.episodes;
+    let teaching = match layout.advice.as_ref().and_then(|a| a.teaching) {
+        _ if !ADVICE => TeachingCounts::NONE,
+        None => TeachingCounts::random(counts.advised),
+        Some(t) => {
+            let before = std::mem::replace(&mut chunk.budget_before[k], counts.budget);
+            TeachingCounts {
+                given: counts.given,
+                asks: counts.asks,
+                attention: counts.attention,
+                budget_left: t.budget.map(|_| counts.budget as u64),
+                budget_out: t.budget.is_some() && before > 0 && counts.budget == 0,
+                ..TeachingCounts::NONE
+            }
+        }
+    };
     sink.episode(
         chunk.run[k],
         episode,
         EpisodeRecord {
             steps,
             outcome,
-            advised,
-            teaching: if ADVICE {
-                TeachingCounts::random(advised)
-            } else {
-                TeachingCounts::NONE
-            },
+            advised: counts.advised,
+            teaching,
             advice: if ADVICE {
-                AdviceCounts::builtin(advised)
+                AdviceCounts::builtin(teaching.given)
             } else {
                 AdviceCounts::default()
             },
@@ -204,16 +263,27 @@ struct Lane {
     steps: u32,
     episode: u32,
     advised: u32,
+    given: u32,
+    asks: u32,
+    attention: u32,
+    budget: u32,
+    budget_before: u32,
+    seen: [u32; ROWS],
     run: u64,
     reward_total: i64,
 }
+
+/// `predictive`'s entry of a state where the teacher has seen nothing yet.
+const NEVER_SEEN: u32 = u32::MAX;
 
 /// Bytes one environment of the batch engine holds for an experiment whose rows are `stride`
 /// floats: its table, and everything (stream, lane fields, draws, record room, initial table).
 pub const fn bytes_per_environment(stride: usize, advice: bool) -> (usize, usize) {
     let q = ROWS * stride * 4;
-    let draws = 2 * BLOCK * (1 + advice as usize) * 4;
-    let lane = 4 * 8 + 6 * 4 + 8 + 8 + 3 * 4 * (BLOCK + 1) + 4 * FULL;
+    // x, and y and z with a trainer.
+    let draws = 2 * BLOCK * (1 + 2 * advice as usize) * 4;
+    // Stream; the u32 fields; run and reward total; 7 record fields; `seen`; initial table.
+    let lane = 4 * 8 + 11 * 4 + 8 + 8 + 7 * 4 * (BLOCK + 1) + 4 * ROWS + 4 * FULL;
     (q, q + draws + lane)
 }
 
@@ -235,8 +305,9 @@ pub fn run_with(
     sink: &mut impl Sink,
 ) {
     assert!(kernel.is_available(), "kernel {kernel:?} is not available");
-    if !exp.batch_supported() {
-        // Strategies, explorations and evaluation the batch engine does not step yet.
+    if !exp.batch_supported() || (kernel == Kernel::Avx512V1 && !exp.paper_teacher()) {
+        // Explorations, Advise and evaluation the batch engine does not step yet (and the
+        // strategies the previous kernel never stepped).
         super::run_reference_queue(exp, queue, sink);
         return;
     }
@@ -356,14 +427,24 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             } else {
                 (r.steps[i], r.meta[i])
             };
-            let advised = if ADVICE { r.advised[i] } else { 0 };
+            let counts = if ADVICE {
+                Counts {
+                    advised: r.advised[i],
+                    given: r.given[i],
+                    asks: r.asks[i],
+                    attention: r.attention[i],
+                    budget: r.budget[i],
+                }
+            } else {
+                Counts::default()
+            };
             let lane = (meta & record::LANE_BITS) as usize;
             let outcome = match meta >> record::KIND_SHIFT {
                 1 => Outcome::Success,
                 2 => Outcome::Failure,
                 _ => Outcome::Truncated,
             };
-            report::<L, ADVICE>(chunk, lane, self.layout, steps, outcome, advised, sink);
+            report::<L, ADVICE>(chunk, lane, self.layout, steps, outcome, counts, sink);
         }
         chunk.records.len = 0;
     }
@@ -377,9 +458,19 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             lanes &= lanes - 1;
             let chunk = &mut *self.chunks[c];
             if chunk.steps.0[k] == layout.max_steps {
-                let (steps, advised) = (chunk.steps.0[k], chunk.advised.0[k]);
-                let advised = if ADVICE { advised } else { 0 };
-                report::<L, ADVICE>(chunk, k, layout, steps, Outcome::Truncated, advised, sink);
+                let counts = if ADVICE {
+                    Counts {
+                        advised: chunk.advised.0[k],
+                        given: chunk.given.0[k],
+                        asks: chunk.asks.0[k],
+                        attention: chunk.attention.0[k],
+                        budget: chunk.budget.0[k],
+                    }
+                } else {
+                    Counts::default()
+                };
+                let steps = chunk.steps.0[k];
+                report::<L, ADVICE>(chunk, k, layout, steps, Outcome::Truncated, counts, sink);
                 if chunk.episode.0[k] < layout.episodes {
                     // The truncated episode chose a next action; the new one draws afresh.
                     let mut words = chunk.stream(k);
@@ -397,8 +488,8 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
     fn start_episode(&mut self, c: usize, k: usize, words: &mut [u64; 4]) {
         let layout = self.layout;
         let x = xoshiro_next(words);
-        if ADVICE {
-            xoshiro_next(words); // y: a first action is never advised
+        for _ in 1..layout.draws_per_choice() {
+            xoshiro_next(words); // y and z: a first action is never advised
         }
         let chunk = &mut *self.chunks[c];
         let (q, _) = chunk.tables(k, layout.table_len());
@@ -408,6 +499,9 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         chunk.next.0[k] = layout.initial_next(slot);
         chunk.steps.0[k] = 0;
         chunk.advised.0[k] = 0;
+        chunk.given.0[k] = 0;
+        chunk.asks.0[k] = 0;
+        chunk.attention.0[k] = 0;
     }
 
     /// Puts run `run` into lane `k` of chunk `c`: fresh table, first episode, first action.
@@ -420,6 +514,15 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         chunk.run[k] = run;
         chunk.episode.0[k] = 0;
         chunk.reward_total[k] = 0;
+        let budget = layout
+            .advice
+            .as_ref()
+            .and_then(|a| a.teaching)
+            .and_then(|t| t.budget)
+            .unwrap_or(0);
+        chunk.budget.0[k] = budget;
+        chunk.budget_before[k] = budget;
+        chunk.seen[k * ROWS..(k + 1) * ROWS].fill(NEVER_SEEN);
         chunk.active |= 1 << k;
         self.start_episode(c, k, &mut words);
         self.chunks[c].set_stream(k, words);

@@ -372,18 +372,28 @@ impl Experiment {
         }
     }
 
-    /// Whether the batch engine steps this experiment itself: today's methods with ε-greedy
-    /// and the paper's teacher. Everything else runs in the reference engine, one run at a
-    /// time per thread, with the same results.
+    /// Whether the batch engine steps this experiment itself: ε-greedy exploration without
+    /// evaluation episodes, with no teacher or with any teaching strategy that gives advice
+    /// (a budget of at most `u32::MAX`). Everything else — softmax and VDBE exploration,
+    /// Advise, evaluation episodes — runs in the reference engine, one run at a time per
+    /// thread, with the same results.
     pub fn batch_supported(&self) -> bool {
         matches!(self.exploration, Exploration::EGreedy { .. })
             && self.evaluation.is_none()
             && self.advice.as_ref().is_none_or(|a| {
-                a.strategy == Strategy::Random
-                    && a.budget.is_none()
-                    && a.follow == 1.0
-                    && a.bad_advice == BadAdvice::Worst
+                a.strategy.advises() && a.budget.is_none_or(|b| b <= u32::MAX as u64)
             })
+    }
+
+    /// Whether the teacher, if any, is the paper's: `random` advice with an unlimited budget,
+    /// always followed, the worst action when inconsistent (what the `avx512-v1` kernel steps).
+    pub fn paper_teacher(&self) -> bool {
+        self.advice.as_ref().is_none_or(|a| {
+            a.strategy == Strategy::Random
+                && a.budget.is_none()
+                && a.follow == 1.0
+                && a.bad_advice == BadAdvice::Worst
+        })
     }
 
     /// Acting states where the agent has nothing to choose from.
@@ -443,6 +453,19 @@ pub struct AdviceTables {
     pub consistency: Chance,
     pub best: [u8; TABLE_STATES],
     pub worst: [u8; TABLE_STATES],
+    /// I_T(s) ≥ t (every state when the strategy has no threshold).
+    pub important: [bool; TABLE_STATES],
+    pub strategy: Strategy,
+    /// Advice per run; `None` is unlimited.
+    pub budget: Option<u64>,
+    /// The student's threshold on its own gap, as the strategies compare it (f32).
+    pub ask_threshold: f32,
+    /// The follow coin F (from high(z)).
+    pub follow: Chance,
+    /// Inconsistent advice is a random allowed action (from low(z)), not the worst.
+    pub bad_random: bool,
+    /// A third draw z per choice.
+    pub draws_z: bool,
 }
 
 impl Tables {
@@ -477,9 +500,11 @@ impl Tables {
         let advice = exp.advice.as_ref().map(|advice| {
             let mut best = [0u8; TABLE_STATES];
             let mut worst = [0u8; TABLE_STATES];
+            let mut important = [false; TABLE_STATES];
             if let Some(policy) = &advice.policy {
                 best[..ACTING_STATES].copy_from_slice(policy.best());
                 worst[..ACTING_STATES].copy_from_slice(policy.worst());
+                important[..ACTING_STATES].copy_from_slice(policy.important());
             }
             AdviceTables {
                 feedback: advice
@@ -490,6 +515,13 @@ impl Tables {
                 consistency: Chance::new(advice.consistency),
                 best,
                 worst,
+                important,
+                strategy: advice.strategy,
+                budget: advice.budget,
+                ask_threshold: advice.ask_threshold as f32,
+                follow: Chance::new(advice.follow),
+                bad_random: advice.bad_advice == BadAdvice::Random,
+                draws_z: advice.draws_z(),
             }
         });
         Tables {

@@ -444,6 +444,20 @@ impl Simd<L> for Avx2 {
     }
 
     #[inline(always)]
+    unsafe fn scatter_u(self, base: *mut u32, idx: __m256i, v: __m256i) {
+        let mut at = [0u32; L];
+        let mut values = [0u32; L];
+        // SAFETY: see `sign`; the caller guarantees the indices.
+        unsafe {
+            _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
+            _mm256_storeu_si256(values.as_mut_ptr().cast(), v);
+            for k in 0..L {
+                *base.add(at[k] as usize) = values[k];
+            }
+        }
+    }
+
+    #[inline(always)]
     unsafe fn scatter_f(self, base: *mut f32, idx: __m256i, v: __m256) {
         let mut at = [0u32; L];
         let mut values = [0f32; L];

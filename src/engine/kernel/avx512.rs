@@ -333,6 +333,12 @@ impl Simd<L> for Avx512 {
     }
 
     #[inline(always)]
+    unsafe fn scatter_u(self, base: *mut u32, idx: __m512i, v: __m512i) {
+        // SAFETY: see `halves`; the caller guarantees the indices.
+        unsafe { _mm512_i32scatter_epi32::<4>(base.cast(), idx, v) }
+    }
+
+    #[inline(always)]
     unsafe fn compress_store(self, m: __mmask16, v: __m512i, out: *mut u32) -> usize {
         // SAFETY: see `halves`; the caller guarantees 16 writable values. The register form
         // and a full store: the memory form of the compress is microcoded.

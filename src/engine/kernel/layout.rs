@@ -8,7 +8,7 @@
 //! has one slot (action 0, value 0: the reference zeroes its row and can only ever choose from
 //! it in the initial state, where `ExperimentSpec::build` refuses a dead end anyway).
 
-use crate::engine::{Q_ROWS, TABLE_STATES, Tables, Update, initial_q};
+use crate::engine::{Q_ROWS, Strategy, TABLE_STATES, Tables, Update, initial_q};
 use crate::rng::{Chance, high, low, pick_index, xoshiro_next};
 use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
 
@@ -42,6 +42,8 @@ pub mod prop {
     pub const BEST_SHIFT: u32 = 4;
     pub const WORST_SHIFT: u32 = 8;
     pub const SLOT_BITS: u32 = 0b111;
+    /// The chosen-in state is important to the trainer: I_T(s) ≥ t.
+    pub const IMPORTANT: u32 = 1 << 12;
     /// Where the chosen-in state's row starts in a lane's table (floats).
     pub const ROW_SHIFT: u32 = 16;
     pub const ROW_BITS: u32 = 0xfff;
@@ -129,6 +131,26 @@ pub struct AdviceLayout {
     /// The feedback coin when it is the same in every episode (η = 1).
     pub feedback_constant: Option<Coin>,
     pub consistency: Coin,
+    /// The strategy, with what it needs beyond the paper's teacher; `None` for the paper's
+    /// (`random`, unlimited, always followed, the worst when inconsistent), whose records
+    /// need only the advice followed.
+    pub teaching: Option<TeachingLayout>,
+    /// A third draw z per choice (the follow coin, a random bad advice).
+    pub draws_z: bool,
+}
+
+/// A teaching strategy as the kernels step it (`engine-v2`, "Teaching strategies").
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TeachingLayout {
+    pub strategy: Strategy,
+    /// Advice per run; `None` is unlimited.
+    pub budget: Option<u32>,
+    /// t_ask, compared in f32 with the student's gap.
+    pub ask_threshold: f32,
+    /// The follow coin F, from high(z).
+    pub follow: Coin,
+    /// Inconsistent advice is `pick_index(low(z), n)`, not the worst slot.
+    pub bad_random: bool,
 }
 
 /// Marks an action that has no slot in a state.
@@ -182,6 +204,9 @@ impl Layout {
             if let Some(a) = advice.filter(|_| kind == 0) {
                 word |= slot(&a.best, choice) << prop::BEST_SHIFT;
                 word |= slot(&a.worst, choice) << prop::WORST_SHIFT;
+                if a.important[choice] {
+                    word |= prop::IMPORTANT;
+                }
             }
             word |= (count[choice] as u32) << prop::COUNT_SHIFT;
             word |= ((choice * stride) as u32) << prop::ROW_SHIFT;
@@ -213,7 +238,19 @@ impl Layout {
                 "the feedback probability L never grows again once it is 0"
             );
             let coins: Vec<Coin> = a.feedback.iter().map(|&c| Coin::new(c)).collect();
+            let paper = a.strategy == Strategy::Random && a.budget.is_none() && !a.draws_z;
+            let teaching = (!paper).then(|| TeachingLayout {
+                strategy: a.strategy,
+                budget: a.budget.map(|b| {
+                    u32::try_from(b).expect("Experiment::batch_supported bounds the budget")
+                }),
+                ask_threshold: a.ask_threshold,
+                follow: Coin::new(a.follow),
+                bad_random: a.bad_random,
+            });
             AdviceLayout {
+                teaching,
+                draws_z: a.draws_z,
                 feedback_constant: coins.windows(2).all(|w| w[0] == w[1]).then(|| coins[0]),
                 feedback,
                 feedback_until: until as u32,
@@ -248,9 +285,9 @@ impl Layout {
         ROWS * self.stride
     }
 
-    /// Draws per action choice: `x`, and `y` with a trainer.
+    /// Draws per action choice: `x`, `y` with a trainer, `z` when its strategy needs it.
     pub fn draws_per_choice(&self) -> usize {
-        1 + self.advice.is_some() as usize
+        1 + self.advice.as_ref().map_or(0, |a| 1 + a.draws_z as usize)
     }
 
     /// A new run's tables (the schedule's rule 1) from its stream `words`, which it advances by

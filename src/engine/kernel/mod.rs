@@ -28,27 +28,32 @@
 //! wound back to where each lane stands.
 //!
 //! # Phase 2 in this layout
-//! The teaching strategies, explorations and counts of `engine-v2` fit without a new layout:
-//! - **Teacher tables** (best, worst, important[s]): facts of the chosen-in state, so fields of
-//!   `Layout::props` beside best/worst (one bit for `important`), read by the same lookup;
-//!   `bad_advice = random` picks from low(z) with the random slot's multiply.
+//! The teaching strategies, explorations and counts of `engine-v2` fit without a new layout.
+//! The strategies are stepped (`step`, `Stepper::teach`):
+//! - **Teacher tables** (best, worst, important[s]): facts of the chosen-in state, fields of
+//!   `Layout::props` (`prop::BEST_SHIFT`, `WORST_SHIFT`, `IMPORTANT`), read by the same
+//!   lookup; `bad_advice = random` picks from low(z) with the random slot's multiply.
 //! - **Student's gap** max − min over A(s') before the update: the greedy gives the max from the
-//!   gathered row; the min is a second compare over the same row with the unused slots (slot ≥
-//!   n, n from `props`) taken as +∞. `ask-uncertain` and `joint` compare it with t_ask.
-//! - **Budget and counters** (B, given, asks, attention, followed, feedback counts): per-lane
-//!   `u32` vectors kept in registers like `advised`, incremented by mask, each one more field
-//!   of the compress-stored records; "the episode during which B reached 0" is a per-lane
-//!   value set by mask. A budget that runs out is an ordinary mask (B > 0).
-//! - **Per-lane per-state values** (predictive's last[s], VDBE's ε(s)): a second per-lane
-//!   table of `ROWS` entries beside the Q-table, gathered at the chosen-in state and scattered
-//!   where it changes; VDBE's update follows the Q update with the same δ.
+//!   gathered row; the min is a second compare over the same row, slots ≥ n (n from `props`)
+//!   left out. `ask-*` and `joint` compare it with t_ask.
+//! - **Budget and counters** (B, given, asks, attention, followed): per-lane `u32` vectors kept
+//!   in registers like `advised`, incremented by mask, each one more field of the
+//!   compress-stored records; a budget that runs out is an ordinary mask (B > 0), and the
+//!   batch engine tells the episode in which it reached 0 from the records.
+//! - **predictive's last[s]**: a per-lane table of `ROWS` entries beside the Q-table (`seen`),
+//!   gathered at the state entered and scattered with the slot taken.
+//! - **A third draw z** is one more pair of rows in the block's draws (`draws_per_choice`).
+//!
+//! Not stepped yet (those experiments run on the reference, `Experiment::batch_supported`),
+//! and how they fit:
+//! - **VDBE's ε(s)**: a per-lane table of `ROWS` entries as `seen`, gathered at the chosen-in
+//!   state and scattered where it changes; VDBE's update follows the Q update with the same δ.
 //! - **Per-lane per-slot counts** (Advise's Δ(s, a)): an `i32` table shaped like the Q-table
 //!   (same cells), gathered with the row index, updated at the chosen cell.
 //! - **Softmax and Advise's weights**: `exp_f32` lane-wise over the gathered slots (plain
 //!   mul/add/min/max, a round-to-nearest by adding 1.5·2²³, an exponent shift), running sums in
 //!   slot order (= code order); "the first b with t < c_b" is a count of compares; unused slots
 //!   get weight 0 by the same slot ≥ n mask.
-//! - **A third draw z** is one more pair of rows in the block's draws (`draws_per_choice`).
 //! - **Evaluation episodes** take no draws and do not learn: a plain-code pass over a lane's
 //!   table after episodes K, 2K, …, reached by the same exit as a run's end (the block looks for
 //!   it only where a lane is within `BLOCK` episodes of it).
@@ -305,6 +310,14 @@ mod tests {
                 p.scatter_f(out_p.as_mut_ptr(), distinct, fa);
             }
             assert_eq!(out_v, out_p);
+            let mut words_v = vec![0u32; 512];
+            let mut words_p = vec![0u32; 512];
+            // SAFETY: indices below 512.
+            unsafe {
+                v.scatter_u(words_v.as_mut_ptr(), u_of(v, distinct), va);
+                p.scatter_u(words_p.as_mut_ptr(), distinct, a);
+            }
+            assert_eq!(words_v, words_p);
             let (mut cv, mut cp) = ([0u32; 16], [0u32; 16]);
             // SAFETY: 16 ≥ L values writable.
             unsafe {

@@ -216,6 +216,13 @@ impl<const L: usize> Simd<L> for Portable {
         }
     }
     #[inline(always)]
+    unsafe fn scatter_u(self, base: *mut u32, idx: [u32; L], v: [u32; L]) {
+        for k in 0..L {
+            // SAFETY: the caller guarantees every index is writable.
+            unsafe { *base.add(idx[k] as usize) = v[k] };
+        }
+    }
+    #[inline(always)]
     unsafe fn compress_store(self, m: u32, v: [u32; L], out: *mut u32) -> usize {
         let mut n = 0;
         for (k, &value) in v.iter().enumerate() {

@@ -97,6 +97,11 @@ pub trait Simd<const L: usize>: Copy {
     /// # Safety
     /// Every `base + idx` must be writable.
     unsafe fn scatter_f(self, base: *mut f32, idx: Self::U, v: Self::F);
+    /// `base[idx] = v` lane by lane, lanes in order (all indices are distinct here).
+    ///
+    /// # Safety
+    /// Every `base + idx` must be writable.
+    unsafe fn scatter_u(self, base: *mut u32, idx: Self::U, v: Self::U);
     /// Stores the lanes of `v` where `m` contiguously from `out`, and returns how many.
     ///
     /// # Safety

@@ -23,8 +23,9 @@
 //! from the initial state into a stop state puts its own update into the initial row it then
 //! chooses from (no pair leads to its own state, so no other read can meet a pending update).
 
-use super::layout::{BLOCK, Layout, prop, record};
+use super::layout::{BLOCK, Layout, ROWS, TeachingLayout, prop, record};
 use super::simd::Simd;
+use crate::engine::Strategy;
 use crate::engine::batch::{Chunk, Row};
 
 /// The loop-invariant vectors of a block.
@@ -43,6 +44,12 @@ struct Consts<V: Simd<L>, const L: usize> {
     consistent_on: V::M,
     consistent_last: V::U,
     feedback_until: V::U,
+    /// The student's threshold t_ask, and the follow coin F (teaching strategies).
+    ask_threshold: V::F,
+    follow_on: V::M,
+    follow_last: V::U,
+    /// Where each lane's table of the slots last seen per state starts (`predictive`).
+    seen_base: V::U,
     max_steps: V::U,
     episodes: V::U,
     /// The last float of a row: a cell at most this is in the initial state's row.
@@ -65,7 +72,13 @@ struct Lanes<V: Simd<L>, const L: usize> {
     steps: V::U,
     /// Episodes finished (kept here only where the block needs it).
     episode: V::U,
+    /// The advice followed in this episode (irl).
     advised: V::U,
+    /// The teaching strategy's counts in this episode, and the budget left in the run.
+    given: V::U,
+    asks: V::U,
+    attention: V::U,
+    budget: V::U,
     active: V::M,
 }
 
@@ -131,6 +144,23 @@ fn pick<V: Simd<L>, const L: usize, const S: usize>(v: V, q: &[V::F; S], j: V::U
     level[0]
 }
 
+/// The student's gap max − min over the `n` allowed slots of a row (slots from n hold −∞),
+/// given the row's maximum.
+#[inline(always)]
+fn gap<V: Simd<L>, const L: usize, const S: usize>(
+    v: V,
+    q: &[V::F; S],
+    max: V::F,
+    n: V::U,
+) -> V::F {
+    let mut lo = q[0];
+    for (j, &value) in q.iter().enumerate().skip(1) {
+        let lower = v.m_and(v.lt_u(v.splat_u(j as u32), n), v.gt_f(lo, value));
+        lo = v.select_f(lower, lo, value);
+    }
+    v.sub_f(max, lo)
+}
+
 /// Whether some active lane of the chunks can truncate an episode, finish its run, or count
 /// more steps than a packed record holds within the next `BLOCK` steps.
 #[inline(always)]
@@ -164,6 +194,10 @@ struct Read<V: Simd<L>, const L: usize, const S: usize> {
     x: (V::U, V::U),
     /// Those of its second draw (irl).
     y: (V::U, V::U),
+    /// Those of its third draw, when the strategy takes one.
+    z: (V::U, V::U),
+    /// The slot last seen chosen in the state entered (`predictive`; `u32::MAX`: never).
+    seen: V::U,
     /// `Layout::props` of the state entered.
     props: V::U,
     /// The states the slots of the chosen-in state lead to (`Layout::next`).
@@ -182,6 +216,10 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     layout: &'l Layout,
     /// Draws per choice.
     k: usize,
+    /// The teaching strategy when it is not the paper's (see `AdviceLayout::teaching`).
+    teaching: Option<TeachingLayout>,
+    draws_z: bool,
+    predictive: bool,
     checked: bool,
     /// The experiment sets `failure_q` / bootstraps from the row's maximum.
     failure_q: bool,
@@ -196,8 +234,10 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     feedback_on: Option<bool>,
     q: [*mut f32; N],
     draws: [*const [Row<u32, L>; 2]; N],
-    /// Record buffers: steps (packed or not), meta, advised.
-    records: [[*mut u32; 3]; N],
+    /// Each chunk's table of the slots last seen per state (`predictive`).
+    seen: [*mut u32; N],
+    /// Record buffers: steps (packed or not), meta, advised, given, asks, attention, budget.
+    records: [[*mut u32; 7]; N],
     recorded: [usize; N],
 }
 
@@ -227,7 +267,18 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         let d = unsafe { &*self.draws[n].add(self.k * i) };
         let x = (v.load_u(&d[0]), v.load_u(&d[1]));
         let (mut y, mut last) = ((v.splat_u(0), v.splat_u(0)), v.splat_u(0));
+        let (mut z, mut seen) = ((v.splat_u(0), v.splat_u(0)), v.splat_u(0));
         if ADVICE {
+            if self.draws_z {
+                // SAFETY: as above, the third draw of the step.
+                let e = unsafe { &*self.draws[n].add(self.k * i + 2) };
+                z = (v.load_u(&e[0]), v.load_u(&e[1]));
+            }
+            if self.predictive {
+                // SAFETY: each lane's table has `ROWS` entries from its base, and a state
+                // entered is below `ROWS`.
+                seen = unsafe { v.gather_u(self.seen[n], v.add_u(self.c.seen_base, l.next)) };
+            }
             let advice = layout.advice.as_ref().expect("irl");
             // SAFETY: as above, the second draw of the step.
             let e = unsafe { &*self.draws[n].add(self.k * i + 1) };
@@ -242,6 +293,8 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         Read {
             x,
             y,
+            z,
+            seen,
             props,
             nexts,
             last,
@@ -298,23 +351,25 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             // The feedback coin L_e from high(y), never on a first action; the advised slot by
             // the consistency coin from low(y).
             let (y_high, y_low) = r.y;
-            let asks = match self.feedback_on {
+            let coin = match self.feedback_on {
                 Some(true) => going_on,
                 Some(false) => v.m_from_bits(0),
                 None => v.m_andnot(stop, v.lt_u(l.episode, c.feedback_until)),
             };
-            let asks = v.le_u_where(asks, y_high, r.last);
+            let coin = v.le_u_where(coin, y_high, r.last);
             let consistent = v.le_u_where(c.consistent_on, y_low, c.consistent_last);
-            let advised = v.and_u(
-                v.select_u(
-                    consistent,
-                    v.shr_u(word, prop::WORST_SHIFT),
-                    v.shr_u(word, prop::BEST_SHIFT),
-                ),
-                v.splat_u(prop::SLOT_BITS),
-            );
-            slot = v.select_u(asks, slot, advised);
-            l.advised = v.inc_where(l.advised, asks);
+            let best = v.and_u(v.shr_u(word, prop::BEST_SHIFT), v.splat_u(prop::SLOT_BITS));
+            let worst = v.and_u(v.shr_u(word, prop::WORST_SHIFT), v.splat_u(prop::SLOT_BITS));
+            match self.teaching {
+                None => {
+                    slot = v.select_u(coin, slot, v.select_u(consistent, worst, best));
+                    l.advised = v.inc_where(l.advised, coin);
+                }
+                Some(t) => {
+                    slot =
+                        self.teach::<S>(n, l, &r, t, &q, max, slot, coin, consistent, best, worst);
+                }
+            }
         }
         let q_next = pick::<V, L, S>(v, &q, slot);
 
@@ -342,7 +397,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         l.q_sa = q_next;
         let steps = v.add_u(l.steps, v.splat_u(1));
         let ended = v.m_and(stop, l.active);
-        let [s_out, m_out, a_out] = self.records[n];
+        let [s_out, m_out, a_out, ..] = self.records[n];
         let at = self.recorded[n];
         // SAFETY: the record buffers hold BLOCK · L + L values (`Chunk::new`) and at most L
         // records are added per step.
@@ -360,11 +415,23 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             if ADVICE {
                 v.compress_store(ended, l.advised, a_out.add(at));
             }
+            if self.teaching.is_some() {
+                let [.., given, asks, attention, budget] = self.records[n];
+                v.compress_store(ended, l.given, given.add(at));
+                v.compress_store(ended, l.asks, asks.add(at));
+                v.compress_store(ended, l.attention, attention.add(at));
+                v.compress_store(ended, l.budget, budget.add(at));
+            }
         }
         self.recorded[n] = at + v.m_bits(ended).count_ones() as usize;
         l.steps = v.keep_u(going_on, steps);
         if ADVICE {
             l.advised = v.keep_u(going_on, l.advised);
+        }
+        if self.teaching.is_some() {
+            l.given = v.keep_u(going_on, l.given);
+            l.asks = v.keep_u(going_on, l.asks);
+            l.attention = v.keep_u(going_on, l.attention);
         }
         if (ADVICE && self.feedback_on.is_none()) || self.checked {
             l.episode = v.inc_where(l.episode, ended);
@@ -375,6 +442,87 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         let truncated = v.m_andnot(stop, v.eq_u(steps, c.max_steps));
         let over = v.m_and(ended, v.eq_u(l.episode, c.episodes));
         v.m_bits(v.m_and(l.active, v.m_or(truncated, over)))
+    }
+}
+
+impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
+    /// A teaching strategy's decision at a step (`engine-v2`, "Teaching strategies"), given the
+    /// student's own slot `own`, the feedback coin, the consistency coin and the trainer's
+    /// best and worst slots in the chosen-in state; counts it, and returns the slot taken.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn teach<const S: usize>(
+        &self,
+        n: usize,
+        l: &mut Lanes<V, L>,
+        r: &Read<V, L, S>,
+        t: TeachingLayout,
+        q: &[V::F; S],
+        max: V::F,
+        own: V::U,
+        coin: V::M,
+        consistent: V::M,
+        best: V::U,
+        worst: V::U,
+    ) -> V::U {
+        let (v, c) = (self.v, &self.c);
+        let word = r.props;
+        // Nothing is attended to, asked or given on a first action or once the budget is spent.
+        let mut open = v.m_andnot(r.stop, c.all);
+        if t.budget.is_some() {
+            open = v.m_andnot(v.eq_u(l.budget, v.splat_u(0)), open);
+        }
+        let important = v.m_and(open, v.test_u(word, v.splat_u(prop::IMPORTANT)));
+        let mistake = v.m_andnot(v.eq_u(own, best), important);
+        let none = v.m_from_bits(0);
+        let (attend, ask, give) = match t.strategy {
+            Strategy::Random => {
+                let give = v.m_and(coin, open);
+                (give, none, give)
+            }
+            Strategy::Early => (open, none, open),
+            Strategy::Importance => (open, none, important),
+            Strategy::Mistake => (open, none, mistake),
+            Strategy::Predictive => (open, none, v.m_andnot(v.eq_u(r.seen, best), important)),
+            Strategy::AskUncertain | Strategy::AskImportant | Strategy::Joint => {
+                let gap = gap::<V, L, S>(v, q, max, v.shr_u(word, prop::COUNT_SHIFT));
+                let asks = if t.strategy == Strategy::AskImportant {
+                    v.gt_f(gap, c.ask_threshold)
+                } else {
+                    v.gt_f(c.ask_threshold, gap)
+                };
+                let asks = v.m_and(asks, open);
+                let give = if t.strategy == Strategy::Joint {
+                    v.m_and(asks, mistake)
+                } else {
+                    asks
+                };
+                (asks, asks, give)
+            }
+            Strategy::Advise => unreachable!("Advise labels; it is stepped by the reference"),
+        };
+        l.attention = v.inc_where(l.attention, attend);
+        l.asks = v.inc_where(l.asks, ask);
+        l.given = v.inc_where(l.given, give);
+        if t.budget.is_some() {
+            l.budget = v.select_u(give, l.budget, v.add_u(l.budget, v.splat_u(u32::MAX)));
+        }
+        let bad = if t.bad_random {
+            v.mul_hi_u(r.z.1, v.shr_u(word, prop::COUNT_SHIFT))
+        } else {
+            worst
+        };
+        let advice = v.select_u(consistent, bad, best);
+        let followed = v.le_u_where(v.m_and(give, c.follow_on), r.z.0, c.follow_last);
+        l.advised = v.inc_where(l.advised, followed);
+        let slot = v.select_u(followed, own, advice);
+        if self.predictive {
+            // The slot the teacher sees taken in the state entered; a stop lane writes into its
+            // stop state's entry, which no choice reads.
+            // SAFETY: as the gather in `read`; lanes' tables do not overlap.
+            unsafe { v.scatter_u(self.seen[n], v.add_u(c.seen_base, l.next), slot) };
+        }
+        slot
     }
 }
 
@@ -392,7 +540,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
 ) -> bool {
     assert!(N == 1 || N == 2, "groups of one or two chunks");
     let k = layout.draws_per_choice();
-    debug_assert_eq!(k, 1 + ADVICE as usize);
+    debug_assert_eq!(k >= 2, ADVICE);
+    let teaching = layout.advice.as_ref().and_then(|a| a.teaching);
     debug_assert!(S == layout.slots && S <= layout.stride);
     let checked = needs_checks(v, layout, &chunks);
     let table_len = layout.table_len() as u32;
@@ -412,6 +561,14 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         }),
         consistent_last: v.splat_u(layout.advice.as_ref().map_or(0, |a| a.consistency.last)),
         feedback_until: v.splat_u(layout.advice.as_ref().map_or(0, |a| a.feedback_until)),
+        ask_threshold: v.splat_f(teaching.map_or(0.0, |t| t.ask_threshold)),
+        follow_on: v.m_from_bits(if teaching.is_some_and(|t| t.follow.on) {
+            u32::MAX
+        } else {
+            0
+        }),
+        follow_last: v.splat_u(teaching.map_or(0, |t| t.follow.last)),
+        seen_base: v.load_u(&Row(std::array::from_fn(|k| (k * ROWS) as u32))),
         max_steps: v.splat_u(layout.max_steps),
         episodes: v.splat_u(layout.episodes),
         row_last: v.splat_u(layout.stride as u32 - 1),
@@ -437,6 +594,10 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         steps: v.splat_u(0),
         episode: v.splat_u(0),
         advised: v.splat_u(0),
+        given: v.splat_u(0),
+        asks: v.splat_u(0),
+        attention: v.splat_u(0),
+        budget: v.splat_u(0),
         active: v.m_from_bits(0),
     }; N];
     for (l, chunk) in lanes.iter_mut().zip(&chunks) {
@@ -451,12 +612,21 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         if ADVICE {
             l.advised = v.load_u(&chunk.advised);
         }
+        if teaching.is_some() {
+            l.given = v.load_u(&chunk.given);
+            l.asks = v.load_u(&chunk.asks);
+            l.attention = v.load_u(&chunk.attention);
+            l.budget = v.load_u(&chunk.budget);
+        }
     }
     let mut st = Stepper::<V, L, N> {
         v,
         c,
         layout,
         k,
+        teaching,
+        draws_z: layout.advice.as_ref().is_some_and(|a| a.draws_z),
+        predictive: teaching.is_some_and(|t| t.strategy == Strategy::Predictive),
         checked,
         failure_q: layout.props.0.iter().any(|p| p & prop::FAILURE_Q != 0),
         q_learning: layout.q_learning,
@@ -476,17 +646,23 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
             .map(|coin| coin.on),
         q: [std::ptr::null_mut(); N],
         draws: [std::ptr::null(); N],
-        records: [[std::ptr::null_mut(); 3]; N],
+        seen: [std::ptr::null_mut(); N],
+        records: [[std::ptr::null_mut(); 7]; N],
         recorded: [0; N],
     };
     for (n, chunk) in chunks.iter_mut().enumerate() {
         st.q[n] = chunk.q.as_mut_ptr().cast::<f32>();
         st.draws[n] = chunk.draws.as_ptr().cast();
+        st.seen[n] = chunk.seen.as_mut_ptr();
         let r = &mut chunk.records;
         st.records[n] = [
             r.steps.as_mut_ptr(),
             r.meta.as_mut_ptr(),
             r.advised.as_mut_ptr(),
+            r.given.as_mut_ptr(),
+            r.asks.as_mut_ptr(),
+            r.attention.as_mut_ptr(),
+            r.budget.as_mut_ptr(),
         ];
     }
 
@@ -528,6 +704,12 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         v.store_u(&mut chunk.steps, l.steps);
         if ADVICE {
             v.store_u(&mut chunk.advised, l.advised);
+        }
+        if teaching.is_some() {
+            v.store_u(&mut chunk.given, l.given);
+            v.store_u(&mut chunk.asks, l.asks);
+            v.store_u(&mut chunk.attention, l.attention);
+            v.store_u(&mut chunk.budget, l.budget);
         }
         chunk.records.len = st.recorded[n];
         if taken == BLOCK {
