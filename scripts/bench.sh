@@ -99,13 +99,18 @@ if strategies:
     out.append(f"### Teaching strategies ({s0['kernel']} kernel, irl, C = 1, unlimited budget, "
                f"{s0['runs']} runs × {s0['episodes']} episodes, one thread)")
     out.append("")
-    out.append("| strategy | env-steps | median s | min–max s | M env-steps/s | cycles/step at 3.4 GHz | × random |")
-    out.append("|---|---:|---:|---:|---:|---:|---:|")
-    random = next((m for m in strategies if m["impl"] == "random"), None)
-    for m in strategies:
+    out.append("| strategy | env-steps | steps/episode | median s | min–max s | M env-steps/s | cycles/step at 3.4 GHz | × random | steps-only sink: M env-steps/s |")
+    out.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    tallied = [m for m in strategies if m.get("sink", "tallies") == "tallies"]
+    counted = {m["impl"]: m for m in strategies if m.get("sink") == "steps"}
+    random = next((m for m in tallied if m["impl"] == "random"), None)
+    for m in tallied:
         ratio = m["msteps_per_s"] / random["msteps_per_s"] if random else float("nan")
-        out.append(f"| {m['impl']} | {m['steps']} | {m['seconds']:.4f} | {spread(m)} | "
-                   f"{m['msteps_per_s']:.1f} | {3400 / m['msteps_per_s']:.1f} | {ratio:.2f} |")
+        c = counted.get(m["impl"])
+        alone = f"{c['msteps_per_s']:.1f}" if c else ""
+        out.append(f"| {m['impl']} | {m['steps']} | {m['steps'] / m['episode_records']:.1f} | "
+                   f"{m['seconds']:.4f} | {spread(m)} | "
+                   f"{m['msteps_per_s']:.1f} | {3400 / m['msteps_per_s']:.1f} | {ratio:.2f} | {alone} |")
     out.append("")
 
 scaling = [m for m in rows if m["workload"] == "scaling"]

@@ -173,6 +173,29 @@ pub fn run_once(
     (tallies.episodes.iter().map(|t| t.steps).sum(), seconds)
 }
 
+/// A sink that only adds up the steps: what the engine costs without the per-episode tallies.
+struct StepCount(u64);
+
+impl crate::engine::Sink for StepCount {
+    fn episode(&mut self, _run: u64, _episode: u32, record: crate::engine::EpisodeRecord) {
+        self.0 += record.steps as u64;
+    }
+}
+
+/// `run_once` in a kernel with a sink that only counts steps.
+fn run_once_counting(exp: &Experiment, runs: u64, kernel: Kernel, batch_size: usize) -> (u64, f64) {
+    let start = Instant::now();
+    let mut count = StepCount(0);
+    batch::run_with(
+        kernel,
+        exp,
+        batch_size,
+        &RangeQueue::new(0..runs),
+        &mut count,
+    );
+    (count.0, start.elapsed().as_secs_f64())
+}
+
 /// The engine workloads: every implementation on the same work, repetitions interleaved.
 pub fn engines(names: &[&'static str], repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
     let mut out = Vec::new();
@@ -410,6 +433,8 @@ pub fn advice(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
 /// Every advising teaching strategy in the fastest kernel, side by side with `random` in one
 /// run (repetitions interleaved): `irl`, C = 1, unlimited budget, always followed, L = 0.5 for
 /// `random`, the default thresholds t = t_ask = 0.05; 1000 runs × 100 episodes, one thread.
+/// Each is measured into the tallies `irlab run` keeps and into a sink that only counts steps
+/// (`sink` = `tallies` | `steps`), which tells the engine's share from the tallies'.
 pub fn strategies(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
     use crate::engine::Strategy;
     use crate::params::defaults;
@@ -437,24 +462,31 @@ pub fn strategies(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
         );
         points.push((strategy, exp));
     }
-    let mut times = vec![Vec::new(); points.len()];
+    let mut times = vec![[Vec::new(), Vec::new()]; points.len()];
     let mut steps = vec![0; points.len()];
     for _ in 0..repetitions.max(1) {
         for (i, (_, exp)) in points.iter().enumerate() {
             let (s, t) = run_once(exp, runs, Implementation::Batch(kernel), batch_default());
             steps[i] = s;
-            times[i].push(t);
+            times[i][0].push(t);
+            let (s, t) = run_once_counting(exp, runs, kernel, batch_default());
+            assert_eq!(s, steps[i], "the same work into either sink");
+            times[i][1].push(t);
         }
     }
     let mut out = Vec::new();
-    for (((strategy, exp), t), s) in points.iter().zip(times).zip(steps) {
-        let mut m = summarize("strategies", strategy.name(), s, t);
-        m.threads = Some(1);
-        out.push(
-            m.with("kernel", kernel.name())
-                .with("runs", runs)
-                .with("episodes", exp.episodes),
-        );
+    for (((strategy, exp), [tallies, counted]), s) in points.iter().zip(times).zip(steps) {
+        for (sink, t) in [("tallies", tallies), ("steps", counted)] {
+            let mut m = summarize("strategies", strategy.name(), s, t);
+            m.threads = Some(1);
+            out.push(
+                m.with("kernel", kernel.name())
+                    .with("sink", sink)
+                    .with("runs", runs)
+                    .with("episodes", exp.episodes)
+                    .with("episode_records", runs * exp.episodes as u64),
+            );
+        }
     }
     Ok(out)
 }

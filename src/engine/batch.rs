@@ -10,7 +10,7 @@
 //! queue is empty, idle lanes are squeezed out so that fewer chunks step. After set-up the
 //! stepping does not allocate.
 
-use super::kernel::layout::{FULL, Layout, ROWS, record};
+use super::kernel::layout::{FULL, Layout, ROWS, Recorded, record};
 use super::kernel::simd::Simd;
 use super::kernel::{Kernel, layout::BLOCK};
 use super::{
@@ -359,6 +359,8 @@ struct Batch<'l, V, const L: usize, const S: usize, const ADVICE: bool> {
     v: V,
     layout: &'l Layout,
     chunks: Vec<Box<Chunk<L>>>,
+    /// The teaching counts the kernel records (`TeachingLayout::recorded`).
+    recorded: Option<Recorded>,
     /// The queue has run dry: lanes that finish go idle.
     dry: bool,
     /// A finished run's table for the sink (allocated once).
@@ -373,6 +375,11 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             v,
             layout,
             chunks: Vec::new(),
+            recorded: layout
+                .advice
+                .as_ref()
+                .and_then(|a| a.teaching)
+                .map(|t| t.recorded()),
             dry: false,
             finished: vec![0.0; FULL],
         }
@@ -427,16 +434,30 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             } else {
                 (r.steps[i], r.meta[i])
             };
-            let counts = if ADVICE {
-                Counts {
+            let counts = match self.recorded {
+                _ if !ADVICE => Counts::default(),
+                None => Counts {
                     advised: r.advised[i],
-                    given: r.given[i],
-                    asks: r.asks[i],
-                    attention: r.attention[i],
-                    budget: r.budget[i],
+                    ..Counts::default()
+                },
+                Some(rec) => {
+                    let advised = r.advised[i];
+                    let given = if rec.given { r.given[i] } else { advised };
+                    let asks = if rec.asks { r.asks[i] } else { 0 };
+                    let attention = match () {
+                        _ if rec.attention => r.attention[i],
+                        _ if rec.asks => asks,
+                        _ => given,
+                    };
+                    let budget = if rec.budget { r.budget[i] } else { 0 };
+                    Counts {
+                        advised,
+                        given,
+                        asks,
+                        attention,
+                        budget,
+                    }
                 }
-            } else {
-                Counts::default()
             };
             let lane = (meta & record::LANE_BITS) as usize;
             let outcome = match meta >> record::KIND_SHIFT {

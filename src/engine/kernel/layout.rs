@@ -153,6 +153,30 @@ pub struct TeachingLayout {
     pub bad_random: bool,
 }
 
+impl TeachingLayout {
+    /// The counts a step's records keep: the others follow from them (`Recorded`).
+    pub fn recorded(&self) -> Recorded {
+        Recorded {
+            given: self.follow != Coin::new(crate::rng::Chance::new(1.0)),
+            asks: self.strategy.student_asks(),
+            attention: self.strategy.teacher_watches(),
+            budget: self.budget.is_some(),
+        }
+    }
+}
+
+/// Which teaching counts the kernels record per episode. Not recorded: `given` equals the
+/// advice followed (F = 1), `asks` is 0 (the teacher starts every exchange), `attention`
+/// equals `asks` (the student starts it) or `given` (`random`: attention where advice is
+/// given), the budget is unlimited.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Recorded {
+    pub given: bool,
+    pub asks: bool,
+    pub attention: bool,
+    pub budget: bool,
+}
+
 /// Marks an action that has no slot in a state.
 pub const NO_SLOT: u8 = u8::MAX;
 

@@ -23,7 +23,7 @@
 //! from the initial state into a stop state puts its own update into the initial row it then
 //! chooses from (no pair leads to its own state, so no other read can meet a pending update).
 
-use super::layout::{BLOCK, Layout, ROWS, TeachingLayout, prop, record};
+use super::layout::{BLOCK, Layout, ROWS, Recorded, TeachingLayout, prop, record};
 use super::simd::Simd;
 use crate::engine::Strategy;
 use crate::engine::batch::{Chunk, Row};
@@ -218,6 +218,8 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     k: usize,
     /// The teaching strategy when it is not the paper's (see `AdviceLayout::teaching`).
     teaching: Option<TeachingLayout>,
+    /// The teaching counts the records keep.
+    kept: Option<Recorded>,
     draws_z: bool,
     predictive: bool,
     checked: bool,
@@ -415,12 +417,20 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             if ADVICE {
                 v.compress_store(ended, l.advised, a_out.add(at));
             }
-            if self.teaching.is_some() {
+            if let Some(rec) = self.kept {
                 let [.., given, asks, attention, budget] = self.records[n];
-                v.compress_store(ended, l.given, given.add(at));
-                v.compress_store(ended, l.asks, asks.add(at));
-                v.compress_store(ended, l.attention, attention.add(at));
-                v.compress_store(ended, l.budget, budget.add(at));
+                if rec.given {
+                    v.compress_store(ended, l.given, given.add(at));
+                }
+                if rec.asks {
+                    v.compress_store(ended, l.asks, asks.add(at));
+                }
+                if rec.attention {
+                    v.compress_store(ended, l.attention, attention.add(at));
+                }
+                if rec.budget {
+                    v.compress_store(ended, l.budget, budget.add(at));
+                }
             }
         }
         self.recorded[n] = at + v.m_bits(ended).count_ones() as usize;
@@ -625,6 +635,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         layout,
         k,
         teaching,
+        kept: teaching.map(|t| t.recorded()),
         draws_z: layout.advice.as_ref().is_some_and(|a| a.draws_z),
         predictive: teaching.is_some_and(|t| t.strategy == Strategy::Predictive),
         checked,
