@@ -1,6 +1,8 @@
 //! `irlab human-proxy`: a person at a terminal acting as the trainer of a running experiment —
-//! or, with `--simulate`, a stand-in for one (consistency, response latency, attention lapses
-//! and fatigue) for tests and benchmarks. Every question and answer goes to a JSON-lines log.
+//! advising an action, or labelling the action taken right or wrong (critique, `--advice
+//! advise`) — or, with `--simulate`, a stand-in for one (consistency, response latency,
+//! attention lapses and fatigue) for tests and benchmarks. Every question and answer goes to a
+//! JSON-lines log.
 
 use super::input_error;
 use crate::advice::{AdviceRequest, AdviceServer, TrainerAdvisor};
@@ -8,7 +10,9 @@ use crate::inputs::{self, ResolvedAffordances, TrainerChoice};
 use crate::ipc::Scope;
 use crate::task::{self, Action};
 use crate::trainer::Trainer;
-use irlab_schemas::advice::{AdviceAnswer, AdviceQuery, NO_ADVICE};
+use irlab_schemas::advice::{
+    AdviceAnswer, AdviceQuery, CRITIQUE, MAY_DECLINE, NO_ADVICE, RIGHT, WRONG,
+};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use rand_xoshiro::rand_core::{Rng, SeedableRng};
 use serde::Serialize;
@@ -64,10 +68,14 @@ struct LogLine<'a> {
     episode: u32,
     step: u32,
     state: u8,
-    situation: String,
+    situation: &'a str,
+    /// `advise me`, `may decline` or `critique`.
+    kind: &'a str,
+    /// The action about to be taken (with `critique`: the action taken).
     proposed: &'a str,
-    afforded: Vec<&'a str>,
-    /// The advised action, `null` for "let it be"; absent if never answered.
+    afforded: &'a [&'a str],
+    /// The advised action (or `right`/`wrong` to a critique), `null` for "let it be"; absent
+    /// if never answered.
     #[serde(skip_serializing_if = "Option::is_none")]
     answer: Option<Option<&'a str>>,
     /// `answered`, `let it be`, `lapse`, or `dropped` (the apprentice stopped waiting).
@@ -77,6 +85,8 @@ struct LogLine<'a> {
 
 struct Log {
     file: std::io::BufWriter<std::fs::File>,
+    /// Every state in words, made once.
+    situations: Vec<String>,
 }
 
 impl Log {
@@ -88,6 +98,7 @@ impl Log {
             .map_err(|e| input_error(format!("--log {}: {e}", path.display())))?;
         Ok(Log {
             file: std::io::BufWriter::new(file),
+            situations: (0..=u8::MAX).map(task::describe_state).collect(),
         })
     }
 
@@ -98,7 +109,17 @@ impl Log {
         outcome: &str,
         since: Instant,
     ) -> anyhow::Result<()> {
-        let name = |a: u8| Action::ALL[a as usize].name();
+        let name = |a: u8| match a {
+            RIGHT => "right",
+            WRONG => "wrong",
+            a => Action::from_code(a).map_or("?", |a| a.name()),
+        };
+        let mut names = [""; task::ACTIONS];
+        let mut count = 0;
+        for a in (0..task::ACTIONS as u8).filter(|a| q.afforded >> a & 1 == 1) {
+            names[count] = name(a);
+            count += 1;
+        }
         let line = LogLine {
             time: SystemTime::now()
                 .duration_since(SystemTime::UNIX_EPOCH)
@@ -109,9 +130,14 @@ impl Log {
             episode: q.episode,
             step: q.step,
             state: q.state,
-            situation: task::describe_state(q.state),
+            situation: &self.situations[q.state as usize],
+            kind: match q.kind {
+                CRITIQUE => "critique",
+                MAY_DECLINE => "may decline",
+                _ => "advise me",
+            },
             proposed: Action::from_code(q.proposed).map_or("?", |a| a.name()),
-            afforded: afforded(q.afforded).into_iter().map(name).collect(),
+            afforded: &names[..count],
             answer: match outcome {
                 "answered" | "let it be" => Some(answer.filter(|&a| a != NO_ADVICE).map(name)),
                 _ => None,
@@ -121,6 +147,12 @@ impl Log {
         };
         serde_json::to_writer(&mut self.file, &line)?;
         self.file.write_all(b"\n")?;
+        Ok(())
+    }
+
+    /// Writes what is buffered: after every answer of a person, after every response of the
+    /// stand-in.
+    fn flush(&mut self) -> anyhow::Result<()> {
         self.file.flush()?;
         Ok(())
     }
@@ -146,7 +178,12 @@ struct Requests {
 
 impl Requests {
     fn take_in(&mut self, request: AdviceRequest, into: &mut VecDeque<Question>) {
-        let index = self.held.len();
+        // The place of a request already finished, else a new one.
+        let index = self
+            .held
+            .iter()
+            .position(Option::is_none)
+            .unwrap_or(self.held.len());
         let now = Instant::now();
         for q in request.payload() {
             into.push_back(Question {
@@ -156,7 +193,11 @@ impl Requests {
             });
         }
         let open = request.payload().len();
-        self.held.push(Some((request, open)));
+        if index == self.held.len() {
+            self.held.push(Some((request, open)));
+        } else {
+            self.held[index] = Some((request, open));
+        }
     }
 
     fn connected(&self, index: usize) -> bool {
@@ -257,7 +298,47 @@ fn simulate(
         "human-proxy (simulated): consistency {}, latency {} ms ({}), lapse {}, fatigue {}",
         args.consistency, args.latency_ms, args.latency_dist, args.lapse, args.fatigue
     );
+    // At zero latency every request is answered at once, in one response.
+    let mut answers: Vec<AdviceAnswer> = Vec::new();
+    let mut lapsed: Vec<bool> = Vec::new();
     loop {
+        if args.latency_ms == 0.0 {
+            if !server.wait(Duration::from_millis(100)) {
+                return Ok(());
+            }
+            while let Some(request) = server.receive()? {
+                let arrived = Instant::now();
+                answers.clear();
+                lapsed.clear();
+                for q in request.payload() {
+                    seen += 1;
+                    let attention =
+                        (1.0 - args.lapse) * (-args.fatigue * seen as f64 / 1000.0).exp();
+                    let lapse = unit() >= attention;
+                    lapsed.push(lapse);
+                    if !lapse {
+                        answers.push(knowledge.answer(q));
+                    }
+                }
+                let sent = server.answer(&request, &answers);
+                let mut given = answers.iter();
+                for (q, &lapse) in request.payload().iter().zip(&lapsed) {
+                    if lapse {
+                        log.write(q, None, "lapse", arrived)?;
+                        continue;
+                    }
+                    let action = given.next().expect("an answer per question").action;
+                    let outcome = match (sent, action) {
+                        (false, _) => "dropped",
+                        (true, NO_ADVICE) => "let it be",
+                        (true, _) => "answered",
+                    };
+                    log.write(q, Some(action), outcome, arrived)?;
+                }
+                log.flush()?;
+            }
+            continue;
+        }
         let next_due = due.iter().map(|(t, _, _)| *t).min();
         let timeout = next_due.map_or(Duration::from_millis(100), |t| {
             t.saturating_duration_since(Instant::now())
@@ -274,6 +355,7 @@ fn simulate(
             let attention = (1.0 - args.lapse) * (-args.fatigue * seen as f64 / 1000.0).exp();
             if unit() >= attention {
                 log.write(&q.query, None, "lapse", q.arrived)?;
+                log.flush()?;
                 requests.answer(server, &q, None);
                 continue;
             }
@@ -305,8 +387,14 @@ fn simulate(
             let sent = requests.answer_many(server, index, &answers, questions.len());
             let outcome = if sent { "answered" } else { "dropped" };
             for (q, a) in questions.iter().zip(&answers) {
+                let outcome = if sent && a.action == NO_ADVICE {
+                    "let it be"
+                } else {
+                    outcome
+                };
                 log.write(&q.query, Some(a.action), outcome, q.arrived)?;
             }
+            log.flush()?;
         }
     }
 }
@@ -325,7 +413,7 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
     let mut out = std::io::stdout();
     writeln!(
         out,
-        "irlab human-proxy: advising {}. For each question type the number of an action to advise it, Enter to let the apprentice go on, q to quit.",
+        "irlab human-proxy: advising {}. For each question type the number of an action to advise it (or, when asked whether the action taken was right, y or n), Enter to let the apprentice go on, q to quit.",
         args.attach.display()
     )?;
     writeln!(out, "Waiting for questions …")?;
@@ -347,6 +435,7 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
             }
             let q = queue.pop_front().expect("a front question");
             log.write(&q.query, None, "dropped", q.arrived)?;
+            log.flush()?;
             if shown == Some(q.query.id) {
                 writeln!(out, "(the apprentice stopped waiting for that question)")?;
                 shown = None;
@@ -366,9 +455,13 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
             Err(mpsc::TryRecvError::Disconnected) => return Ok(()), // stdin closed
         };
         let line = line.trim();
+        let critique = q.query.kind == CRITIQUE;
         let choice = match line {
             "q" | "Q" => return Ok(()),
             "" => Some(None),
+            "y" | "Y" if critique => Some(Some(RIGHT)),
+            "n" | "N" if critique => Some(Some(WRONG)),
+            _ if critique => None,
             n => n
                 .parse::<usize>()
                 .ok()
@@ -376,11 +469,18 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
                 .map(|k| Some(actions[k - 1])),
         };
         let Some(action) = choice else {
-            writeln!(
-                out,
-                "'{line}' is not one of 1–{}; Enter lets it be, q quits.",
-                actions.len()
-            )?;
+            if critique {
+                writeln!(
+                    out,
+                    "'{line}' is neither y nor n; Enter gives no label, q quits."
+                )?;
+            } else {
+                writeln!(
+                    out,
+                    "'{line}' is not one of 1–{}; Enter lets it be, q quits.",
+                    actions.len()
+                )?;
+            }
             out.flush()?;
             continue;
         };
@@ -393,6 +493,7 @@ fn interact(args: &HumanProxyArgs, server: &AdviceServer, log: &mut Log) -> anyh
             (true, Some(_)) => "answered",
         };
         log.write(&q.query, Some(answer), outcome, q.arrived)?;
+        log.flush()?;
         writeln!(out, "→ {outcome}")?;
         shown = None;
     }
@@ -416,7 +517,18 @@ fn show(
     )?;
     writeln!(out, "Situation: {situation}")?;
     let proposed = Action::from_code(q.proposed).map_or("?", |a| a.name());
+    if q.kind == CRITIQUE {
+        writeln!(out, "The apprentice did: {proposed}")?;
+        write!(
+            out,
+            "Was that right? y (right) or n (wrong), Enter for no label, q to quit: "
+        )?;
+        return out.flush();
+    }
     writeln!(out, "The apprentice is about to: {proposed}")?;
+    if q.kind == MAY_DECLINE {
+        writeln!(out, "(It did not ask: advise only if you want to.)")?;
+    }
     writeln!(out, "Afforded actions:")?;
     for (i, &a) in actions.iter().enumerate() {
         let name = Action::ALL[a as usize].name();

@@ -62,7 +62,7 @@ pub struct Point {
     pub affordances: Option<AffordanceChoice>,
     /// `irl` only: who advises.
     pub advisor: Option<Advisor>,
-    /// Keys of [params] and [grid] that apply to this point (the others were left out).
+    /// Keys of `[params]` and `[grid]` that apply to this point (the others were left out).
     pub applied_shared: Vec<&'static str>,
 }
 
@@ -449,7 +449,10 @@ fn does_not_apply(key: &str, spec: &ExperimentSpec, external: bool) -> Option<St
             "trainer applies only to method irl (this point is {})",
             spec.method
         )),
-        "trainer" | "consistency" if external => Some(format!(
+        "trainer" if external => Some(format!(
+            "{key} belongs to the built-in advisor; an external advisor has its own"
+        )),
+        _ if external && crate::advice::TEACHER_PARAMS.contains(&key) => Some(format!(
             "{key} belongs to the built-in advisor; an external advisor has its own"
         )),
         "affordances" if spec.method == Method::Rl => {
@@ -580,18 +583,6 @@ impl Draft {
         self.spec.validate().map_err(|e: ParamError| {
             loc.error(at(&self.spans, e.name), format!("point {id}: {e}"))
         })?;
-        if external {
-            let provisional = self
-                .spec
-                .build(crate::affordances::Affordances::oracle(), None)
-                .map_err(|e| loc.error(at(&self.spans, e.name), format!("point {id}: {e}")))?;
-            crate::engine::external::supports(&provisional).map_err(|e| {
-                loc.error(
-                    at(&self.spans, "advisor"),
-                    format!("point {id}: advisor = \"external\": {e}"),
-                )
-            })?;
-        }
         let affordances = match self.spec.method {
             Method::Rl => None,
             _ => Some(
@@ -680,9 +671,10 @@ impl Point {
             .collect();
         let external = matches!(self.advisor, Some(Advisor::External { .. }));
         if external {
-            // An external advisor's consistency is its own, not the point's.
+            // An external advisor's consistency (and threshold, bad advice) is its own, not
+            // the point's.
             for (name, text) in out.iter_mut() {
-                if *name == "consistency" {
+                if crate::advice::TEACHER_PARAMS.contains(name) {
                     text.clear();
                 }
             }
