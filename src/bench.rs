@@ -4,8 +4,9 @@
 //! Workloads: the engine kernels against the scalar reference (`rl`, `aff`, `irl`, one thread),
 //! the sweep server with 1 and 2 worker processes against the engine alone on the same work
 //! (`sweep`), advice round trips to an attached simulated advisor against the built-in advisor
-//! (`advice`), every teaching strategy in the fastest kernel (`strategies`), and how the cost
-//! grows with runs, episodes and batch size (`scaling`); and the
+//! (`advice`), every teaching strategy and exploration rule in the fastest kernel
+//! (`strategies`, `explorations`), and how the cost grows with runs, episodes and batch size
+//! (`scaling`); and the
 //! memory an environment takes (`memory_per_environment`, printed with every workload).
 
 use crate::affordances::Affordances;
@@ -787,6 +788,55 @@ pub fn advice_costs(repetitions: usize, batch: usize) -> anyhow::Result<Vec<Meas
             .with("questions_per_request", n)
             .with("us_per_request", seconds * 1e6)
             .with("ns_per_question", seconds * 1e9 / n as f64),
+        );
+    }
+    Ok(out)
+}
+
+/// The exploration rules the kernels step, side by side in the fastest kernel in one run
+/// (repetitions interleaved): `aff` 1000 runs × 1000 episodes, ε-greedy (ε = 0.1), softmax
+/// (τ = 0.1) and VDBE (σ = 1, ε₀ = 1) with their default parameters, one thread.
+pub fn explorations(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
+    use crate::engine::explore::ExplorationKind;
+    let kernel = Kernel::detect();
+    let runs = 1000;
+    let mut points = Vec::new();
+    for kind in [
+        ExplorationKind::EGreedy,
+        ExplorationKind::Softmax,
+        ExplorationKind::Vdbe,
+    ] {
+        let spec = ExperimentSpec {
+            method: Method::Aff,
+            episodes: 1000,
+            exploration: Some(kind),
+            ..ExperimentSpec::default()
+        };
+        let exp = spec.build(Affordances::oracle(), None)?;
+        anyhow::ensure!(
+            exp.batch_supported(),
+            "{}: not stepped by the kernels",
+            kind.name()
+        );
+        points.push((kind, exp));
+    }
+    let mut times = vec![Vec::new(); points.len()];
+    let mut steps = vec![0; points.len()];
+    for _ in 0..repetitions.max(1) {
+        for (i, (_, exp)) in points.iter().enumerate() {
+            let (s, t) = run_once(exp, runs, Implementation::Batch(kernel), batch_default());
+            steps[i] = s;
+            times[i].push(t);
+        }
+    }
+    let mut out = Vec::new();
+    for (((kind, exp), t), s) in points.iter().zip(times).zip(steps) {
+        let mut m = summarize("explorations", kind.name(), s, t);
+        m.threads = Some(1);
+        out.push(
+            m.with("kernel", kernel.name())
+                .with("runs", runs)
+                .with("episodes", exp.episodes),
         );
     }
     Ok(out)

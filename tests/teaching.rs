@@ -267,8 +267,9 @@ fn every_engine_equals_the_reference_for_every_strategy_and_exploration() {
 
 /// Every advising strategy stepped by the kernels themselves (no fall-back to the reference):
 /// unlimited and with budgets that run out mid-run, followed always or partly, worst or random
-/// bad advice, constant and decaying L, rows of 3, 4 and 8 slots, truncations; every kernel,
-/// several batch sizes and thread counts, bit for bit against the reference.
+/// bad advice, constant and decaying L, ε-greedy, softmax and VDBE, rows of 3, 4 and 8 slots,
+/// truncations; every kernel, several batch sizes and thread counts, bit for bit against the
+/// reference.
 #[test]
 fn every_kernel_steps_every_advising_strategy_as_the_reference_does() {
     let oracle = irlab::task::ORACLE_MASKS;
@@ -279,6 +280,7 @@ fn every_kernel_steps_every_advising_strategy_as_the_reference_does() {
     four[0] = 0b0110_1001;
     let mut six = four;
     six[12] = 0b1011_1101;
+    use irlab::engine::explore::ExplorationKind as E;
     let mut ran_out_mid_run = 0;
     for (masks_name, masks) in [("oracle", oracle), ("four", four), ("six", six)] {
         for spec in every_strategy(30) {
@@ -305,6 +307,25 @@ fn every_kernel_steps_every_advising_strategy_as_the_reference_does() {
                         bad_advice: Some(irlab::engine::BadAdvice::Random),
                         consistency: Some(0.5),
                         max_steps: 25,
+                        ..spec.clone()
+                    },
+                ),
+                (
+                    "softmax τ 0.05, budget 40",
+                    ExperimentSpec {
+                        exploration: Some(E::Softmax),
+                        tau: Some(0.05),
+                        budget: Some(40),
+                        ..spec.clone()
+                    },
+                ),
+                (
+                    "vdbe σ 0.5, follow 0.8, truncated at 20",
+                    ExperimentSpec {
+                        exploration: Some(E::Vdbe),
+                        sigma: Some(0.5),
+                        follow: Some(0.8),
+                        max_steps: 20,
                         ..spec.clone()
                     },
                 ),

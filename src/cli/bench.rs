@@ -6,9 +6,10 @@ use crate::bench::{self, Measurement};
 pub struct BenchArgs {
     /// rl, aff, irl (kernels against the reference), sweep (1 and 2 worker processes against
     /// the engine alone), advice (an attached advisor against the built-in one), strategies
-    /// (every teaching strategy in the fastest kernel), scaling (cost against runs, episodes
-    /// and batch size), or all (every one but scaling).
-    #[arg(long, default_value = "all", value_parser = ["rl", "aff", "irl", "sweep", "advice", "strategies", "scaling", "all"])]
+    /// and explorations (every teaching strategy, every exploration rule the kernels step, in
+    /// the fastest kernel), scaling (cost against runs, episodes and batch size), or all
+    /// (every one but scaling).
+    #[arg(long, default_value = "all", value_parser = ["rl", "aff", "irl", "sweep", "advice", "strategies", "explorations", "scaling", "all"])]
     pub workload: String,
     /// Print one JSON object per measurement instead of a table.
     #[arg(long)]
@@ -102,6 +103,9 @@ pub fn run(args: BenchArgs) -> anyhow::Result<()> {
     }
     if wants("strategies") {
         show(bench::strategies(args.repeat)?, args.json)?;
+    }
+    if wants("explorations") {
+        show(bench::explorations(args.repeat)?, args.json)?;
     }
     if wants("scaling") {
         show(bench::scaling(args.repeat)?, args.json)?;

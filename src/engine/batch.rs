@@ -54,6 +54,8 @@ pub struct Chunk<const L: usize> {
     pub(crate) next: Row<u32, L>,
     /// Q of the pending pair, read when its action was chosen.
     pub(crate) q_sa: Row<f32, L>,
+    /// VDBE's ε of the pending pair's state, read when its action was chosen.
+    pub(crate) eps_sa: Row<f32, L>,
     pub(crate) steps: Row<u32, L>,
     /// Episodes the lane's run has finished (and reported to the sink).
     pub(crate) episode: Row<u32, L>,
@@ -79,6 +81,8 @@ pub struct Chunk<const L: usize> {
     /// `predictive`: per lane, `ROWS` entries, the slot last seen taken in each state
     /// (`NEVER_SEEN` before the first).
     pub(crate) seen: Box<[u32]>,
+    /// VDBE: per lane, `ROWS` entries, ε(s).
+    pub(crate) eps: Box<[f32]>,
     /// The lanes' initial tables as the reference keeps them (`FULL` floats each): where a
     /// run's final table takes the values of the actions it never chose from.
     pub(crate) initial: Box<[f32]>,
@@ -97,6 +101,7 @@ impl<const L: usize> Chunk<L> {
             cell: Row([0; L]),
             next: Row([0; L]),
             q_sa: Row([0.0; L]),
+            eps_sa: Row([0.0; L]),
             steps: Row([0; L]),
             episode: Row([0; L]),
             advised: Row([0; L]),
@@ -122,6 +127,7 @@ impl<const L: usize> Chunk<L> {
             },
             q: vec![Row([0.0; 16]); q_len / 16].into_boxed_slice(),
             seen: vec![NEVER_SEEN; L * ROWS].into_boxed_slice(),
+            eps: vec![0.0; L * ROWS].into_boxed_slice(),
             initial: vec![0.0; L * FULL].into_boxed_slice(),
         })
     }
@@ -141,6 +147,7 @@ impl<const L: usize> Chunk<L> {
             cell: self.cell.0[k],
             next: self.next.0[k],
             q_sa: self.q_sa.0[k],
+            eps_sa: self.eps_sa.0[k],
             steps: self.steps.0[k],
             episode: self.episode.0[k],
             advised: self.advised.0[k],
@@ -150,6 +157,7 @@ impl<const L: usize> Chunk<L> {
             budget: self.budget.0[k],
             budget_before: self.budget_before[k],
             seen: std::array::from_fn(|s| self.seen[k * ROWS + s]),
+            eps: std::array::from_fn(|s| self.eps[k * ROWS + s]),
             run: self.run[k],
             reward_total: self.reward_total[k],
         }
@@ -161,6 +169,7 @@ impl<const L: usize> Chunk<L> {
         self.cell.0[k] = lane.cell;
         self.next.0[k] = lane.next;
         self.q_sa.0[k] = lane.q_sa;
+        self.eps_sa.0[k] = lane.eps_sa;
         self.steps.0[k] = lane.steps;
         self.episode.0[k] = lane.episode;
         self.advised.0[k] = lane.advised;
@@ -170,6 +179,7 @@ impl<const L: usize> Chunk<L> {
         self.budget.0[k] = lane.budget;
         self.budget_before[k] = lane.budget_before;
         self.seen[k * ROWS..(k + 1) * ROWS].copy_from_slice(&lane.seen);
+        self.eps[k * ROWS..(k + 1) * ROWS].copy_from_slice(&lane.eps);
         self.run[k] = lane.run;
         self.reward_total[k] = lane.reward_total;
         self.active |= 1 << k;
@@ -260,6 +270,7 @@ struct Lane {
     cell: u32,
     next: u32,
     q_sa: f32,
+    eps_sa: f32,
     steps: u32,
     episode: u32,
     advised: u32,
@@ -269,6 +280,7 @@ struct Lane {
     budget: u32,
     budget_before: u32,
     seen: [u32; ROWS],
+    eps: [f32; ROWS],
     run: u64,
     reward_total: i64,
 }
@@ -282,8 +294,9 @@ pub const fn bytes_per_environment(stride: usize, advice: bool) -> (usize, usize
     let q = ROWS * stride * 4;
     // x, and y and z with a trainer.
     let draws = 2 * BLOCK * (1 + 2 * advice as usize) * 4;
-    // Stream; the u32 fields; run and reward total; 7 record fields; `seen`; initial table.
-    let lane = 4 * 8 + 11 * 4 + 8 + 8 + 7 * 4 * (BLOCK + 1) + 4 * ROWS + 4 * FULL;
+    // Stream; the u32 fields; run and reward total; 7 record fields; `seen` and `eps`; initial
+    // table.
+    let lane = 4 * 8 + 12 * 4 + 8 + 8 + 7 * 4 * (BLOCK + 1) + 2 * 4 * ROWS + 4 * FULL;
     (q, q + draws + lane)
 }
 
@@ -513,9 +526,11 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             xoshiro_next(words); // y and z: a first action is never advised
         }
         let chunk = &mut *self.chunks[c];
+        let epsilon = chunk.eps[k * ROWS + crate::task::INITIAL as usize];
         let (q, _) = chunk.tables(k, layout.table_len());
-        let slot = layout.first_choice(&q[..layout.stride], x);
+        let slot = layout.first_choice(&q[..layout.stride], epsilon, x);
         chunk.q_sa.0[k] = q[slot];
+        chunk.eps_sa.0[k] = epsilon;
         chunk.cell.0[k] = slot as u32;
         chunk.next.0[k] = layout.initial_next(slot);
         chunk.steps.0[k] = 0;
@@ -544,6 +559,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         chunk.budget.0[k] = budget;
         chunk.budget_before[k] = budget;
         chunk.seen[k * ROWS..(k + 1) * ROWS].fill(NEVER_SEEN);
+        chunk.eps[k * ROWS..(k + 1) * ROWS].fill(layout.rule.epsilon0);
         chunk.active |= 1 << k;
         self.start_episode(c, k, &mut words);
         self.chunks[c].set_stream(k, words);

@@ -135,11 +135,11 @@ pub fn unit_low(x: u64) -> f32 {
     (low(x) >> 8) as f32 * (1.0 / (1u32 << 24) as f32)
 }
 
-const LOG2E: f32 = std::f32::consts::LOG2_E;
-const LN2_HI: f32 = 0.693_145_75;
-const LN2_LO: f32 = 1.428_606_8e-6;
+pub const LOG2E: f32 = std::f32::consts::LOG2_E;
+pub const LN2_HI: f32 = 0.693_145_75;
+pub const LN2_LO: f32 = 1.428_606_8e-6;
 /// 1.5 · 2²³: adding and subtracting it rounds to the nearest integer (ties to even).
-const ROUNDER: f32 = 12_582_912.0;
+pub const ROUNDER: f32 = 12_582_912.0;
 /// Below this exp_f32 is 0, above `EXP_HIGH` +∞.
 pub const EXP_LOW: f32 = -87.0;
 pub const EXP_HIGH: f32 = 88.0;

@@ -372,28 +372,30 @@ impl Experiment {
         }
     }
 
-    /// Whether the batch engine steps this experiment itself: ε-greedy exploration without
-    /// evaluation episodes, with no teacher or with any teaching strategy that gives advice
-    /// (a budget of at most `u32::MAX`). Everything else — softmax and VDBE exploration,
+    /// Whether the batch engine steps this experiment itself: ε-greedy, softmax or VDBE
+    /// exploration without evaluation episodes, with no teacher or with any teaching strategy
+    /// that gives advice (a budget of at most `u32::MAX`). Everything else — VDBE-softmax,
     /// Advise, evaluation episodes — runs in the reference engine, one run at a time per
     /// thread, with the same results.
     pub fn batch_supported(&self) -> bool {
-        matches!(self.exploration, Exploration::EGreedy { .. })
+        !matches!(self.exploration, Exploration::VdbeSoftmax { .. })
             && self.evaluation.is_none()
             && self.advice.as_ref().is_none_or(|a| {
                 a.strategy.advises() && a.budget.is_none_or(|b| b <= u32::MAX as u64)
             })
     }
 
-    /// Whether the teacher, if any, is the paper's: `random` advice with an unlimited budget,
-    /// always followed, the worst action when inconsistent (what the `avx512-v1` kernel steps).
+    /// Whether the experiment is one the paper defines: ε-greedy, and the teacher, if any, the
+    /// paper's — `random` advice with an unlimited budget, always followed, the worst action
+    /// when inconsistent (what the `avx512-v1` kernel steps).
     pub fn paper_teacher(&self) -> bool {
-        self.advice.as_ref().is_none_or(|a| {
-            a.strategy == Strategy::Random
-                && a.budget.is_none()
-                && a.follow == 1.0
-                && a.bad_advice == BadAdvice::Worst
-        })
+        matches!(self.exploration, Exploration::EGreedy { .. })
+            && self.advice.as_ref().is_none_or(|a| {
+                a.strategy == Strategy::Random
+                    && a.budget.is_none()
+                    && a.follow == 1.0
+                    && a.bad_advice == BadAdvice::Worst
+            })
     }
 
     /// Acting states where the agent has nothing to choose from.
@@ -439,6 +441,7 @@ pub struct Tables {
     pub q_init_max: f32,
     pub failure_q: Option<f32>,
     pub update: Update,
+    pub exploration: Exploration,
     pub max_steps: u32,
     pub episodes: u32,
     pub seed: u64,
@@ -537,6 +540,7 @@ impl Tables {
             q_init_max: exp.learning.q_init_max,
             failure_q: exp.learning.failure_q,
             update: exp.learning.update,
+            exploration: exp.exploration,
             max_steps: exp.max_steps,
             episodes: exp.episodes,
             seed: exp.seed,

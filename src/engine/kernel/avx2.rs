@@ -338,6 +338,31 @@ impl Simd<L> for Avx2 {
         unsafe { _mm256_mul_ps(a, b) }
     }
     #[inline(always)]
+    fn div_f(self, a: __m256, b: __m256) -> __m256 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_div_ps(a, b) }
+    }
+    #[inline(always)]
+    fn f_from_bits(self, a: __m256i) -> __m256 {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_castsi256_ps(a) }
+    }
+    #[inline(always)]
+    fn f_bits(self, a: __m256) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_castps_si256(a) }
+    }
+    #[inline(always)]
+    fn f_to_i(self, a: __m256) -> __m256i {
+        // SAFETY: see `sign`.
+        unsafe { _mm256_cvttps_epi32(a) }
+    }
+    #[inline(always)]
+    fn u_to_f(self, a: __m256i) -> __m256 {
+        // SAFETY: see `sign`; below 2^24 the signed conversion is exact.
+        unsafe { _mm256_cvtepi32_ps(a) }
+    }
+    #[inline(always)]
     fn mul_f_where(self, m: __m256i, a: __m256, b: __m256) -> __m256 {
         // SAFETY: see `sign`.
         unsafe { _mm256_and_ps(_mm256_mul_ps(a, b), _mm256_castsi256_ps(m)) }

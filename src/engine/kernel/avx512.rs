@@ -228,6 +228,31 @@ impl Simd<L> for Avx512 {
         unsafe { _mm512_mul_ps(a, b) }
     }
     #[inline(always)]
+    fn div_f(self, a: __m512, b: __m512) -> __m512 {
+        // SAFETY: see `halves`.
+        unsafe { _mm512_div_ps(a, b) }
+    }
+    #[inline(always)]
+    fn f_from_bits(self, a: __m512i) -> __m512 {
+        // SAFETY: see `halves`.
+        unsafe { _mm512_castsi512_ps(a) }
+    }
+    #[inline(always)]
+    fn f_bits(self, a: __m512) -> __m512i {
+        // SAFETY: see `halves`.
+        unsafe { _mm512_castps_si512(a) }
+    }
+    #[inline(always)]
+    fn f_to_i(self, a: __m512) -> __m512i {
+        // SAFETY: see `halves`.
+        unsafe { _mm512_cvttps_epi32(a) }
+    }
+    #[inline(always)]
+    fn u_to_f(self, a: __m512i) -> __m512 {
+        // SAFETY: see `halves`; below 2^24 the signed conversion is exact.
+        unsafe { _mm512_cvtepi32_ps(a) }
+    }
+    #[inline(always)]
     fn mul_f_where(self, m: __mmask16, a: __m512, b: __m512) -> __m512 {
         // SAFETY: see `halves`.
         unsafe { _mm512_maskz_mul_ps(m, a, b) }

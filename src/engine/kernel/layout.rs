@@ -8,6 +8,7 @@
 //! has one slot (action 0, value 0: the reference zeroes its row and can only ever choose from
 //! it in the initial state, where `ExperimentSpec::build` refuses a dead end anyway).
 
+use crate::engine::explore::{self, Exploration, Rule};
 use crate::engine::{Q_ROWS, Strategy, TABLE_STATES, Tables, Update, initial_q};
 use crate::rng::{Chance, high, low, pick_index, xoshiro_next};
 use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
@@ -108,6 +109,11 @@ pub struct Layout {
     /// The reward of entering s' by `props[s'] & REWARD_INDEX`.
     pub reward: [f32; 8],
     pub explore: Coin,
+    /// The exploration rule and its f32 constants (ε-greedy's coin is `explore`).
+    pub rule: Rule,
+    /// VDBE's weights d = 1/n(s) and 1 − d of each state s, as f32 bits (`explore::vdbe_weights`).
+    pub vdbe_d: StateTable,
+    pub vdbe_omd: StateTable,
     pub alpha: f32,
     pub gamma: f32,
     /// The value entering the failed state sets (0 when `failure_q` is unset: then no cell has
@@ -175,6 +181,14 @@ pub struct Recorded {
     pub asks: bool,
     pub attention: bool,
     pub budget: bool,
+}
+
+/// The exploration rules the kernels step.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Explore {
+    EGreedy,
+    Softmax,
+    Vdbe,
 }
 
 /// Marks an action that has no slot in a state.
@@ -281,11 +295,24 @@ impl Layout {
                 consistency: Coin::new(a.consistency),
             }
         });
+        let mut vdbe_d = StateTable([0; TABLE]);
+        let mut vdbe_omd = StateTable([0; TABLE]);
+        for (s, &n) in count.iter().enumerate().take(ACTING_STATES) {
+            let (d, omd) = explore::vdbe_weights(n as usize);
+            (vdbe_d.0[s], vdbe_omd.0[s]) = (d.to_bits(), omd.to_bits());
+        }
+        assert!(
+            !matches!(t.exploration, Exploration::VdbeSoftmax { .. }),
+            "VDBE-softmax runs in the reference engine"
+        );
         Layout {
             slots,
             stride,
             props,
             next,
+            rule: Rule::new(t.exploration),
+            vdbe_d,
+            vdbe_omd,
             count,
             actions,
             slot_of,
@@ -365,9 +392,27 @@ impl Layout {
         self.next[slot / 4].0[INITIAL as usize] >> (8 * (slot % 4)) & 0xff
     }
 
-    /// The slot of an episode's first action in the initial state (rule 2), from draw `x` and
-    /// the row of the initial state.
-    pub fn first_choice(&self, row: &[f32], x: u64) -> usize {
+    /// The exploration rule, as the kernels step it.
+    pub fn exploration(&self) -> Explore {
+        match self.rule.exploration {
+            Exploration::EGreedy { .. } => Explore::EGreedy,
+            Exploration::Softmax { .. } => Explore::Softmax,
+            Exploration::Vdbe { .. } => Explore::Vdbe,
+            Exploration::VdbeSoftmax { .. } => unreachable!("checked in Layout::new"),
+        }
+    }
+
+    /// The slot of an episode's first action in the initial state (rule 2), from draw `x`, the
+    /// row of the initial state and (VDBE) its ε.
+    pub fn first_choice(&self, row: &[f32], epsilon: f32, x: u64) -> usize {
+        if self.exploration() != Explore::EGreedy {
+            let n = (self.count[INITIAL as usize] as usize).max(1);
+            let row = explore::Row {
+                values: &row[..n],
+                actions: &self.actions[INITIAL as usize][..n],
+            };
+            return explore::choose(&self.rule, row, epsilon, x);
+        }
         if self.explore.hits(high(x)) {
             return pick_index(low(x), self.count[INITIAL as usize] as u32) as usize;
         }

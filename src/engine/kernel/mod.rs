@@ -44,16 +44,24 @@
 //!   gathered at the state entered and scattered with the slot taken.
 //! - **A third draw z** is one more pair of rows in the block's draws (`draws_per_choice`).
 //!
+//! So are softmax and VDBE exploration (`step::softmax`, `Stepper::vdbe`):
+//! - **Softmax**: `exp_f32` lane-wise over the gathered slots (plain mul/add/compare/select, a
+//!   round-to-nearest by adding 1.5·2²³, an exponent shift; the same operations as
+//!   `explore::exp_f32`), running sums in slot order (= code order); "the first b with
+//!   t < c_b" is a count of compares; unused slots hold −∞, whose weight is 0.
+//! - **VDBE's ε(s)**: a per-lane table of `ROWS` entries shaped as `seen`, gathered at the
+//!   chosen-in state (the coin) and at the pending pair's state (the update), and scattered
+//!   after the Q update with the same δ; d = 1/n(s) and 1 − d come from per-state tables in
+//!   registers. A lane that steps from the initial state into a stop state chooses with the
+//!   ε(initial) its update has just set, as with the Q row.
+//!
 //! Not stepped yet (those experiments run on the reference, `Experiment::batch_supported`),
 //! and how they fit:
-//! - **VDBE's ε(s)**: a per-lane table of `ROWS` entries as `seen`, gathered at the chosen-in
-//!   state and scattered where it changes; VDBE's update follows the Q update with the same δ.
+//! - **VDBE-softmax**: VDBE's coin, then softmax with τ = 1 over the row mapped to [−1, 1] (the
+//!   min is the gap's second compare; one divide per slot).
 //! - **Per-lane per-slot counts** (Advise's Δ(s, a)): an `i32` table shaped like the Q-table
-//!   (same cells), gathered with the row index, updated at the chosen cell.
-//! - **Softmax and Advise's weights**: `exp_f32` lane-wise over the gathered slots (plain
-//!   mul/add/min/max, a round-to-nearest by adding 1.5·2²³, an exponent shift), running sums in
-//!   slot order (= code order); "the first b with t < c_b" is a count of compares; unused slots
-//!   get weight 0 by the same slot ≥ n mask.
+//!   (same cells), gathered with the row index, updated at the chosen cell; Advise's weights
+//!   are `exp_f32` of Δ · ln ratio per slot beside the exploration's πQ.
 //! - **Evaluation episodes** take no draws and do not learn: a plain-code pass over a lane's
 //!   table after episodes K, 2K, …, reached by the same exit as a run's end (the block looks for
 //!   it only where a lane is within `BLOCK` episodes of it).
@@ -253,6 +261,14 @@ mod tests {
             assert_eq!(back_f(v, v.add_f(fva, fvb)), p.add_f(fa, fb));
             assert_eq!(back_f(v, v.sub_f(fva, fvb)), p.sub_f(fa, fb));
             assert_eq!(back_f(v, v.mul_f(fva, fvb)), p.mul_f(fa, fb));
+            let quotient_v = back_f(v, v.div_f(fva, fvb)).map(f32::to_bits);
+            assert_eq!(quotient_v, p.div_f(fa, fb).map(f32::to_bits));
+            assert_eq!(back_u(v, v.f_bits(fva)), p.f_bits(fa));
+            assert_eq!(back_f(v, v.f_from_bits(v.f_bits(fva))), fa);
+            let whole = p.sub_f(fa, [0.5; L]).map(|x| (x * 64.0).round());
+            assert_eq!(back_u(v, v.f_to_i(v.load_f(&Row(whole)))), p.f_to_i(whole));
+            let low = p.shr_u(a, 8);
+            assert_eq!(back_f(v, v.u_to_f(u_of(v, low))), p.u_to_f(low));
             assert_eq!(v.m_bits(v.gt_f(fva, fvb)), p.gt_f(fa, fb));
             let prod_v = back_f(v, v.mul_f_where(vm, fva, fvb));
             let prod_p = p.mul_f_where(m, fa, fb);

@@ -152,6 +152,26 @@ impl<const L: usize> Simd<L> for Portable {
         zip(a, b, |a, b| a * b)
     }
     #[inline(always)]
+    fn div_f(self, a: [f32; L], b: [f32; L]) -> [f32; L] {
+        zip(a, b, |a, b| a / b)
+    }
+    #[inline(always)]
+    fn f_from_bits(self, a: [u32; L]) -> [f32; L] {
+        map(a, f32::from_bits)
+    }
+    #[inline(always)]
+    fn f_bits(self, a: [f32; L]) -> [u32; L] {
+        map(a, f32::to_bits)
+    }
+    #[inline(always)]
+    fn f_to_i(self, a: [f32; L]) -> [u32; L] {
+        map(a, |a| a as i32 as u32)
+    }
+    #[inline(always)]
+    fn u_to_f(self, a: [u32; L]) -> [f32; L] {
+        map(a, |a| a as f32)
+    }
+    #[inline(always)]
     fn mul_f_where(self, m: u32, a: [f32; L], b: [f32; L]) -> [f32; L] {
         std::array::from_fn(|k| if m >> k & 1 == 1 { a[k] * b[k] } else { 0.0 })
     }

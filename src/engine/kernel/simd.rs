@@ -62,6 +62,14 @@ pub trait Simd<const L: usize>: Copy {
     fn mul_f(self, a: Self::F, b: Self::F) -> Self::F;
     /// `a · b` where `m`, +0 elsewhere.
     fn mul_f_where(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;
+    fn div_f(self, a: Self::F, b: Self::F) -> Self::F;
+    /// The f32 whose bits are `a`, and the bits of an f32.
+    fn f_from_bits(self, a: Self::U) -> Self::F;
+    fn f_bits(self, a: Self::F) -> Self::U;
+    /// `a as i32` as 32 bits, for whole numbers well inside the i32 range.
+    fn f_to_i(self, a: Self::F) -> Self::U;
+    /// `a as f32`, for `a < 2²⁴` (exact).
+    fn u_to_f(self, a: Self::U) -> Self::F;
     /// `a > b` (ordered).
     fn gt_f(self, a: Self::F, b: Self::F) -> Self::M;
     fn select_f(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;

@@ -23,10 +23,11 @@
 //! from the initial state into a stop state puts its own update into the initial row it then
 //! chooses from (no pair leads to its own state, so no other read can meet a pending update).
 
-use super::layout::{BLOCK, Layout, ROWS, Recorded, TeachingLayout, prop, record};
+use super::layout::{BLOCK, Explore, Layout, ROWS, Recorded, TeachingLayout, prop, record};
 use super::simd::Simd;
 use crate::engine::Strategy;
 use crate::engine::batch::{Chunk, Row};
+use crate::engine::explore::{EXP_HIGH, EXP_LOW, EXP_POLY, LN2_HI, LN2_LO, LOG2E, ROUNDER};
 
 /// The loop-invariant vectors of a block.
 struct Consts<V: Simd<L>, const L: usize> {
@@ -48,8 +49,12 @@ struct Consts<V: Simd<L>, const L: usize> {
     ask_threshold: V::F,
     follow_on: V::M,
     follow_last: V::U,
-    /// Where each lane's table of the slots last seen per state starts (`predictive`).
+    /// Where each lane's table of the slots last seen per state starts (`predictive`); VDBE's
+    /// ε(s) tables have the same shape.
     seen_base: V::U,
+    /// Softmax's 1/τ, VDBE's 1/σ.
+    inv_tau: V::F,
+    inv_sigma: V::F,
     max_steps: V::U,
     episodes: V::U,
     /// The last float of a row: a cell at most this is in the initial state's row.
@@ -69,6 +74,8 @@ struct Lanes<V: Simd<L>, const L: usize> {
     next: V::U,
     /// Q of the pending pair, read when its action was chosen.
     q_sa: V::F,
+    /// VDBE's ε of the pending pair's state, read when its action was chosen.
+    eps_sa: V::F,
     steps: V::U,
     /// Episodes finished (kept here only where the block needs it).
     episode: V::U,
@@ -161,6 +168,73 @@ fn gap<V: Simd<L>, const L: usize, const S: usize>(
     v.sub_f(max, lo)
 }
 
+/// `explore::exp_f32` lane by lane: the same operations in the same order.
+#[inline(always)]
+fn exp_f32<V: Simd<L>, const L: usize>(v: V, x: V::F) -> V::F {
+    let (lo, hi) = (v.splat_f(EXP_LOW), v.splat_f(EXP_HIGH));
+    let below = v.gt_f(lo, x);
+    let above = v.gt_f(x, hi);
+    let xc = v.select_f(above, v.select_f(below, x, lo), hi);
+    let rounder = v.splat_f(ROUNDER);
+    let n = v.sub_f(v.add_f(v.mul_f(xc, v.splat_f(LOG2E)), rounder), rounder);
+    let r = v.sub_f(
+        v.sub_f(xc, v.mul_f(n, v.splat_f(LN2_HI))),
+        v.mul_f(n, v.splat_f(LN2_LO)),
+    );
+    let mut p = v.splat_f(EXP_POLY[0]);
+    for &coefficient in &EXP_POLY[1..] {
+        p = v.add_f(v.mul_f(p, r), v.splat_f(coefficient));
+    }
+    let y = v.add_f(v.add_f(v.mul_f(p, v.mul_f(r, r)), r), v.splat_f(1.0));
+    let exponent = v.shl_u(v.add_u(v.f_to_i(n), v.splat_u(127)), 23);
+    let e = v.mul_f(y, v.f_from_bits(exponent));
+    v.select_f(
+        above,
+        v.select_f(below, e, v.splat_f(0.0)),
+        v.splat_f(f32::INFINITY),
+    )
+}
+
+/// A uniform in [0, 1) from the top 24 of 32 bits (`rng::unit_f32` of a high half,
+/// `explore::unit_low` of a low half).
+#[inline(always)]
+fn unit<V: Simd<L>, const L: usize>(v: V, bits: V::U) -> V::F {
+    v.mul_f(
+        v.u_to_f(v.shr_u(bits, 8)),
+        v.splat_f(1.0 / (1u32 << 24) as f32),
+    )
+}
+
+/// Softmax's slot over a row (`explore::softmax_weights`, `weighted_pick`): weights
+/// exp((q − max) / τ) (0 in the slots from n, whose −∞ gives 0), their running sums in slot
+/// order, and the first slot whose sum exceeds u · total, else the last of the n.
+#[inline(always)]
+fn softmax<V: Simd<L>, const L: usize, const S: usize>(
+    v: V,
+    q: &[V::F; S],
+    max: V::F,
+    inv_tau: V::F,
+    low: V::U,
+    n: V::U,
+) -> V::U {
+    let mut sum = v.splat_f(0.0);
+    let mut sums = [sum; S];
+    for (j, &value) in q.iter().enumerate() {
+        sum = v.add_f(sum, exp_f32(v, v.mul_f(v.sub_f(value, max), inv_tau)));
+        sums[j] = sum;
+    }
+    let t = v.mul_f(unit(v, low), sum);
+    let mut below = v.splat_u(0);
+    for &running in &sums {
+        below = v.inc_where(
+            below,
+            v.m_andnot(v.gt_f(running, t), v.m_from_bits(u32::MAX)),
+        );
+    }
+    let last = v.add_u(n, v.splat_u(u32::MAX));
+    v.select_u(v.lt_u(last, below), below, last)
+}
+
 /// Whether some active lane of the chunks can truncate an episode, finish its run, or count
 /// more steps than a packed record holds within the next `BLOCK` steps.
 #[inline(always)]
@@ -198,6 +272,8 @@ struct Read<V: Simd<L>, const L: usize, const S: usize> {
     z: (V::U, V::U),
     /// The slot last seen chosen in the state entered (`predictive`; `u32::MAX`: never).
     seen: V::U,
+    /// VDBE's ε of the chosen-in state.
+    eps_choice: V::F,
     /// `Layout::props` of the state entered.
     props: V::U,
     /// The states the slots of the chosen-in state lead to (`Layout::next`).
@@ -222,6 +298,7 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     kept: Option<Recorded>,
     draws_z: bool,
     predictive: bool,
+    explore: Explore,
     checked: bool,
     /// The experiment sets `failure_q` / bootstraps from the row's maximum.
     failure_q: bool,
@@ -236,8 +313,9 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     feedback_on: Option<bool>,
     q: [*mut f32; N],
     draws: [*const [Row<u32, L>; 2]; N],
-    /// Each chunk's table of the slots last seen per state (`predictive`).
+    /// Each chunk's table of the slots last seen per state (`predictive`), and of ε(s) (VDBE).
     seen: [*mut u32; N],
+    eps: [*mut f32; N],
     /// Record buffers: steps (packed or not), meta, advised, given, asks, attention, budget.
     records: [[*mut u32; 7]; N],
     recorded: [usize; N],
@@ -292,11 +370,20 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
                 None => unsafe { v.gather_u(advice.feedback.as_ptr(), l.episode) },
             };
         }
+        let mut eps_choice = v.splat_f(0.0);
+        if self.explore == Explore::Vdbe {
+            let shift = if S > 4 { 3 } else { 2 };
+            let choice = v.add_u(self.c.seen_base, v.shr_u(row_rel, shift));
+            // SAFETY: as `seen`: a lane's ε table has `ROWS` entries, and a row start divided
+            // by the stride is a state below `ROWS`.
+            eps_choice = unsafe { v.f_from_bits(v.gather_u(self.eps[n].cast(), choice)) };
+        }
         Read {
             x,
             y,
             z,
             seen,
+            eps_choice,
             props,
             nexts,
             last,
@@ -328,6 +415,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         // A lane that stepped from the initial state into a stop state chooses its next first
         // action from the row its update is about to change: put the update in first.
         let from_initial = v.le_u_where(stop, l.cell, c.row_last);
+        let mut eps_choice = r.eps_choice;
         if self.initial_may_stop && v.m_bits(from_initial) != 0 {
             let mut updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(reward, l.q_sa)));
             if let Some(fixed) = fixed {
@@ -337,18 +425,37 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
                 let here = v.m_and(from_initial, v.eq_u(l.cell, v.splat_u(j as u32)));
                 *value = v.select_f(here, *value, updated);
             }
+            if self.explore == Explore::Vdbe {
+                // And its ε(initial), which the choice reads.
+                let delta = v.sub_f(reward, l.q_sa);
+                let updated = self.vdbe::<S>(l.cell, l.eps_sa, delta);
+                eps_choice = v.select_f(from_initial, eps_choice, updated);
+            }
         }
 
-        // ε-greedy over the row: coin from high(x), random slot from low(x) and n.
+        // The exploration rule over the row: ε-greedy's coin from high(x), VDBE's from
+        // unit_f32(x) against ε(s), the random slot from low(x) and n; softmax from low(x).
         let (greedy, max) = greedy::<V, L, S>(v, &q);
-        let explores = v.le_u_where(c.explore_on, r.x.0, c.explore_last);
         let random = if self.full_rows {
             // n = 8 everywhere: pick_index(bits, 8) is the top 3 bits.
             v.shr_u(r.x.1, 29)
         } else {
             v.mul_hi_u(r.x.1, v.shr_u(word, prop::COUNT_SHIFT))
         };
-        let mut slot = v.select_u(explores, greedy, random);
+        let mut slot = match self.explore {
+            Explore::EGreedy => {
+                let explores = v.le_u_where(c.explore_on, r.x.0, c.explore_last);
+                v.select_u(explores, greedy, random)
+            }
+            Explore::Vdbe => {
+                let explores = v.gt_f(eps_choice, unit(v, r.x.0));
+                v.select_u(explores, greedy, random)
+            }
+            Explore::Softmax => {
+                let n = v.shr_u(word, prop::COUNT_SHIFT);
+                softmax::<V, L, S>(v, &q, max, c.inv_tau, r.x.1, n)
+            }
+        };
         if ADVICE {
             // The feedback coin L_e from high(y), never on a first action; the advised slot by
             // the consistency coin from low(y).
@@ -379,13 +486,27 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         // (+0 added).
         let bootstrap = if self.q_learning { max } else { q_next };
         let target = v.add_f(reward, v.mul_f_where(going_on, c.gamma, bootstrap));
-        let mut updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(target, l.q_sa)));
+        let delta = v.sub_f(target, l.q_sa);
+        let mut updated = v.add_f(l.q_sa, v.mul_f(c.alpha, delta));
         if let Some(fixed) = fixed {
             updated = v.select_f(fixed, updated, c.failure_q);
         }
         // SAFETY: a cell is below the table length, as above, and lanes' tables do not
         // overlap, so the indices are distinct.
         unsafe { v.scatter_f(self.q[n], v.add_u(l.cell, c.base), updated) };
+        if self.explore == Explore::Vdbe {
+            // ε of the updated pair's state follows with the same δ (r − Q for a stop, also
+            // where `failure_q` sets Q).
+            let epsilon = self.vdbe::<S>(l.cell, l.eps_sa, delta);
+            let shift = if S > 4 { 3 } else { 2 };
+            let at = v.add_u(c.seen_base, v.shr_u(l.cell, shift));
+            // SAFETY: as the gather in `read`; lanes' tables do not overlap.
+            unsafe { v.scatter_f(self.eps[n], at, epsilon) };
+            // The next pair's state is the chosen-in one, whose ε no update touches before
+            // the next step's (a pair never leads to its own state; the initial state's own
+            // update is in `eps_choice` already).
+            l.eps_sa = eps_choice;
+        }
 
         l.cell = v.add_u(r.row_rel, slot);
         // The next state: byte `slot` of the lane's `Layout::next` entry.
@@ -456,6 +577,23 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
 }
 
 impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
+    /// VDBE's new ε of the state of `cell` (`explore::vdbe_update`): from its ε `epsilon` and
+    /// the TD error `delta` of the update of Q at `cell`.
+    #[inline(always)]
+    fn vdbe<const S: usize>(&self, cell: V::U, epsilon: V::F, delta: V::F) -> V::F {
+        let (v, c) = (self.v, &self.c);
+        let state = v.shr_u(cell, if S > 4 { 3 } else { 2 });
+        let scaled = v.mul_f(c.alpha, delta);
+        // −|α δ|: the sign bit set.
+        let negative = v.f_from_bits(v.or_u(v.f_bits(scaled), v.splat_u(1 << 31)));
+        let g = exp_f32(v, v.mul_f(negative, c.inv_sigma));
+        let one = v.splat_f(1.0);
+        let f = v.div_f(v.sub_f(one, g), v.add_f(one, g));
+        let d = v.f_from_bits(v.table_u(&self.layout.vdbe_d, state));
+        let omd = v.f_from_bits(v.table_u(&self.layout.vdbe_omd, state));
+        v.add_f(v.mul_f(d, f), v.mul_f(omd, epsilon))
+    }
+
     /// A teaching strategy's decision at a step (`engine-v2`, "Teaching strategies"), given the
     /// student's own slot `own`, the feedback coin, the consistency coin and the trainer's
     /// best and worst slots in the chosen-in state; counts it, and returns the slot taken.
@@ -579,6 +717,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         }),
         follow_last: v.splat_u(teaching.map_or(0, |t| t.follow.last)),
         seen_base: v.load_u(&Row(std::array::from_fn(|k| (k * ROWS) as u32))),
+        inv_tau: v.splat_f(layout.rule.inv_tau),
+        inv_sigma: v.splat_f(layout.rule.inv_sigma),
         max_steps: v.splat_u(layout.max_steps),
         episodes: v.splat_u(layout.episodes),
         row_last: v.splat_u(layout.stride as u32 - 1),
@@ -601,6 +741,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         cell: v.splat_u(0),
         next: v.splat_u(0),
         q_sa: v.splat_f(0.0),
+        eps_sa: v.splat_f(0.0),
         steps: v.splat_u(0),
         episode: v.splat_u(0),
         advised: v.splat_u(0),
@@ -614,6 +755,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         l.cell = v.load_u(&chunk.cell);
         l.next = v.load_u(&chunk.next);
         l.q_sa = v.load_f(&chunk.q_sa);
+        l.eps_sa = v.load_f(&chunk.eps_sa);
         l.steps = v.load_u(&chunk.steps);
         l.active = v.m_from_bits(chunk.active);
         if ADVICE || checked {
@@ -638,6 +780,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         kept: teaching.map(|t| t.recorded()),
         draws_z: layout.advice.as_ref().is_some_and(|a| a.draws_z),
         predictive: teaching.is_some_and(|t| t.strategy == Strategy::Predictive),
+        explore: layout.exploration(),
         checked,
         failure_q: layout.props.0.iter().any(|p| p & prop::FAILURE_Q != 0),
         q_learning: layout.q_learning,
@@ -658,6 +801,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         q: [std::ptr::null_mut(); N],
         draws: [std::ptr::null(); N],
         seen: [std::ptr::null_mut(); N],
+        eps: [std::ptr::null_mut(); N],
         records: [[std::ptr::null_mut(); 7]; N],
         recorded: [0; N],
     };
@@ -665,6 +809,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         st.q[n] = chunk.q.as_mut_ptr().cast::<f32>();
         st.draws[n] = chunk.draws.as_ptr().cast();
         st.seen[n] = chunk.seen.as_mut_ptr();
+        st.eps[n] = chunk.eps.as_mut_ptr();
         let r = &mut chunk.records;
         st.records[n] = [
             r.steps.as_mut_ptr(),
@@ -712,6 +857,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         v.store_u(&mut chunk.cell, l.cell);
         v.store_u(&mut chunk.next, l.next);
         v.store_f(&mut chunk.q_sa, l.q_sa);
+        v.store_f(&mut chunk.eps_sa, l.eps_sa);
         v.store_u(&mut chunk.steps, l.steps);
         if ADVICE {
             v.store_u(&mut chunk.advised, l.advised);
