@@ -142,11 +142,11 @@ if explorations:
     e0 = explorations[0]
     out.append(f"### Exploration rules ({e0['kernel']} kernel, aff, {e0['runs']} runs × {e0['episodes']} episodes, one thread)")
     out.append("")
-    out.append("| exploration | env-steps | median s | min–max s | M env-steps/s | cycles/step at 3.4 GHz | time ÷ egreedy's |")
+    out.append("| exploration | env-steps | median s | min–max s | M env-steps/s | cycles/step at 3.4 GHz | time per env-step ÷ egreedy's |")
     out.append("|---|---:|---:|---:|---:|---:|---:|")
     egreedy = next((m for m in explorations if m["impl"] == "egreedy"), None)
     for m in explorations:
-        ratio = m["seconds"] / egreedy["seconds"] if egreedy else float("nan")
+        ratio = egreedy["msteps_per_s"] / m["msteps_per_s"] if egreedy else float("nan")
         out.append(f"| {m['impl']} | {m['steps']} | {m['seconds']:.4f} | {spread(m)} | "
                    f"{m['msteps_per_s']:.1f} | {3400 / m['msteps_per_s']:.1f} | {ratio:.2f} |")
     out.append("")
