@@ -598,7 +598,7 @@ fn run<'py>(
     if point.affordances.is_some() {
         config.set_item(
             "affordances_provenance",
-            provenance(&affordances.provenance)?,
+            provenance(&affordances.provenance_noted())?,
         )?;
     }
     if let Some(t) = &trainer {
