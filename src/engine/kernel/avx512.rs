@@ -27,7 +27,7 @@ impl Avx512 {
     }
 }
 
-const L: usize = 16;
+const L: usize = super::LANES;
 
 /// The lanes' indices of the even and odd 32-bit halves of two vectors of 64-bit lanes.
 #[inline(always)]

@@ -88,6 +88,9 @@ pub mod v1;
 #[cfg(target_arch = "x86_64")]
 pub use {avx2::Avx2, avx512::Avx512};
 
+/// Lanes of the widest chunk (AVX-512): the fewest runs that fill one.
+pub const LANES: usize = 16;
+
 /// The kernels, best first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kernel {

@@ -17,7 +17,7 @@ use crate::rng::{self, high, low, pick_index, xoshiro_next};
 use crate::task::{ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
 
 /// Environments in a chunk.
-const LANES: usize = 16;
+const LANES: usize = super::LANES;
 
 /// One row of a Q-table: the 8 action values of a state, one 256-bit vector.
 #[derive(Debug, Clone, Copy, Default)]
