@@ -48,15 +48,15 @@ engines = [m for m in rows if m["workload"] in ("rl", "aff", "irl")]
 if engines:
     out.append("### Kernels against the scalar reference (one thread)")
     out.append("")
-    out.append("| workload | implementation | env-steps | median s | min–max s | M env-steps/s | × reference |")
-    out.append("|---|---|---:|---:|---:|---:|---:|")
+    out.append("| workload | implementation | env-steps | median s | min–max s | M env-steps/s | cycles/step at 3.4 GHz | × reference |")
+    out.append("|---|---|---:|---:|---:|---:|---:|---:|")
     for w in ("rl", "aff", "irl"):
         ms = [m for m in engines if m["workload"] == w]
         ref = next((m for m in ms if m["impl"] == "reference"), None)
         for m in ms:
             ratio = m["msteps_per_s"] / ref["msteps_per_s"] if ref else float("nan")
             out.append(f"| {w} | {m['impl']} | {m['steps']} | {m['seconds']:.4f} | {spread(m)} | "
-                       f"{m['msteps_per_s']:.1f} | {ratio:.2f} |")
+                       f"{m['msteps_per_s']:.1f} | {3400 / m['msteps_per_s']:.1f} | {ratio:.2f} |")
     out.append("")
 
 sweep = [m for m in rows if m["workload"] == "sweep"]
@@ -115,6 +115,40 @@ if trips:
     for m in trips:
         out.append(f"| {m['questions_per_request']} | {m['us_per_request']:.2f} | "
                    f"{m['ns_per_question']:.1f} |")
+    out.append("")
+
+strategies = [m for m in rows if m["workload"] == "strategies"]
+if strategies:
+    s0 = strategies[0]
+    out.append(f"### Teaching strategies ({s0['kernel']} kernel, irl, C = 1, unlimited budget, "
+               f"{s0['runs']} runs × {s0['episodes']} episodes, one thread)")
+    out.append("")
+    out.append("| strategy | env-steps | steps/episode | median s | min–max s | M env-steps/s | cycles/step at 3.4 GHz | × random | steps-only sink: M env-steps/s |")
+    out.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
+    tallied = [m for m in strategies if m.get("sink", "tallies") == "tallies"]
+    counted = {m["impl"]: m for m in strategies if m.get("sink") == "steps"}
+    random = next((m for m in tallied if m["impl"] == "random"), None)
+    for m in tallied:
+        ratio = m["msteps_per_s"] / random["msteps_per_s"] if random else float("nan")
+        c = counted.get(m["impl"])
+        alone = f"{c['msteps_per_s']:.1f}" if c else ""
+        out.append(f"| {m['impl']} | {m['steps']} | {m['steps'] / m['episode_records']:.1f} | "
+                   f"{m['seconds']:.4f} | {spread(m)} | "
+                   f"{m['msteps_per_s']:.1f} | {3400 / m['msteps_per_s']:.1f} | {ratio:.2f} | {alone} |")
+    out.append("")
+
+explorations = [m for m in rows if m["workload"] == "explorations"]
+if explorations:
+    e0 = explorations[0]
+    out.append(f"### Exploration rules ({e0['kernel']} kernel, aff, {e0['runs']} runs × {e0['episodes']} episodes, one thread)")
+    out.append("")
+    out.append("| exploration | env-steps | median s | min–max s | M env-steps/s | cycles/step at 3.4 GHz | time per env-step ÷ egreedy's |")
+    out.append("|---|---:|---:|---:|---:|---:|---:|")
+    egreedy = next((m for m in explorations if m["impl"] == "egreedy"), None)
+    for m in explorations:
+        ratio = egreedy["msteps_per_s"] / m["msteps_per_s"] if egreedy else float("nan")
+        out.append(f"| {m['impl']} | {m['steps']} | {m['seconds']:.4f} | {spread(m)} | "
+                   f"{m['msteps_per_s']:.1f} | {3400 / m['msteps_per_s']:.1f} | {ratio:.2f} |")
     out.append("")
 
 scaling = [m for m in rows if m["workload"] == "scaling"]

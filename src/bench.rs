@@ -4,12 +4,14 @@
 //! Workloads: the engine kernels against the scalar reference (`rl`, `aff`, `irl`, one thread),
 //! the sweep server with 1 and 2 worker processes against the engine alone on the same work
 //! (`sweep`), advice round trips to an attached simulated advisor against the built-in advisor
-//! (`advice`), and how the cost grows with runs, episodes and batch size (`scaling`); and the
+//! (`advice`), every teaching strategy and exploration rule in the fastest kernel
+//! (`strategies`, `explorations`), and how the cost grows with runs, episodes and batch size
+//! (`scaling`); and the
 //! memory an environment takes (`memory_per_environment`, printed with every workload).
 
 use crate::affordances::Affordances;
-use crate::engine::batch::{self, Chunk};
-use crate::engine::kernel::{Kernel, LANES};
+use crate::engine::batch;
+use crate::engine::kernel::Kernel;
 use crate::engine::parallel::RangeQueue;
 use crate::engine::{Experiment, Method, reference};
 use crate::params::ExperimentSpec;
@@ -170,6 +172,29 @@ pub fn run_once(
     }
     let seconds = start.elapsed().as_secs_f64();
     (tallies.episodes.iter().map(|t| t.steps).sum(), seconds)
+}
+
+/// A sink that only adds up the steps: what the engine costs without the per-episode tallies.
+struct StepCount(u64);
+
+impl crate::engine::Sink for StepCount {
+    fn episode(&mut self, _run: u64, _episode: u32, record: crate::engine::EpisodeRecord) {
+        self.0 += record.steps as u64;
+    }
+}
+
+/// `run_once` in a kernel with a sink that only counts steps.
+fn run_once_counting(exp: &Experiment, runs: u64, kernel: Kernel, batch_size: usize) -> (u64, f64) {
+    let start = Instant::now();
+    let mut count = StepCount(0);
+    batch::run_with(
+        kernel,
+        exp,
+        batch_size,
+        &RangeQueue::new(0..runs),
+        &mut count,
+    );
+    (count.0, start.elapsed().as_secs_f64())
 }
 
 /// The engine workloads: every implementation on the same work, repetitions interleaved.
@@ -500,6 +525,67 @@ fn advised_run(
     result
 }
 
+/// Every advising teaching strategy in the fastest kernel, side by side with `random` in one
+/// run (repetitions interleaved): `irl`, C = 1, unlimited budget, always followed, L = 0.5 for
+/// `random`, the default thresholds t = t_ask = 0.05; 1000 runs × 100 episodes, one thread.
+/// Each is measured into the tallies `irlab run` keeps and into a sink that only counts steps
+/// (`sink` = `tallies` | `steps`), which tells the engine's share from the tallies'.
+pub fn strategies(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
+    use crate::engine::Strategy;
+    use crate::params::defaults;
+    let kernel = Kernel::detect();
+    let trainer = default_trainer()?;
+    let runs = 1000;
+    let mut points = Vec::new();
+    for strategy in Strategy::ALL.into_iter().filter(|s| s.advises()) {
+        let spec = ExperimentSpec {
+            method: Method::Irl,
+            episodes: 100,
+            advice: Some(strategy),
+            feedback: strategy.uses_feedback().then_some(0.5),
+            consistency: Some(1.0),
+            threshold: strategy.uses_threshold().then_some(defaults::THRESHOLD),
+            ask_threshold: strategy
+                .uses_ask_threshold()
+                .then_some(defaults::ASK_THRESHOLD),
+            ..ExperimentSpec::default()
+        };
+        let exp = spec.build(Affordances::oracle(), Some(trainer.q()))?;
+        anyhow::ensure!(
+            exp.batch_supported(),
+            "{strategy}: not stepped by the kernels"
+        );
+        points.push((strategy, exp));
+    }
+    let mut times = vec![[Vec::new(), Vec::new()]; points.len()];
+    let mut steps = vec![0; points.len()];
+    for _ in 0..repetitions.max(1) {
+        for (i, (_, exp)) in points.iter().enumerate() {
+            let (s, t) = run_once(exp, runs, Implementation::Batch(kernel), batch_default());
+            steps[i] = s;
+            times[i][0].push(t);
+            let (s, t) = run_once_counting(exp, runs, kernel, batch_default());
+            assert_eq!(s, steps[i], "the same work into either sink");
+            times[i][1].push(t);
+        }
+    }
+    let mut out = Vec::new();
+    for (((strategy, exp), [tallies, counted]), s) in points.iter().zip(times).zip(steps) {
+        for (sink, t) in [("tallies", tallies), ("steps", counted)] {
+            let mut m = summarize("strategies", strategy.name(), s, t);
+            m.threads = Some(1);
+            out.push(
+                m.with("kernel", kernel.name())
+                    .with("sink", sink)
+                    .with("runs", runs)
+                    .with("episodes", exp.episodes)
+                    .with("episode_records", runs * exp.episodes as u64),
+            );
+        }
+    }
+    Ok(out)
+}
+
 /// `irl` (L = 0.5, C = 1, `ADVICE_RUNS` × 100 episodes, one apprentice thread) asking each
 /// attached advisor at zero latency, side by side with the built-in advisor on the same work,
 /// repetitions interleaved; with round-trip percentiles, requests and the advisor's CPU time.
@@ -717,6 +803,55 @@ pub fn advice_costs(repetitions: usize, batch: usize) -> anyhow::Result<Vec<Meas
     Ok(out)
 }
 
+/// The exploration rules the kernels step, side by side in the fastest kernel in one run
+/// (repetitions interleaved): `aff` 1000 runs × 1000 episodes, ε-greedy (ε = 0.1), softmax
+/// (τ = 0.1) and VDBE (σ = 1, ε₀ = 1) with their default parameters, one thread.
+pub fn explorations(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
+    use crate::engine::explore::ExplorationKind;
+    let kernel = Kernel::detect();
+    let runs = 1000;
+    let mut points = Vec::new();
+    for kind in [
+        ExplorationKind::EGreedy,
+        ExplorationKind::Softmax,
+        ExplorationKind::Vdbe,
+    ] {
+        let spec = ExperimentSpec {
+            method: Method::Aff,
+            episodes: 1000,
+            exploration: Some(kind),
+            ..ExperimentSpec::default()
+        };
+        let exp = spec.build(Affordances::oracle(), None)?;
+        anyhow::ensure!(
+            exp.batch_supported(),
+            "{}: not stepped by the kernels",
+            kind.name()
+        );
+        points.push((kind, exp));
+    }
+    let mut times = vec![Vec::new(); points.len()];
+    let mut steps = vec![0; points.len()];
+    for _ in 0..repetitions.max(1) {
+        for (i, (_, exp)) in points.iter().enumerate() {
+            let (s, t) = run_once(exp, runs, Implementation::Batch(kernel), batch_default());
+            steps[i] = s;
+            times[i].push(t);
+        }
+    }
+    let mut out = Vec::new();
+    for (((kind, exp), t), s) in points.iter().zip(times).zip(steps) {
+        let mut m = summarize("explorations", kind.name(), s, t);
+        m.threads = Some(1);
+        out.push(
+            m.with("kernel", kernel.name())
+                .with("runs", runs)
+                .with("episodes", exp.episodes),
+        );
+    }
+    Ok(out)
+}
+
 /// How the kernel's cost grows with runs, episodes and batch size (`aff`, one thread).
 pub fn scaling(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
     let kernel = Kernel::detect();
@@ -751,16 +886,19 @@ pub fn scaling(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
     Ok(out)
 }
 
-/// Bytes each environment of the batch engine holds: Q-table, random stream, the rest.
+/// Bytes each environment of the batch engine holds (the `aff` layout: rows of 4 slots):
+/// Q-table, random stream, the rest (lane fields, the block's draws and room for its records).
 pub fn memory_per_environment() -> serde_json::Value {
-    let chunk = std::mem::size_of::<Chunk>();
-    let q = crate::engine::Q_ROWS * crate::task::ACTIONS * 4;
+    let (q, total) = batch::bytes_per_environment(4, false);
+    let (q_rl, total_rl) = batch::bytes_per_environment(8, false);
     serde_json::json!({
         "workload": "memory",
         "q_table_bytes": q,
         "rng_bytes": 32,
-        "other_bytes": chunk / LANES - q - 32,
-        "bytes_per_environment": chunk / LANES,
-        "bytes_for_1m_environments": (chunk / LANES) * 1_000_000,
+        "other_bytes": total - q - 32,
+        "bytes_per_environment": total,
+        "bytes_for_1m_environments": total * 1_000_000,
+        "q_table_bytes_rl": q_rl,
+        "bytes_per_environment_rl": total_rl,
     })
 }

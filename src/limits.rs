@@ -7,8 +7,6 @@
 //! `irlab run` calls `check_run` and a sweep `check_sweep` (its file's size and point count are
 //! bounded while it is read, in `sweep::plan`); binary inputs are read with `read_input`.
 
-use crate::engine::batch::Chunk;
-use crate::engine::kernel::LANES;
 use crate::params::ParamError;
 use crate::results::EpisodeTally;
 use irlab_schemas::ipc::EpisodeSums;
@@ -32,7 +30,7 @@ pub const MAX_ADVICE_TIMEOUT_MS: u64 = u32::MAX as u64;
 /// Bytes of one per-episode aggregate.
 const TALLY_BYTES: u64 = std::mem::size_of::<EpisodeTally>() as u64;
 /// Bytes of one environment of the batch engine (its share of a chunk).
-const ENVIRONMENT_BYTES: u64 = (std::mem::size_of::<Chunk>() / LANES) as u64;
+const ENVIRONMENT_BYTES: u64 = crate::engine::batch::ENVIRONMENT_BYTES as u64;
 /// Bytes per episode of every run that `--per-run` keeps for `runs.csv`.
 const RUN_RECORD_BYTES: u64 =
     std::mem::size_of::<(u64, u32, crate::engine::EpisodeRecord)>() as u64;

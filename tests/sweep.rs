@@ -182,7 +182,13 @@ fn results_are_the_same_bytes_for_any_worker_count_and_job_size_and_equal_irlab_
 /// same bytes.
 fn a_worker_gets_a_signal_mid_sweep(sig: i32, extra: &[&str], noticed: &str) {
     let dir = tempfile::tempdir().unwrap();
-    let file = write(dir.path(), "long.toml", LONG);
+    // More runs than `LONG`: with one run per job the sweep still takes a while after its
+    // first job is journaled, however fast the kernels step.
+    let file = write(
+        dir.path(),
+        "long.toml",
+        &LONG.replace("runs = 60", "runs = 240"),
+    );
     let reference = dir.path().join("reference");
     let o = sweep(&file, &reference, &["--workers", "2"]);
     assert!(o.status.success(), "{}", stderr(&o));

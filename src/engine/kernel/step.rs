@@ -1,0 +1,879 @@
+//! One block of lockstep steps for a group of `N` chunks, written once over `Simd`.
+//!
+//! A block draws `BLOCK` steps' worth of random numbers for every lane first (the streams stay
+//! in registers meanwhile), then steps: per step and chunk, the facts of the entered states from
+//! per-state tables held in registers (`Layout::props`, `Layout::next`: permutes, no memory),
+//! one row gather of the states where the next actions are chosen — the only read on the chain
+//! from one step to the next —, the choice, the update of Q(s, a) — whose old value the lane
+//! carries from the step that chose a — scattered back, and the records of the episodes that
+//! ended, compress-stored. The reads of a step are issued before the arithmetic that depends
+//! on them.
+//!
+//! Episode ends stay in the loop: a lane that enters a stop state chooses the first action of
+//! its next episode with the same draws (the stop state's entry names the initial state's
+//! row). What leaves it — a truncation (the next first action takes fresh draws), the last
+//! episode of a run — ends the block after that step: `run_block` then winds every stream back
+//! to where its lane stands and returns `true`, and the batch engine handles those lanes in
+//! plain code. Only a block in which some lane can get there (`BLOCK` steps from `max_steps`,
+//! or episodes from the run's end) looks for them at all: one well-predicted branch per step
+//! elsewhere.
+//!
+//! Two orderings keep the values exact where a read could see a stale table: the row a step
+//! reads is gathered after the previous step's scatter (program order), and a lane that steps
+//! from the initial state into a stop state puts its own update into the initial row it then
+//! chooses from (no pair leads to its own state, so no other read can meet a pending update).
+
+use super::layout::{BLOCK, Explore, Layout, ROWS, Recorded, TeachingLayout, prop, record};
+use super::simd::Simd;
+use crate::engine::Strategy;
+use crate::engine::batch::{Chunk, Row};
+use crate::engine::explore::{EXP_HIGH, EXP_LOW, EXP_POLY, LN2_HI, LN2_LO, LOG2E, ROUNDER};
+
+/// The loop-invariant vectors of a block.
+struct Consts<V: Simd<L>, const L: usize> {
+    /// Where each lane's table starts in its chunk's `q` (floats).
+    base: V::U,
+    lane_ids: V::U,
+    /// The lane numbers where packed records keep them.
+    packed_lanes: V::U,
+    rewards: V::F,
+    alpha: V::F,
+    gamma: V::F,
+    failure_q: V::F,
+    explore_on: V::M,
+    explore_last: V::U,
+    consistent_on: V::M,
+    consistent_last: V::U,
+    feedback_until: V::U,
+    /// The student's threshold t_ask, and the follow coin F (teaching strategies).
+    ask_threshold: V::F,
+    follow_on: V::M,
+    follow_last: V::U,
+    /// Where each lane's table of the slots last seen per state starts (`predictive`); VDBE's
+    /// ε(s) tables have the same shape.
+    seen_base: V::U,
+    /// Softmax's 1/τ, VDBE's 1/σ.
+    inv_tau: V::F,
+    inv_sigma: V::F,
+    max_steps: V::U,
+    episodes: V::U,
+    /// The last float of a row: a cell at most this is in the initial state's row.
+    row_last: V::U,
+    /// Per lane, the byte shuffle that takes byte 0 of its own 32 bits (slot j: byte j, from
+    /// `Layout::next`) and zeroes the rest.
+    own_byte: V::U,
+    all: V::M,
+}
+
+/// The state of a chunk's lanes that stays in registers through a block.
+#[derive(Clone, Copy)]
+struct Lanes<V: Simd<L>, const L: usize> {
+    /// The pending pair as a cell, `state * stride + slot`.
+    cell: V::U,
+    /// The state it leads to.
+    next: V::U,
+    /// Q of the pending pair, read when its action was chosen.
+    q_sa: V::F,
+    /// VDBE's ε of the pending pair's state, read when its action was chosen.
+    eps_sa: V::F,
+    steps: V::U,
+    /// Episodes finished (kept here only where the block needs it).
+    episode: V::U,
+    /// The advice followed in this episode (irl).
+    advised: V::U,
+    /// The teaching strategy's counts in this episode, and the budget left in the run.
+    given: V::U,
+    asks: V::U,
+    attention: V::U,
+    budget: V::U,
+    active: V::M,
+}
+
+/// Greedy slot (ties to the lowest) and the maximum of a row, by a tree of pairwise compares in
+/// which the right side wins only when strictly greater.
+#[inline(always)]
+fn greedy<V: Simd<L>, const L: usize, const S: usize>(v: V, q: &[V::F; S]) -> (V::U, V::F) {
+    if S == 3 {
+        // The three compares at once: slot 2 iff it beats both, else 1 iff it beats 0 — the
+        // same ties to the lowest, two compare latencies shorter than the tree.
+        let one = v.gt_f(q[1], q[0]);
+        let two = v.m_and(v.gt_f(q[2], q[0]), v.gt_f(q[2], q[1]));
+        let slot = v.select_u(two, v.keep_u(one, v.splat_u(1)), v.splat_u(2));
+        let max = v.select_f(two, v.select_f(one, q[0], q[1]), q[2]);
+        return (slot, max);
+    }
+    // (Loops, not closures: a closure would not be compiled with the backend's instructions.)
+    let mut value = *q;
+    let mut index = [v.splat_u(0); S];
+    for (j, i) in index.iter_mut().enumerate() {
+        *i = v.splat_u(j as u32);
+    }
+    let mut width = S;
+    while width > 1 {
+        let half = width.div_ceil(2);
+        for i in 0..width / 2 {
+            let (l, r) = (2 * i, 2 * i + 1);
+            let right = v.gt_f(value[r], value[l]);
+            value[i] = v.select_f(right, value[l], value[r]);
+            index[i] = v.select_u(right, index[l], index[r]);
+        }
+        if width % 2 == 1 {
+            value[half - 1] = value[width - 1];
+            index[half - 1] = index[width - 1];
+        }
+        width = half;
+    }
+    (index[0], value[0])
+}
+
+/// `q[j]` lane by lane, for slots `j < S`.
+#[inline(always)]
+fn pick<V: Simd<L>, const L: usize, const S: usize>(v: V, q: &[V::F; S], j: V::U) -> V::F {
+    if S <= 4 {
+        let mut out = q[0];
+        for (i, &value) in q.iter().enumerate().skip(1) {
+            out = v.select_f(v.eq_u(j, v.splat_u(i as u32)), out, value);
+        }
+        return out;
+    }
+    // A tree over the bits of j.
+    let mut level = *q;
+    let mut width = S;
+    let mut bit = 1;
+    while width > 1 {
+        let odd = v.test_u(j, v.splat_u(bit));
+        for i in 0..width / 2 {
+            level[i] = v.select_f(odd, level[2 * i], level[2 * i + 1]);
+        }
+        width /= 2;
+        bit <<= 1;
+    }
+    level[0]
+}
+
+/// The student's gap max − min over the `n` allowed slots of a row (slots from n hold −∞),
+/// given the row's maximum.
+#[inline(always)]
+fn gap<V: Simd<L>, const L: usize, const S: usize>(
+    v: V,
+    q: &[V::F; S],
+    max: V::F,
+    n: V::U,
+) -> V::F {
+    let mut lo = q[0];
+    for (j, &value) in q.iter().enumerate().skip(1) {
+        let lower = v.m_and(v.lt_u(v.splat_u(j as u32), n), v.gt_f(lo, value));
+        lo = v.select_f(lower, lo, value);
+    }
+    v.sub_f(max, lo)
+}
+
+/// `explore::exp_f32` lane by lane: the same operations in the same order.
+#[inline(always)]
+fn exp_f32<V: Simd<L>, const L: usize>(v: V, x: V::F) -> V::F {
+    let (lo, hi) = (v.splat_f(EXP_LOW), v.splat_f(EXP_HIGH));
+    let below = v.gt_f(lo, x);
+    let above = v.gt_f(x, hi);
+    let xc = v.select_f(above, v.select_f(below, x, lo), hi);
+    let rounder = v.splat_f(ROUNDER);
+    let n = v.sub_f(v.add_f(v.mul_f(xc, v.splat_f(LOG2E)), rounder), rounder);
+    let r = v.sub_f(
+        v.sub_f(xc, v.mul_f(n, v.splat_f(LN2_HI))),
+        v.mul_f(n, v.splat_f(LN2_LO)),
+    );
+    let mut p = v.splat_f(EXP_POLY[0]);
+    for &coefficient in &EXP_POLY[1..] {
+        p = v.add_f(v.mul_f(p, r), v.splat_f(coefficient));
+    }
+    let y = v.add_f(v.add_f(v.mul_f(p, v.mul_f(r, r)), r), v.splat_f(1.0));
+    let exponent = v.shl_u(v.add_u(v.f_to_i(n), v.splat_u(127)), 23);
+    let e = v.mul_f(y, v.f_from_bits(exponent));
+    v.select_f(
+        above,
+        v.select_f(below, e, v.splat_f(0.0)),
+        v.splat_f(f32::INFINITY),
+    )
+}
+
+/// A uniform in [0, 1) from the top 24 of 32 bits (`rng::unit_f32` of a high half,
+/// `explore::unit_low` of a low half).
+#[inline(always)]
+fn unit<V: Simd<L>, const L: usize>(v: V, bits: V::U) -> V::F {
+    v.mul_f(
+        v.u_to_f(v.shr_u(bits, 8)),
+        v.splat_f(1.0 / (1u32 << 24) as f32),
+    )
+}
+
+/// Softmax's slot over a row (`explore::softmax_weights`, `weighted_pick`): weights
+/// exp((q − max) / τ) (0 in the slots from n, whose −∞ gives 0), their running sums in slot
+/// order, and the first slot whose sum exceeds u · total, else the last of the n.
+#[inline(always)]
+fn softmax<V: Simd<L>, const L: usize, const S: usize>(
+    v: V,
+    q: &[V::F; S],
+    max: V::F,
+    inv_tau: V::F,
+    low: V::U,
+    n: V::U,
+) -> V::U {
+    let mut sum = v.splat_f(0.0);
+    let mut sums = [sum; S];
+    for (j, &value) in q.iter().enumerate() {
+        sum = v.add_f(sum, exp_f32(v, v.mul_f(v.sub_f(value, max), inv_tau)));
+        sums[j] = sum;
+    }
+    let t = v.mul_f(unit(v, low), sum);
+    let mut below = v.splat_u(0);
+    for &running in &sums {
+        below = v.inc_where(
+            below,
+            v.m_andnot(v.gt_f(running, t), v.m_from_bits(u32::MAX)),
+        );
+    }
+    let last = v.add_u(n, v.splat_u(u32::MAX));
+    v.select_u(v.lt_u(last, below), below, last)
+}
+
+/// Whether some active lane of the chunks can truncate an episode, finish its run, or count
+/// more steps than a packed record holds within the next `BLOCK` steps.
+#[inline(always)]
+fn needs_checks<V: Simd<L>, const L: usize>(
+    v: V,
+    layout: &Layout,
+    chunks: &[&mut Chunk<L>],
+) -> bool {
+    let block = BLOCK as u32;
+    // Saturating: a limit at or below BLOCK is always near.
+    let steps_from = layout
+        .max_steps
+        .min(record::PACKED_STEPS)
+        .saturating_sub(block);
+    let episodes_from = layout.episodes.saturating_sub(block);
+    // (A loop, not `any` with a closure: see `greedy`.)
+    let mut near = 0;
+    for chunk in chunks {
+        let active = v.m_from_bits(chunk.active);
+        let safe_steps = v.lt_u(v.load_u(&chunk.steps), v.splat_u(steps_from));
+        let safe_episodes = v.lt_u(v.load_u(&chunk.episode), v.splat_u(episodes_from));
+        near |= v.m_bits(v.m_andnot(v.m_and(safe_steps, safe_episodes), active));
+    }
+    near != 0
+}
+
+/// What a step has read for a chunk before its arithmetic.
+#[derive(Clone, Copy)]
+struct Read<V: Simd<L>, const L: usize, const S: usize> {
+    /// The high and low halves of the step's first draw.
+    x: (V::U, V::U),
+    /// Those of its second draw (irl).
+    y: (V::U, V::U),
+    /// Those of its third draw, when the strategy takes one.
+    z: (V::U, V::U),
+    /// The slot last seen chosen in the state entered (`predictive`; `u32::MAX`: never).
+    seen: V::U,
+    /// VDBE's ε of the chosen-in state.
+    eps_choice: V::F,
+    /// `Layout::props` of the state entered.
+    props: V::U,
+    /// The states the slots of the chosen-in state lead to (`Layout::next`).
+    nexts: [V::U; 2],
+    /// The feedback coin's `last` for each lane's episode (irl).
+    last: V::U,
+    stop: V::M,
+    row_rel: V::U,
+    row: [V::F; S],
+}
+
+/// A block's constants and the chunks' buffers.
+struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
+    v: V,
+    c: Consts<V, L>,
+    layout: &'l Layout,
+    /// Draws per choice.
+    k: usize,
+    /// The teaching strategy when it is not the paper's (see `AdviceLayout::teaching`).
+    teaching: Option<TeachingLayout>,
+    /// The teaching counts the records keep.
+    kept: Option<Recorded>,
+    draws_z: bool,
+    predictive: bool,
+    explore: Explore,
+    checked: bool,
+    /// The experiment sets `failure_q` / bootstraps from the row's maximum.
+    failure_q: bool,
+    q_learning: bool,
+    /// Some action of the initial state enters a stop state.
+    initial_may_stop: bool,
+    /// Every acting state allows all 8 actions (`rl`).
+    full_rows: bool,
+    /// The feedback coin's `last` in every lane, and whether it can hit, when L is the same
+    /// in every episode (then no lane's episode is needed).
+    feedback_last: Option<V::U>,
+    feedback_on: Option<bool>,
+    q: [*mut f32; N],
+    draws: [*const [Row<u32, L>; 2]; N],
+    /// Each chunk's table of the slots last seen per state (`predictive`), and of ε(s) (VDBE).
+    seen: [*mut u32; N],
+    eps: [*mut f32; N],
+    /// Record buffers: steps (packed or not), meta, advised, given, asks, attention, budget.
+    records: [[*mut u32; 7]; N],
+    recorded: [usize; N],
+}
+
+impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
+    /// The reads of step `i` for chunk `n`: the entered state's facts from the per-state tables,
+    /// the draws, feedback thresholds, then the chosen-in state's rows.
+    #[inline(always)]
+    fn read<const S: usize, const ADVICE: bool>(
+        &self,
+        n: usize,
+        l: &Lanes<V, L>,
+        i: usize,
+    ) -> Read<V, L, S> {
+        let v = self.v;
+        let layout = self.layout;
+        let props = v.table_u(&layout.props, l.next);
+        let stop = v.test_u(props, v.splat_u(prop::KIND));
+        let row_rel = v.and_u(v.shr_u(props, prop::ROW_SHIFT), v.splat_u(prop::ROW_BITS));
+        // SAFETY: a row start is at most 44 · stride, S ≤ stride, and each lane's table has
+        // ROWS · stride floats from its base; row starts are multiples of 4.
+        let row = unsafe { v.gather_row::<S>(self.q[n], v.add_u(row_rel, self.c.base)) };
+        let mut nexts = [v.table_u(&layout.next[0], l.next), v.splat_u(0)];
+        if S > 4 {
+            nexts[1] = v.table_u(&layout.next[1], l.next);
+        }
+        // SAFETY: `draws` holds `BLOCK · k` pairs of rows (`Chunk::new`), and i < BLOCK.
+        let d = unsafe { &*self.draws[n].add(self.k * i) };
+        let x = (v.load_u(&d[0]), v.load_u(&d[1]));
+        let (mut y, mut last) = ((v.splat_u(0), v.splat_u(0)), v.splat_u(0));
+        let (mut z, mut seen) = ((v.splat_u(0), v.splat_u(0)), v.splat_u(0));
+        if ADVICE {
+            if self.draws_z {
+                // SAFETY: as above, the third draw of the step.
+                let e = unsafe { &*self.draws[n].add(self.k * i + 2) };
+                z = (v.load_u(&e[0]), v.load_u(&e[1]));
+            }
+            if self.predictive {
+                // SAFETY: each lane's table has `ROWS` entries from its base, and a state
+                // entered is below `ROWS`.
+                seen = unsafe { v.gather_u(self.seen[n], v.add_u(self.c.seen_base, l.next)) };
+            }
+            let advice = layout.advice.as_ref().expect("irl");
+            // SAFETY: as above, the second draw of the step.
+            let e = unsafe { &*self.draws[n].add(self.k * i + 1) };
+            y = (v.load_u(&e[0]), v.load_u(&e[1]));
+            last = match self.feedback_last {
+                Some(last) => last,
+                // SAFETY: an active lane's episode is below `episodes` (the run ends there), an
+                // idle lane's does not move; the table has `episodes + 1` entries.
+                None => unsafe { v.gather_u(advice.feedback.as_ptr(), l.episode) },
+            };
+        }
+        let mut eps_choice = v.splat_f(0.0);
+        if self.explore == Explore::Vdbe {
+            let shift = if S > 4 { 3 } else { 2 };
+            let choice = v.add_u(self.c.seen_base, v.shr_u(row_rel, shift));
+            // SAFETY: as `seen`: a lane's ε table has `ROWS` entries, and a row start divided
+            // by the stride is a state below `ROWS`.
+            eps_choice = unsafe { v.f_from_bits(v.gather_u(self.eps[n].cast(), choice)) };
+        }
+        Read {
+            x,
+            y,
+            z,
+            seen,
+            eps_choice,
+            props,
+            nexts,
+            last,
+            stop,
+            row_rel,
+            row,
+        }
+    }
+
+    /// The arithmetic of a step for chunk `n` on what `read` read: the choice, the update and
+    /// its scatter, the records. Returns the lanes that need the slow path (checked blocks).
+    #[inline(always)]
+    fn finish<const S: usize, const ADVICE: bool>(
+        &mut self,
+        n: usize,
+        l: &mut Lanes<V, L>,
+        r: Read<V, L, S>,
+    ) -> u32 {
+        let (v, c) = (self.v, &self.c);
+        let Read {
+            props: word, stop, ..
+        } = r;
+        let mut q = r.row;
+        let going_on = v.m_andnot(stop, c.all);
+        let reward = v.lookup_f(c.rewards, word);
+        let fixed = self
+            .failure_q
+            .then(|| v.test_u(word, v.splat_u(prop::FAILURE_Q)));
+        // A lane that stepped from the initial state into a stop state chooses its next first
+        // action from the row its update is about to change: put the update in first.
+        let from_initial = v.le_u_where(stop, l.cell, c.row_last);
+        let mut eps_choice = r.eps_choice;
+        if self.initial_may_stop && v.m_bits(from_initial) != 0 {
+            let mut updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(reward, l.q_sa)));
+            if let Some(fixed) = fixed {
+                updated = v.select_f(fixed, updated, c.failure_q);
+            }
+            for (j, value) in q.iter_mut().enumerate() {
+                let here = v.m_and(from_initial, v.eq_u(l.cell, v.splat_u(j as u32)));
+                *value = v.select_f(here, *value, updated);
+            }
+            if self.explore == Explore::Vdbe {
+                // And its ε(initial), which the choice reads.
+                let delta = v.sub_f(reward, l.q_sa);
+                let updated = self.vdbe::<S>(l.cell, l.eps_sa, delta);
+                eps_choice = v.select_f(from_initial, eps_choice, updated);
+            }
+        }
+
+        // The exploration rule over the row: ε-greedy's coin from high(x), VDBE's from
+        // unit_f32(x) against ε(s), the random slot from low(x) and n; softmax from low(x).
+        let (greedy, max) = greedy::<V, L, S>(v, &q);
+        let random = if self.full_rows {
+            // n = 8 everywhere: pick_index(bits, 8) is the top 3 bits.
+            v.shr_u(r.x.1, 29)
+        } else {
+            v.mul_hi_u(r.x.1, v.shr_u(word, prop::COUNT_SHIFT))
+        };
+        let mut slot = match self.explore {
+            Explore::EGreedy => {
+                let explores = v.le_u_where(c.explore_on, r.x.0, c.explore_last);
+                v.select_u(explores, greedy, random)
+            }
+            Explore::Vdbe => {
+                let explores = v.gt_f(eps_choice, unit(v, r.x.0));
+                v.select_u(explores, greedy, random)
+            }
+            Explore::Softmax => {
+                let n = v.shr_u(word, prop::COUNT_SHIFT);
+                softmax::<V, L, S>(v, &q, max, c.inv_tau, r.x.1, n)
+            }
+        };
+        if ADVICE {
+            // The feedback coin L_e from high(y), never on a first action; the advised slot by
+            // the consistency coin from low(y).
+            let (y_high, y_low) = r.y;
+            let coin = match self.feedback_on {
+                Some(true) => going_on,
+                Some(false) => v.m_from_bits(0),
+                None => v.m_andnot(stop, v.lt_u(l.episode, c.feedback_until)),
+            };
+            let coin = v.le_u_where(coin, y_high, r.last);
+            let consistent = v.le_u_where(c.consistent_on, y_low, c.consistent_last);
+            let best = v.and_u(v.shr_u(word, prop::BEST_SHIFT), v.splat_u(prop::SLOT_BITS));
+            let worst = v.and_u(v.shr_u(word, prop::WORST_SHIFT), v.splat_u(prop::SLOT_BITS));
+            match self.teaching {
+                None => {
+                    slot = v.select_u(coin, slot, v.select_u(consistent, worst, best));
+                    l.advised = v.inc_where(l.advised, coin);
+                }
+                Some(t) => {
+                    slot =
+                        self.teach::<S>(n, l, &r, t, &q, max, slot, coin, consistent, best, worst);
+                }
+            }
+        }
+        let q_next = pick::<V, L, S>(v, &q, slot);
+
+        // The update, as the reference computes it: q + α (target − q); a stop's target is r
+        // (+0 added).
+        let bootstrap = if self.q_learning { max } else { q_next };
+        let target = v.add_f(reward, v.mul_f_where(going_on, c.gamma, bootstrap));
+        let delta = v.sub_f(target, l.q_sa);
+        let mut updated = v.add_f(l.q_sa, v.mul_f(c.alpha, delta));
+        if let Some(fixed) = fixed {
+            updated = v.select_f(fixed, updated, c.failure_q);
+        }
+        // SAFETY: a cell is below the table length, as above, and lanes' tables do not
+        // overlap, so the indices are distinct.
+        unsafe { v.scatter_f(self.q[n], v.add_u(l.cell, c.base), updated) };
+        if self.explore == Explore::Vdbe {
+            // ε of the updated pair's state follows with the same δ (r − Q for a stop, also
+            // where `failure_q` sets Q).
+            let epsilon = self.vdbe::<S>(l.cell, l.eps_sa, delta);
+            let shift = if S > 4 { 3 } else { 2 };
+            let at = v.add_u(c.seen_base, v.shr_u(l.cell, shift));
+            // SAFETY: as the gather in `read`; lanes' tables do not overlap.
+            unsafe { v.scatter_f(self.eps[n], at, epsilon) };
+            // The next pair's state is the chosen-in one, whose ε no update touches before
+            // the next step's (a pair never leads to its own state; the initial state's own
+            // update is in `eps_choice` already).
+            l.eps_sa = eps_choice;
+        }
+
+        l.cell = v.add_u(r.row_rel, slot);
+        // The next state: byte `slot` of the lane's `Layout::next` entry.
+        l.next = if S > 4 {
+            let high = v.test_u(slot, v.splat_u(4));
+            let four = v.select_u(high, r.nexts[0], r.nexts[1]);
+            v.shuffle_bytes_u(four, v.or_u(v.and_u(slot, v.splat_u(3)), c.own_byte))
+        } else {
+            v.shuffle_bytes_u(r.nexts[0], v.or_u(slot, c.own_byte))
+        };
+        l.q_sa = q_next;
+        let steps = v.add_u(l.steps, v.splat_u(1));
+        let ended = v.m_and(stop, l.active);
+        let [s_out, m_out, a_out, ..] = self.records[n];
+        let at = self.recorded[n];
+        // SAFETY: the record buffers hold BLOCK · L + L values (`Chunk::new`) and at most L
+        // records are added per step.
+        unsafe {
+            let kind = v.shl_u(word, 32 - 2);
+            if self.checked {
+                let meta = v.or_u(c.lane_ids, v.shr_u(kind, 32 - 2 - record::KIND_SHIFT));
+                v.compress_store(ended, steps, s_out.add(at));
+                v.compress_store(ended, meta, m_out.add(at));
+            } else {
+                // Steps below 2^26 here (`needs_checks`); the kind from bit 30.
+                let packed = v.or_u(v.or_u(steps, c.packed_lanes), kind);
+                v.compress_store(ended, packed, s_out.add(at));
+            }
+            if ADVICE {
+                v.compress_store(ended, l.advised, a_out.add(at));
+            }
+            if let Some(rec) = self.kept {
+                let [.., given, asks, attention, budget] = self.records[n];
+                if rec.given {
+                    v.compress_store(ended, l.given, given.add(at));
+                }
+                if rec.asks {
+                    v.compress_store(ended, l.asks, asks.add(at));
+                }
+                if rec.attention {
+                    v.compress_store(ended, l.attention, attention.add(at));
+                }
+                if rec.budget {
+                    v.compress_store(ended, l.budget, budget.add(at));
+                }
+            }
+        }
+        self.recorded[n] = at + v.m_bits(ended).count_ones() as usize;
+        l.steps = v.keep_u(going_on, steps);
+        if ADVICE {
+            l.advised = v.keep_u(going_on, l.advised);
+        }
+        if self.teaching.is_some() {
+            l.given = v.keep_u(going_on, l.given);
+            l.asks = v.keep_u(going_on, l.asks);
+            l.attention = v.keep_u(going_on, l.attention);
+        }
+        if (ADVICE && self.feedback_on.is_none()) || self.checked {
+            l.episode = v.inc_where(l.episode, ended);
+        }
+        if !self.checked {
+            return 0;
+        }
+        let truncated = v.m_andnot(stop, v.eq_u(steps, c.max_steps));
+        let over = v.m_and(ended, v.eq_u(l.episode, c.episodes));
+        v.m_bits(v.m_and(l.active, v.m_or(truncated, over)))
+    }
+}
+
+impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
+    /// VDBE's new ε of the state of `cell` (`explore::vdbe_update`): from its ε `epsilon` and
+    /// the TD error `delta` of the update of Q at `cell`.
+    #[inline(always)]
+    fn vdbe<const S: usize>(&self, cell: V::U, epsilon: V::F, delta: V::F) -> V::F {
+        let (v, c) = (self.v, &self.c);
+        let state = v.shr_u(cell, if S > 4 { 3 } else { 2 });
+        let scaled = v.mul_f(c.alpha, delta);
+        // −|α δ|: the sign bit set.
+        let negative = v.f_from_bits(v.or_u(v.f_bits(scaled), v.splat_u(1 << 31)));
+        let g = exp_f32(v, v.mul_f(negative, c.inv_sigma));
+        let one = v.splat_f(1.0);
+        let f = v.div_f(v.sub_f(one, g), v.add_f(one, g));
+        let d = v.f_from_bits(v.table_u(&self.layout.vdbe_d, state));
+        let omd = v.f_from_bits(v.table_u(&self.layout.vdbe_omd, state));
+        v.add_f(v.mul_f(d, f), v.mul_f(omd, epsilon))
+    }
+
+    /// A teaching strategy's decision at a step (`engine-v2`, "Teaching strategies"), given the
+    /// student's own slot `own`, the feedback coin, the consistency coin and the trainer's
+    /// best and worst slots in the chosen-in state; counts it, and returns the slot taken.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn teach<const S: usize>(
+        &self,
+        n: usize,
+        l: &mut Lanes<V, L>,
+        r: &Read<V, L, S>,
+        t: TeachingLayout,
+        q: &[V::F; S],
+        max: V::F,
+        own: V::U,
+        coin: V::M,
+        consistent: V::M,
+        best: V::U,
+        worst: V::U,
+    ) -> V::U {
+        let (v, c) = (self.v, &self.c);
+        let word = r.props;
+        // Nothing is attended to, asked or given on a first action or once the budget is spent.
+        let mut open = v.m_andnot(r.stop, c.all);
+        if t.budget.is_some() {
+            open = v.m_andnot(v.eq_u(l.budget, v.splat_u(0)), open);
+        }
+        let important = v.m_and(open, v.test_u(word, v.splat_u(prop::IMPORTANT)));
+        let mistake = v.m_andnot(v.eq_u(own, best), important);
+        let none = v.m_from_bits(0);
+        let (attend, ask, give) = match t.strategy {
+            Strategy::Random => {
+                let give = v.m_and(coin, open);
+                (give, none, give)
+            }
+            Strategy::Early => (open, none, open),
+            Strategy::Importance => (open, none, important),
+            Strategy::Mistake => (open, none, mistake),
+            Strategy::Predictive => (open, none, v.m_andnot(v.eq_u(r.seen, best), important)),
+            Strategy::AskUncertain | Strategy::AskImportant | Strategy::Joint => {
+                let gap = gap::<V, L, S>(v, q, max, v.shr_u(word, prop::COUNT_SHIFT));
+                let asks = if t.strategy == Strategy::AskImportant {
+                    v.gt_f(gap, c.ask_threshold)
+                } else {
+                    v.gt_f(c.ask_threshold, gap)
+                };
+                let asks = v.m_and(asks, open);
+                let give = if t.strategy == Strategy::Joint {
+                    v.m_and(asks, mistake)
+                } else {
+                    asks
+                };
+                (asks, asks, give)
+            }
+            Strategy::Advise => unreachable!("Advise labels; it is stepped by the reference"),
+        };
+        l.attention = v.inc_where(l.attention, attend);
+        l.asks = v.inc_where(l.asks, ask);
+        l.given = v.inc_where(l.given, give);
+        if t.budget.is_some() {
+            l.budget = v.select_u(give, l.budget, v.add_u(l.budget, v.splat_u(u32::MAX)));
+        }
+        let bad = if t.bad_random {
+            v.mul_hi_u(r.z.1, v.shr_u(word, prop::COUNT_SHIFT))
+        } else {
+            worst
+        };
+        let advice = v.select_u(consistent, bad, best);
+        let followed = v.le_u_where(v.m_and(give, c.follow_on), r.z.0, c.follow_last);
+        l.advised = v.inc_where(l.advised, followed);
+        let slot = v.select_u(followed, own, advice);
+        if self.predictive {
+            // The slot the teacher sees taken in the state entered; a stop lane writes into its
+            // stop state's entry, which no choice reads.
+            // SAFETY: as the gather in `read`; lanes' tables do not overlap.
+            unsafe { v.scatter_u(self.seen[n], v.add_u(c.seen_base, l.next), slot) };
+        }
+        slot
+    }
+}
+
+/// Steps the `N` chunks (1 or 2) through up to `BLOCK` steps (see the module documentation);
+/// true if a lane of the group needs the slow path after the last step taken.
+///
+/// Two chunks with rows of up to 4 slots step half a step apart: the reads of one are issued
+/// before the arithmetic of the other, so each chunk's row gather runs while the other
+/// computes. (With rows of 8 the skew keeps too many vectors live; they step in turn.)
+#[inline(always)]
+pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, const ADVICE: bool>(
+    v: V,
+    layout: &Layout,
+    mut chunks: [&mut Chunk<L>; N],
+) -> bool {
+    assert!(N == 1 || N == 2, "groups of one or two chunks");
+    let k = layout.draws_per_choice();
+    debug_assert_eq!(k >= 2, ADVICE);
+    let teaching = layout.advice.as_ref().and_then(|a| a.teaching);
+    debug_assert!(S == layout.slots && S <= layout.stride);
+    let checked = needs_checks(v, layout, &chunks);
+    let table_len = layout.table_len() as u32;
+    let c = Consts::<V, L> {
+        base: v.load_u(&Row(std::array::from_fn(|k| k as u32 * table_len))),
+        lane_ids: v.lane_ids(),
+        packed_lanes: v.shl_u(v.lane_ids(), record::META_SHIFT),
+        rewards: v.lookup_table(layout.reward),
+        alpha: v.splat_f(layout.alpha),
+        gamma: v.splat_f(layout.gamma),
+        failure_q: v.splat_f(layout.failure_q),
+        explore_on: v.m_from_bits(if layout.explore.on { u32::MAX } else { 0 }),
+        explore_last: v.splat_u(layout.explore.last),
+        consistent_on: v.m_from_bits(match &layout.advice {
+            Some(a) if a.consistency.on => u32::MAX,
+            _ => 0,
+        }),
+        consistent_last: v.splat_u(layout.advice.as_ref().map_or(0, |a| a.consistency.last)),
+        feedback_until: v.splat_u(layout.advice.as_ref().map_or(0, |a| a.feedback_until)),
+        ask_threshold: v.splat_f(teaching.map_or(0.0, |t| t.ask_threshold)),
+        follow_on: v.m_from_bits(if teaching.is_some_and(|t| t.follow.on) {
+            u32::MAX
+        } else {
+            0
+        }),
+        follow_last: v.splat_u(teaching.map_or(0, |t| t.follow.last)),
+        seen_base: v.load_u(&Row(std::array::from_fn(|k| (k * ROWS) as u32))),
+        inv_tau: v.splat_f(layout.rule.inv_tau),
+        inv_sigma: v.splat_f(layout.rule.inv_sigma),
+        max_steps: v.splat_u(layout.max_steps),
+        episodes: v.splat_u(layout.episodes),
+        row_last: v.splat_u(layout.stride as u32 - 1),
+        own_byte: v.load_u(&Row(std::array::from_fn(|k| {
+            (4 * (k as u32 % 4)) | 0x8080_8000
+        }))),
+        all: v.m_from_bits(u32::MAX),
+    };
+
+    // Draws of the whole block; `chunk.rng` stays where the block starts.
+    let mut end = [[[0u64; L]; 4]; N];
+    for (n, chunk) in chunks.iter_mut().enumerate() {
+        end[n] = chunk.rng;
+        v.draw_block(&mut end[n], &mut chunk.draws, BLOCK * k);
+        chunk.records.len = 0;
+        chunk.records.packed = !checked;
+    }
+    // (Loops, not closures: see `greedy`.)
+    let mut lanes = [Lanes::<V, L> {
+        cell: v.splat_u(0),
+        next: v.splat_u(0),
+        q_sa: v.splat_f(0.0),
+        eps_sa: v.splat_f(0.0),
+        steps: v.splat_u(0),
+        episode: v.splat_u(0),
+        advised: v.splat_u(0),
+        given: v.splat_u(0),
+        asks: v.splat_u(0),
+        attention: v.splat_u(0),
+        budget: v.splat_u(0),
+        active: v.m_from_bits(0),
+    }; N];
+    for (l, chunk) in lanes.iter_mut().zip(&chunks) {
+        l.cell = v.load_u(&chunk.cell);
+        l.next = v.load_u(&chunk.next);
+        l.q_sa = v.load_f(&chunk.q_sa);
+        l.eps_sa = v.load_f(&chunk.eps_sa);
+        l.steps = v.load_u(&chunk.steps);
+        l.active = v.m_from_bits(chunk.active);
+        if ADVICE || checked {
+            l.episode = v.load_u(&chunk.episode);
+        }
+        if ADVICE {
+            l.advised = v.load_u(&chunk.advised);
+        }
+        if teaching.is_some() {
+            l.given = v.load_u(&chunk.given);
+            l.asks = v.load_u(&chunk.asks);
+            l.attention = v.load_u(&chunk.attention);
+            l.budget = v.load_u(&chunk.budget);
+        }
+    }
+    let mut st = Stepper::<V, L, N> {
+        v,
+        c,
+        layout,
+        k,
+        teaching,
+        kept: teaching.map(|t| t.recorded()),
+        draws_z: layout.advice.as_ref().is_some_and(|a| a.draws_z),
+        predictive: teaching.is_some_and(|t| t.strategy == Strategy::Predictive),
+        explore: layout.exploration(),
+        checked,
+        failure_q: layout.props.0.iter().any(|p| p & prop::FAILURE_Q != 0),
+        q_learning: layout.q_learning,
+        initial_may_stop: layout.initial_may_stop(),
+        full_rows: layout.count[..crate::task::ACTING_STATES]
+            .iter()
+            .all(|&n| n == 8),
+        feedback_last: layout
+            .advice
+            .as_ref()
+            .and_then(|a| a.feedback_constant)
+            .map(|coin| v.splat_u(coin.last)),
+        feedback_on: layout
+            .advice
+            .as_ref()
+            .and_then(|a| a.feedback_constant)
+            .map(|coin| coin.on),
+        q: [std::ptr::null_mut(); N],
+        draws: [std::ptr::null(); N],
+        seen: [std::ptr::null_mut(); N],
+        eps: [std::ptr::null_mut(); N],
+        records: [[std::ptr::null_mut(); 7]; N],
+        recorded: [0; N],
+    };
+    for (n, chunk) in chunks.iter_mut().enumerate() {
+        st.q[n] = chunk.q.as_mut_ptr().cast::<f32>();
+        st.draws[n] = chunk.draws.as_ptr().cast();
+        st.seen[n] = chunk.seen.as_mut_ptr();
+        st.eps[n] = chunk.eps.as_mut_ptr();
+        let r = &mut chunk.records;
+        st.records[n] = [
+            r.steps.as_mut_ptr(),
+            r.meta.as_mut_ptr(),
+            r.advised.as_mut_ptr(),
+            r.given.as_mut_ptr(),
+            r.asks.as_mut_ptr(),
+            r.attention.as_mut_ptr(),
+            r.budget.as_mut_ptr(),
+        ];
+    }
+
+    let (mut taken, mut rare) = (BLOCK, false);
+    // Rows of 8 slots keep too many vectors live for the skew to pay.
+    let skew = N == 2 && S <= 4;
+    if !skew {
+        for i in 0..BLOCK {
+            let mut found = 0;
+            for (n, l) in lanes.iter_mut().enumerate() {
+                let r = st.read::<S, ADVICE>(n, l, i);
+                found |= st.finish::<S, ADVICE>(n, l, r);
+            }
+            if found != 0 {
+                (taken, rare) = (i + 1, true);
+                break;
+            }
+        }
+    } else {
+        let mut a = st.read::<S, ADVICE>(0, &lanes[0], 0);
+        for i in 0..BLOCK {
+            let b = st.read::<S, ADVICE>(1, &lanes[1], i);
+            let first = st.finish::<S, ADVICE>(0, &mut lanes[0], a);
+            if i + 1 < BLOCK {
+                a = st.read::<S, ADVICE>(0, &lanes[0], i + 1);
+            }
+            if first | st.finish::<S, ADVICE>(1, &mut lanes[1], b) != 0 {
+                (taken, rare) = (i + 1, true);
+                break;
+            }
+        }
+    }
+
+    for (n, chunk) in chunks.iter_mut().enumerate() {
+        let l = &lanes[n];
+        v.store_u(&mut chunk.cell, l.cell);
+        v.store_u(&mut chunk.next, l.next);
+        v.store_f(&mut chunk.q_sa, l.q_sa);
+        v.store_f(&mut chunk.eps_sa, l.eps_sa);
+        v.store_u(&mut chunk.steps, l.steps);
+        if ADVICE {
+            v.store_u(&mut chunk.advised, l.advised);
+        }
+        if teaching.is_some() {
+            v.store_u(&mut chunk.given, l.given);
+            v.store_u(&mut chunk.asks, l.asks);
+            v.store_u(&mut chunk.attention, l.attention);
+            v.store_u(&mut chunk.budget, l.budget);
+        }
+        chunk.records.len = st.recorded[n];
+        if taken == BLOCK {
+            chunk.rng = end[n];
+        } else {
+            v.advance(&mut chunk.rng, taken * k);
+        }
+    }
+    rare
+}
