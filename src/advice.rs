@@ -210,6 +210,12 @@ impl<'n> AdviceClient<'n> {
         let Ok(pending) = request.write_from_slice(&self.queued).send() else {
             return;
         };
+        if pending.number_of_server_connections() == 0 {
+            // Every advisor's buffer was full (they lag behind with requests the apprentice
+            // has given up): nobody has the request, yet it would show as held. The questions
+            // wait for the next try.
+            return;
+        }
         let mut ids = self.spare.pop().unwrap_or_default();
         ids.clear();
         ids.extend(self.queued.iter().map(|q| q.id));
