@@ -361,6 +361,113 @@ fn every_kernel_steps_every_advising_strategy_as_the_reference_does() {
     );
 }
 
+/// VDBE-softmax stepped by the kernels themselves: rl, aff and irl (the paper's teacher and a
+/// strategy with a budget), rows of 3, 4 and 8 slots (−∞ beyond n), ε(s) starting at 1 and
+/// lower, truncations, the authors' reading (failure_q) and Q-learning; every kernel, several
+/// batch sizes and thread counts, bit for bit against the reference. Its softmax draw matters:
+/// the same seeds under `vdbe` give other runs.
+#[test]
+fn every_kernel_steps_vdbe_softmax_as_the_reference_does() {
+    use irlab::engine::explore::ExplorationKind as E;
+    let oracle = irlab::task::ORACLE_MASKS;
+    let mut four = oracle;
+    four[7] = 0b0111_1000;
+    four[0] = 0b0110_1001;
+    let mut six = four;
+    six[12] = 0b1011_1101;
+    let base = ExperimentSpec {
+        exploration: Some(E::VdbeSoftmax),
+        sigma: Some(0.5),
+        ..Default::default()
+    };
+    let variants = [
+        (
+            "rl",
+            ExperimentSpec {
+                method: Method::Rl,
+                episodes: 120,
+                ..base.clone()
+            },
+        ),
+        (
+            "aff, ε0 0.4, σ 5, truncated at 20",
+            ExperimentSpec {
+                episodes: 40,
+                sigma: Some(5.0),
+                vdbe_epsilon0: Some(0.4),
+                max_steps: 20,
+                ..base.clone()
+            },
+        ),
+        (
+            "aff, authors reading, q-learning",
+            ExperimentSpec {
+                episodes: 40,
+                reading: irlab::params::Reading::Authors,
+                update: Some(irlab::engine::Update::QLearning),
+                ..base.clone()
+            },
+        ),
+        (
+            "irl, the paper's teacher",
+            ExperimentSpec {
+                consistency: Some(0.8),
+                ..ExperimentSpec {
+                    exploration: base.exploration,
+                    sigma: base.sigma,
+                    ..irl(Strategy::Random, 30)
+                }
+            },
+        ),
+        (
+            "irl, mistake, budget 25, follow 0.7",
+            ExperimentSpec {
+                threshold: Some(0.05),
+                budget: Some(25),
+                follow: Some(0.7),
+                ..ExperimentSpec {
+                    exploration: base.exploration,
+                    sigma: base.sigma,
+                    ..irl(Strategy::Mistake, 30)
+                }
+            },
+        ),
+    ];
+    for (masks_name, masks) in [("oracle", oracle), ("four", four), ("six", six)] {
+        for (variant, spec) in &variants {
+            let name = format!("{variant}, {masks_name}");
+            let exp = experiment_with(spec.clone(), Affordances::from_masks(masks));
+            assert!(exp.batch_supported(), "{name}: stepped by the kernels");
+            let expected = reference_all(&exp, 0..40);
+            let plain = experiment_with(
+                ExperimentSpec {
+                    exploration: Some(E::Vdbe),
+                    ..spec.clone()
+                },
+                Affordances::from_masks(masks),
+            );
+            assert!(
+                reference_all(&plain, 0..40) != expected,
+                "{name}: the softmax draw changes the runs"
+            );
+            for kernel in Kernel::available() {
+                for batch in [1, 9, 16, 40] {
+                    let mut got = Everything::default();
+                    batch::run_with(kernel, &exp, batch, &RangeQueue::new(0..40), &mut got);
+                    assert!(got == expected, "{name}: {kernel:?} batch {batch}");
+                }
+            }
+            for threads in [2, 3] {
+                let parts = run_threads(&exp, 0..40, threads, 16, Everything::default);
+                assert!(
+                    Everything::merge(parts) == expected,
+                    "{name}: {threads} threads"
+                );
+            }
+        }
+    }
+}
+
 #[test]
 fn evaluation_episodes_are_greedy_and_counted_per_run() {
     let exp = experiment(ExperimentSpec {

@@ -372,14 +372,12 @@ impl Experiment {
         }
     }
 
-    /// Whether the batch engine steps this experiment itself: ε-greedy, softmax or VDBE
-    /// exploration without evaluation episodes, with no teacher or with any teaching strategy
-    /// that gives advice (a budget of at most `u32::MAX`). Everything else — VDBE-softmax,
-    /// Advise, evaluation episodes — runs in the reference engine, one run at a time per
-    /// thread, with the same results.
+    /// Whether the batch engine steps this experiment itself: any exploration rule without
+    /// evaluation episodes, with no teacher or with any teaching strategy that gives advice (a
+    /// budget of at most `u32::MAX`). Everything else — Advise, evaluation episodes — runs in
+    /// the reference engine, one run at a time per thread, with the same results.
     pub fn batch_supported(&self) -> bool {
-        !matches!(self.exploration, Exploration::VdbeSoftmax { .. })
-            && self.evaluation.is_none()
+        self.evaluation.is_none()
             && self.advice.as_ref().is_none_or(|a| {
                 a.strategy.advises() && a.budget.is_none_or(|b| b <= u32::MAX as u64)
             })

@@ -189,6 +189,14 @@ pub enum Explore {
     EGreedy,
     Softmax,
     Vdbe,
+    VdbeSoftmax,
+}
+
+impl Explore {
+    /// Whether the rule keeps a per-state ε(s).
+    pub const fn is_vdbe(self) -> bool {
+        matches!(self, Explore::Vdbe | Explore::VdbeSoftmax)
+    }
 }
 
 /// Marks an action that has no slot in a state.
@@ -301,10 +309,6 @@ impl Layout {
             let (d, omd) = explore::vdbe_weights(n as usize);
             (vdbe_d.0[s], vdbe_omd.0[s]) = (d.to_bits(), omd.to_bits());
         }
-        assert!(
-            !matches!(t.exploration, Exploration::VdbeSoftmax { .. }),
-            "VDBE-softmax runs in the reference engine"
-        );
         Layout {
             slots,
             stride,
@@ -398,7 +402,7 @@ impl Layout {
             Exploration::EGreedy { .. } => Explore::EGreedy,
             Exploration::Softmax { .. } => Explore::Softmax,
             Exploration::Vdbe { .. } => Explore::Vdbe,
-            Exploration::VdbeSoftmax { .. } => unreachable!("checked in Layout::new"),
+            Exploration::VdbeSoftmax { .. } => Explore::VdbeSoftmax,
         }
     }
 

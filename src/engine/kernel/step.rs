@@ -151,8 +151,18 @@ fn pick<V: Simd<L>, const L: usize, const S: usize>(v: V, q: &[V::F; S], j: V::U
     level[0]
 }
 
-/// The student's gap max − min over the `n` allowed slots of a row (slots from n hold −∞),
-/// given the row's maximum.
+/// The minimum over the `n` allowed slots of a row (slots from n hold −∞).
+#[inline(always)]
+fn minimum<V: Simd<L>, const L: usize, const S: usize>(v: V, q: &[V::F; S], n: V::U) -> V::F {
+    let mut lo = q[0];
+    for (j, &value) in q.iter().enumerate().skip(1) {
+        let lower = v.m_and(v.lt_u(v.splat_u(j as u32), n), v.gt_f(lo, value));
+        lo = v.select_f(lower, lo, value);
+    }
+    lo
+}
+
+/// The student's gap max − min over the `n` allowed slots of a row, given the row's maximum.
 #[inline(always)]
 fn gap<V: Simd<L>, const L: usize, const S: usize>(
     v: V,
@@ -160,12 +170,7 @@ fn gap<V: Simd<L>, const L: usize, const S: usize>(
     max: V::F,
     n: V::U,
 ) -> V::F {
-    let mut lo = q[0];
-    for (j, &value) in q.iter().enumerate().skip(1) {
-        let lower = v.m_and(v.lt_u(v.splat_u(j as u32), n), v.gt_f(lo, value));
-        lo = v.select_f(lower, lo, value);
-    }
-    v.sub_f(max, lo)
+    v.sub_f(max, minimum::<V, L, S>(v, q, n))
 }
 
 /// `explore::exp_f32` lane by lane: the same operations in the same order.
@@ -233,6 +238,34 @@ fn softmax<V: Simd<L>, const L: usize, const S: usize>(
     }
     let last = v.add_u(n, v.splat_u(u32::MAX));
     v.select_u(v.lt_u(last, below), below, last)
+}
+
+/// VDBE-softmax's exploratory slot (`explore::spread_to_unit`, then `softmax_weights` with
+/// τ = 1 and `weighted_pick`): the `n` allowed slots of a row mapped linearly to [−1, 1]
+/// (v = ((q − lo) / span) · 2 − 1, all 0 when span = max − lo is 0), the slots from n −∞ so
+/// that their weight is 0, then softmax over them from their own maximum.
+#[inline(always)]
+fn vdbe_softmax<V: Simd<L>, const L: usize, const S: usize>(
+    v: V,
+    q: &[V::F; S],
+    max: V::F,
+    low: V::U,
+    n: V::U,
+) -> V::U {
+    let lo = minimum::<V, L, S>(v, q, n);
+    let span = v.sub_f(max, lo);
+    // Spans are never negative (nor NaN): "not above 0" is "equal to 0".
+    let flat = v.m_andnot(v.gt_f(span, v.splat_f(0.0)), v.m_from_bits(u32::MAX));
+    let (two, one) = (v.splat_f(2.0), v.splat_f(1.0));
+    let mut spread = *q;
+    for (j, value) in spread.iter_mut().enumerate() {
+        let mapped = v.sub_f(v.mul_f(v.div_f(v.sub_f(*value, lo), span), two), one);
+        let mapped = v.select_f(flat, mapped, v.splat_f(0.0));
+        let unused = v.m_andnot(v.lt_u(v.splat_u(j as u32), n), v.m_from_bits(u32::MAX));
+        *value = v.select_f(unused, mapped, v.splat_f(f32::NEG_INFINITY));
+    }
+    let (_, spread_max) = greedy::<V, L, S>(v, &spread);
+    softmax::<V, L, S>(v, &spread, spread_max, one, low, n)
 }
 
 /// Whether some active lane of the chunks can truncate an episode, finish its run, or count
@@ -371,7 +404,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             };
         }
         let mut eps_choice = v.splat_f(0.0);
-        if self.explore == Explore::Vdbe {
+        if self.explore.is_vdbe() {
             let shift = if S > 4 { 3 } else { 2 };
             let choice = v.add_u(self.c.seen_base, v.shr_u(row_rel, shift));
             // SAFETY: as `seen`: a lane's ε table has `ROWS` entries, and a row start divided
@@ -425,7 +458,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
                 let here = v.m_and(from_initial, v.eq_u(l.cell, v.splat_u(j as u32)));
                 *value = v.select_f(here, *value, updated);
             }
-            if self.explore == Explore::Vdbe {
+            if self.explore.is_vdbe() {
                 // And its ε(initial), which the choice reads.
                 let delta = v.sub_f(reward, l.q_sa);
                 let updated = self.vdbe::<S>(l.cell, l.eps_sa, delta);
@@ -454,6 +487,12 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             Explore::Softmax => {
                 let n = v.shr_u(word, prop::COUNT_SHIFT);
                 softmax::<V, L, S>(v, &q, max, c.inv_tau, r.x.1, n)
+            }
+            Explore::VdbeSoftmax => {
+                let explores = v.gt_f(eps_choice, unit(v, r.x.0));
+                let n = v.shr_u(word, prop::COUNT_SHIFT);
+                let soft = vdbe_softmax::<V, L, S>(v, &q, max, r.x.1, n);
+                v.select_u(explores, greedy, soft)
             }
         };
         if ADVICE {
@@ -494,7 +533,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         // SAFETY: a cell is below the table length, as above, and lanes' tables do not
         // overlap, so the indices are distinct.
         unsafe { v.scatter_f(self.q[n], v.add_u(l.cell, c.base), updated) };
-        if self.explore == Explore::Vdbe {
+        if self.explore.is_vdbe() {
             // ε of the updated pair's state follows with the same δ (r − Q for a stop, also
             // where `failure_q` sets Q).
             let epsilon = self.vdbe::<S>(l.cell, l.eps_sa, delta);
