@@ -815,6 +815,7 @@ pub fn explorations(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
         ExplorationKind::EGreedy,
         ExplorationKind::Softmax,
         ExplorationKind::Vdbe,
+        ExplorationKind::VdbeSoftmax,
     ] {
         let spec = ExperimentSpec {
             method: Method::Aff,

@@ -44,7 +44,7 @@
 //!   gathered at the state entered and scattered with the slot taken.
 //! - **A third draw z** is one more pair of rows in the block's draws (`draws_per_choice`).
 //!
-//! So are softmax and VDBE exploration (`step::softmax`, `Stepper::vdbe`):
+//! So are softmax, VDBE and VDBE-softmax exploration (`step::softmax`, `Stepper::vdbe`):
 //! - **Softmax**: `exp_f32` lane-wise over the gathered slots (plain mul/add/compare/select, a
 //!   round-to-nearest by adding 1.5·2²³, an exponent shift; the same operations as
 //!   `explore::exp_f32`), running sums in slot order (= code order); "the first b with
@@ -55,10 +55,12 @@
 //!   registers. A lane that steps from the initial state into a stop state chooses with the
 //!   ε(initial) its update has just set, as with the Q row.
 //!
+//! - **VDBE-softmax** (`step::vdbe_softmax`): VDBE's coin, then softmax with τ = 1 over the
+//!   allowed slots mapped to [−1, 1] — the min is the gap's second compare, one divide per
+//!   slot, the slots from n set to −∞ (weight 0) after the mapping, whose flat case gives 0.
+//!
 //! Not stepped yet (those experiments run on the reference, `Experiment::batch_supported`),
 //! and how they fit:
-//! - **VDBE-softmax**: VDBE's coin, then softmax with τ = 1 over the row mapped to [−1, 1] (the
-//!   min is the gap's second compare; one divide per slot).
 //! - **Per-lane per-slot counts** (Advise's Δ(s, a)): an `i32` table shaped like the Q-table
 //!   (same cells), gathered with the row index, updated at the chosen cell; Advise's weights
 //!   are `exp_f32` of Δ · ln ratio per slot beside the exploration's πQ.
