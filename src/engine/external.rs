@@ -184,7 +184,13 @@ struct Waiting {
     z: u64,
     deadline: Instant,
     asked_at: Instant,
+    /// Times the question was asked again after its request was abandoned.
+    asked_again: u8,
 }
+
+/// A question whose request was abandoned is asked again at most this many times (an advisor
+/// that lets go without a valid answer must not make the apprentice ask until the deadline).
+const ASK_AGAIN_AT_MOST: u8 = 3;
 
 /// One environment: a run in progress.
 struct Slot {
@@ -497,6 +503,7 @@ impl Engine<'_> {
             z,
             deadline,
             asked_at: now,
+            asked_again: 0,
         });
         self.queries.push(self.query(b));
         self.open += 1;
@@ -560,16 +567,26 @@ impl Engine<'_> {
         self.answers.clear();
         // After the answers: a request whose advisor answered and let go shows as abandoned,
         // and its questions are closed by now. Those still open lost their advisor: they are
-        // asked again (with their first deadline), or time out now if no one can be asked.
+        // asked again (with their first deadline, at most `ASK_AGAIN_AT_MOST` times), or time
+        // out now if no one can be asked.
         let again = channel.can_ask_again();
         for i in 0..self.abandoned.len() {
             let id = self.abandoned[i];
-            match self.open_slot(id) {
-                Some(b) if again => {
+            let retry = self.open_slot(id).filter(|&b| {
+                again
+                    && self.slots[b]
+                        .waiting
+                        .is_some_and(|w| w.asked_again < ASK_AGAIN_AT_MOST)
+            });
+            match retry {
+                Some(b) => {
                     let query = self.query(b);
                     self.queries.push(query);
+                    if let Some(w) = self.slots[b].waiting.as_mut() {
+                        w.asked_again += 1;
+                    }
                 }
-                _ => self.resolve(id, None, queue, sink),
+                None => self.resolve(id, None, queue, sink),
             }
         }
         self.abandoned.clear();
