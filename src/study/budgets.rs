@@ -97,26 +97,17 @@ pub fn sweep_toml(opts: &StudyOptions) -> String {
 
 /// Runs the study.
 pub fn run(opts: &StudyOptions) -> anyhow::Result<StudySummary> {
-    let names: Vec<String> = FIGURES
-        .iter()
-        .map(|f| format!("{f}.svg"))
-        .chain(["budgets.toml".to_string()])
-        .collect();
-    let names: Vec<&str> = names.iter().map(String::as_str).collect();
-    super::prepare(opts, &names)?;
-    let (data, seconds) = super::timed(|| super::run_sweep(opts, "budgets", &sweep_toml(opts)))?;
-    let figures = figures(&data, opts.runs);
-    let findings = findings(&data);
-    let report = super::write_report(opts, "irlab study budgets", &figures, || {
-        blocks(opts, &data, &findings, seconds)
-    })?;
-    Ok(StudySummary {
-        report,
-        points: data.summary.len(),
-        env_steps: data.env_steps,
-        seconds,
-        findings,
-    })
+    super::run_study(
+        opts,
+        &super::Study {
+            name: "budgets",
+            figures: &FIGURES,
+            sweep_toml,
+            figures_of: figures,
+            findings,
+            blocks,
+        },
+    )
 }
 
 /// Positions of the budgets on the categorical axis of `budget-curve.svg`.

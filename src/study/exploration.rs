@@ -82,28 +82,19 @@ pub fn sweep_toml(opts: &StudyOptions) -> String {
     text
 }
 
+/// Runs the study.
 pub fn run(opts: &StudyOptions) -> anyhow::Result<StudySummary> {
-    let names: Vec<String> = FIGURES
-        .iter()
-        .map(|f| format!("{f}.svg"))
-        .chain(["exploration.toml".to_string()])
-        .collect();
-    let names: Vec<&str> = names.iter().map(String::as_str).collect();
-    super::prepare(opts, &names)?;
-    let (data, seconds) =
-        super::timed(|| super::run_sweep(opts, "exploration", &sweep_toml(opts)))?;
-    let figures = figures(&data, opts.runs);
-    let findings = findings(&data);
-    let report = super::write_report(opts, "irlab study exploration", &figures, || {
-        blocks(opts, &data, &findings, seconds)
-    })?;
-    Ok(StudySummary {
-        report,
-        points: data.summary.len(),
-        env_steps: data.env_steps,
-        seconds,
-        findings,
-    })
+    super::run_study(
+        opts,
+        &super::Study {
+            name: "exploration",
+            figures: &FIGURES,
+            sweep_toml,
+            figures_of: figures,
+            findings,
+            blocks,
+        },
+    )
 }
 
 fn figures(data: &SweepData, runs: u64) -> Vec<Figure> {

@@ -176,9 +176,42 @@ fn clearly_above(a: &SummaryRow, b: &SummaryRow) -> bool {
         > b.auc_reward + b.auc_reward_ci95.unwrap_or(0.0)
 }
 
-/// Runs a study and times it.
-fn timed<T>(f: impl FnOnce() -> anyhow::Result<T>) -> anyhow::Result<(T, f64)> {
+/// What makes one study: its name (of the sweep file too), its figures, its sweep file and how
+/// its results are read.
+struct Study {
+    name: &'static str,
+    figures: &'static [&'static str],
+    sweep_toml: fn(&StudyOptions) -> String,
+    figures_of: fn(&SweepData, u64) -> Vec<Figure>,
+    findings: fn(&SweepData) -> Vec<String>,
+    blocks: fn(&StudyOptions, &SweepData, &[String], f64) -> Vec<Block>,
+}
+
+/// Runs a study: checks the output directory, runs the sweep (timed), writes the figures and
+/// the report.
+fn run_study(opts: &StudyOptions, study: &Study) -> anyhow::Result<StudySummary> {
+    let names: Vec<String> = study
+        .figures
+        .iter()
+        .map(|f| format!("{f}.svg"))
+        .chain([format!("{}.toml", study.name)])
+        .collect();
+    let names: Vec<&str> = names.iter().map(String::as_str).collect();
+    prepare(opts, &names)?;
     let start = Instant::now();
-    let value = f()?;
-    Ok((value, start.elapsed().as_secs_f64()))
+    let data = run_sweep(opts, study.name, &(study.sweep_toml)(opts))?;
+    let seconds = start.elapsed().as_secs_f64();
+    let figures = (study.figures_of)(&data, opts.runs);
+    let findings = (study.findings)(&data);
+    let title = format!("irlab study {}", study.name);
+    let report = write_report(opts, &title, &figures, || {
+        (study.blocks)(opts, &data, &findings, seconds)
+    })?;
+    Ok(StudySummary {
+        report,
+        points: data.summary.len(),
+        env_steps: data.env_steps,
+        seconds,
+        findings,
+    })
 }
