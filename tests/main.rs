@@ -11,5 +11,6 @@ mod python;
 mod reproduce;
 mod shards;
 mod slurm;
+mod study;
 mod sweep;
 mod teaching;
