@@ -6,7 +6,7 @@
 //! however runs were split over threads, batches, jobs or workers.
 
 use crate::engine::external::AdviceTraffic;
-use crate::engine::{EpisodeRecord, Outcome, Sink};
+use crate::engine::{AdviceCounts, EpisodeRecord, Outcome, Sink, TeachingCounts};
 use crate::output::{Cells, write_csv, write_csv_parallel};
 use irlab_schemas::ipc::EpisodeSums;
 use irlab_schemas::manifest::AdviceSummary;
@@ -98,8 +98,44 @@ impl EpisodeTally {
         }
     }
 
+    /// `merge(&of(record))`. Most episodes of most experiments count nothing but their
+    /// outcome, steps and the advice given and followed (no evaluation, no run end, no other
+    /// teaching or advisor count): those add only the fields they change — a read-modify-write
+    /// of a dozen words instead of every field, which cost the fastest kernels 40 % of their
+    /// throughput. A test keeps both ways equal.
     pub fn add(&mut self, record: &EpisodeRecord) {
-        self.merge(&EpisodeTally::of(record));
+        let t = &record.teaching;
+        let common = record.eval.is_none()
+            && record.run_total.is_none()
+            && *t
+                == (TeachingCounts {
+                    given: t.given,
+                    ..TeachingCounts::NONE
+                })
+            && record.advice == AdviceCounts::builtin(t.given);
+        if !common {
+            self.merge(&EpisodeTally::of(record));
+            return;
+        }
+        let steps = record.steps as u64;
+        let reward = record.outcome.reward_centi(record.steps);
+        self.runs += 1;
+        match record.outcome {
+            Outcome::Success => {
+                self.successes += 1;
+                self.success_steps += steps;
+            }
+            Outcome::Failure => self.failures += 1,
+            Outcome::Truncated => self.truncations += 1,
+        }
+        self.steps += steps;
+        self.steps_sq += (steps as u128).pow(2);
+        self.reward_centi += reward;
+        self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
+        self.advised += record.advised as u64;
+        self.given += t.given as u64;
+        self.asked += t.given as u64;
+        self.answered += t.given as u64;
     }
 
     /// Whether these sums are what `runs` runs of at most `max_steps` actions can give: the
@@ -758,6 +794,41 @@ mod tests {
             advice: crate::engine::AdviceCounts::builtin(steps / 2),
             eval: None,
             run_total: None,
+        }
+    }
+
+    proptest::proptest! {
+        /// `add` takes a shorter way for the common records; every record sums as `of` says.
+        #[test]
+        fn adding_a_record_is_merging_its_tally(
+            steps in 1u32..300,
+            outcome in 0usize..3,
+            advised in 0u32..300,
+            given in 0u32..300,
+            extra in 0usize..6,
+            n in 0u32..5,
+        ) {
+            let outcome = [Outcome::Success, Outcome::Failure, Outcome::Truncated][outcome];
+            let mut r = EpisodeRecord {
+                advised,
+                teaching: TeachingCounts::random(given),
+                advice: AdviceCounts::builtin(given),
+                ..EpisodeRecord::plain(steps, outcome)
+            };
+            // One way at a time out of the common case.
+            match extra {
+                0 => {}
+                1 => r.teaching.asks = n + 1,
+                2 => r.teaching.budget_left = Some(n as u64),
+                3 => r.advice.timed_out = n + 1,
+                4 => r.run_total = Some(crate::engine::RunTotal { reward_centi: -7, eval_reward_centi: 3 }),
+                _ => r.teaching.feedback_wrong = n + 1,
+            }
+            let mut start = EpisodeTally::of(&record(5, Outcome::Failure));
+            let mut merged = start;
+            merged.merge(&EpisodeTally::of(&r));
+            start.add(&r);
+            proptest::prop_assert_eq!(start, merged);
         }
     }
 
