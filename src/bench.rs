@@ -537,7 +537,7 @@ pub fn strategies(repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
     let trainer = default_trainer()?;
     let runs = 1000;
     let mut points = Vec::new();
-    for strategy in Strategy::ALL.into_iter().filter(|s| s.advises()) {
+    for strategy in Strategy::ALL {
         let spec = ExperimentSpec {
             method: Method::Irl,
             episodes: 100,

@@ -361,6 +361,68 @@ fn every_kernel_steps_every_advising_strategy_as_the_reference_does() {
     );
 }
 
+/// Advise stepped by the kernels themselves: every exploration rule, several L, C and Ĉ
+/// (Ĉ = 1 used as 1 − 10⁻⁶), decaying L, truncations, rows of 3, 4 and 8 slots; every kernel,
+/// several batch sizes and thread counts, bit for bit against the reference — the labels
+/// given, right and wrong in every episode and the final tables.
+#[test]
+fn every_kernel_steps_advise_as_the_reference_does() {
+    use irlab::engine::explore::ExplorationKind as E;
+    let oracle = irlab::task::ORACLE_MASKS;
+    let mut four = oracle;
+    four[7] = 0b0111_1000;
+    four[0] = 0b0110_1001;
+    let mut six = four;
+    six[12] = 0b1011_1101;
+    let mut labels = 0u64;
+    for (masks_name, masks) in [("oracle", oracle), ("four", four), ("six", six)] {
+        for kind in [E::EGreedy, E::Softmax, E::Vdbe, E::VdbeSoftmax] {
+            for (l, c, assumed, decay, max_steps) in [
+                (0.5, 1.0, None, None, 1000),
+                (0.3, 0.8, Some(0.7), Some(0.9), 1000),
+                (0.9, 0.6, Some(1.0), None, 20),
+            ] {
+                let name = format!(
+                    "{masks_name}, {}, L {l} C {c} Ĉ {assumed:?} η {decay:?} max {max_steps}",
+                    kind.name()
+                );
+                let spec = ExperimentSpec {
+                    feedback: Some(l),
+                    consistency: Some(c),
+                    assumed_consistency: assumed,
+                    decay,
+                    max_steps,
+                    exploration: Some(kind),
+                    tau: (kind == E::Softmax).then_some(0.05),
+                    sigma: kind.is_vdbe().then_some(0.5),
+                    ..irl(Strategy::Advise, 30)
+                };
+                let exp = experiment_with(spec, Affordances::from_masks(masks));
+                assert!(exp.batch_supported(), "{name}: stepped by the kernels");
+                let expected = reference_all(&exp, 0..40);
+                labels += expected
+                    .episodes
+                    .values()
+                    .map(|r| r.teaching.feedback_given as u64)
+                    .sum::<u64>();
+                for kernel in Kernel::available() {
+                    for batch in [1, 9, 16, 40] {
+                        let mut got = Everything::default();
+                        batch::run_with(kernel, &exp, batch, &RangeQueue::new(0..40), &mut got);
+                        assert!(got == expected, "{name}: {kernel:?} batch {batch}");
+                    }
+                }
+                for threads in [2, 3] {
+                    let parts = run_threads(&exp, 0..40, threads, 16, Everything::default);
+                    let got = Everything::merge(parts);
+                    assert!(got == expected, "{name}: {threads} threads");
+                }
+            }
+        }
+    }
+    assert!(labels > 100_000, "{labels} labels given");
+}
+
 /// VDBE-softmax stepped by the kernels themselves: rl, aff and irl (the paper's teacher and a
 /// strategy with a budget), rows of 3, 4 and 8 slots (−∞ beyond n), ε(s) starting at 1 and
 /// lower, truncations, the authors' reading (failure_q) and Q-learning; every kernel, several

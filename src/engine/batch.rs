@@ -40,6 +40,9 @@ pub struct Records {
     pub(crate) asks: Box<[u32]>,
     pub(crate) attention: Box<[u32]>,
     pub(crate) budget: Box<[u32]>,
+    /// Advise: the labels given, and those that said right.
+    pub(crate) feedback: Box<[u32]>,
+    pub(crate) right: Box<[u32]>,
     pub(crate) len: usize,
     pub(crate) packed: bool,
 }
@@ -66,6 +69,9 @@ pub struct Chunk<const L: usize> {
     pub(crate) asks: Row<u32, L>,
     pub(crate) attention: Row<u32, L>,
     pub(crate) budget: Row<u32, L>,
+    /// Advise's labels in the episode, and those that said right.
+    pub(crate) feedback: Row<u32, L>,
+    pub(crate) right: Row<u32, L>,
     /// The budget left when the lane's episode started (to tell the episode it ran out in).
     pub(crate) budget_before: [u32; L],
     /// Lanes with a run (bit k: lane k).
@@ -83,6 +89,8 @@ pub struct Chunk<const L: usize> {
     pub(crate) seen: Box<[u32]>,
     /// VDBE: per lane, `ROWS` entries, ε(s).
     pub(crate) eps: Box<[f32]>,
+    /// Advise: per lane, Δ(s, a) = #right − #wrong of each cell of its table (the same cells).
+    pub(crate) labels: Box<[Row<i32, 16>]>,
     /// The lanes' initial tables as the reference keeps them (`FULL` floats each): where a
     /// run's final table takes the values of the actions it never chose from.
     pub(crate) initial: Box<[f32]>,
@@ -109,6 +117,8 @@ impl<const L: usize> Chunk<L> {
             asks: Row([0; L]),
             attention: Row([0; L]),
             budget: Row([0; L]),
+            feedback: Row([0; L]),
+            right: Row([0; L]),
             budget_before: [0; L],
             active: 0,
             run: [0; L],
@@ -122,12 +132,23 @@ impl<const L: usize> Chunk<L> {
                 asks: vec![0; records].into_boxed_slice(),
                 attention: vec![0; records].into_boxed_slice(),
                 budget: vec![0; records].into_boxed_slice(),
+                feedback: vec![0; records].into_boxed_slice(),
+                right: vec![0; records].into_boxed_slice(),
                 len: 0,
                 packed: true,
             },
             q: vec![Row([0.0; 16]); q_len / 16].into_boxed_slice(),
             seen: vec![NEVER_SEEN; L * ROWS].into_boxed_slice(),
             eps: vec![0.0; L * ROWS].into_boxed_slice(),
+            labels: vec![
+                Row([0; 16]);
+                if layout.advise().is_some() {
+                    q_len / 16
+                } else {
+                    0
+                }
+            ]
+            .into_boxed_slice(),
             initial: vec![0.0; L * FULL].into_boxed_slice(),
         })
     }
@@ -135,9 +156,16 @@ impl<const L: usize> Chunk<L> {
     /// Lane `k`'s compact table (`len` floats) and initial table.
     fn tables(&mut self, k: usize, len: usize) -> (&mut [f32], &mut [f32]) {
         (
-            &mut floats(&mut self.q)[k * len..(k + 1) * len],
+            &mut flat(&mut self.q)[k * len..(k + 1) * len],
             &mut self.initial[k * FULL..(k + 1) * FULL],
         )
+    }
+
+    /// Lane `k`'s labels Δ (`len` cells, as its table; none without Advise).
+    fn labels(&mut self, k: usize, len: usize) -> &mut [i32] {
+        flat(&mut self.labels)
+            .get_mut(k * len..(k + 1) * len)
+            .unwrap_or_default()
     }
 
     /// Lane `k`'s fields, its table apart.
@@ -155,6 +183,8 @@ impl<const L: usize> Chunk<L> {
             asks: self.asks.0[k],
             attention: self.attention.0[k],
             budget: self.budget.0[k],
+            feedback: self.feedback.0[k],
+            right: self.right.0[k],
             budget_before: self.budget_before[k],
             seen: std::array::from_fn(|s| self.seen[k * ROWS + s]),
             eps: std::array::from_fn(|s| self.eps[k * ROWS + s]),
@@ -177,6 +207,8 @@ impl<const L: usize> Chunk<L> {
         self.asks.0[k] = lane.asks;
         self.attention.0[k] = lane.attention;
         self.budget.0[k] = lane.budget;
+        self.feedback.0[k] = lane.feedback;
+        self.right.0[k] = lane.right;
         self.budget_before[k] = lane.budget_before;
         self.seen[k * ROWS..(k + 1) * ROWS].copy_from_slice(&lane.seen);
         self.eps[k * ROWS..(k + 1) * ROWS].copy_from_slice(&lane.eps);
@@ -204,6 +236,8 @@ struct Counts {
     asks: u32,
     attention: u32,
     budget: u32,
+    feedback: u32,
+    right: u32,
 }
 
 /// Reports lane `k`'s episode to the sink, as every engine describes it, and counts it.
@@ -230,7 +264,9 @@ fn report<const L: usize, const ADVICE: bool>(
                 attention: counts.attention,
                 budget_left: t.budget.map(|_| counts.budget as u64),
                 budget_out: t.budget.is_some() && before > 0 && counts.budget == 0,
-                ..TeachingCounts::NONE
+                feedback_given: counts.feedback,
+                feedback_right: counts.right,
+                feedback_wrong: counts.feedback - counts.right,
             }
         }
     };
@@ -258,10 +294,11 @@ fn report<const L: usize, const ADVICE: bool>(
 }
 
 /// Rows of 16 floats as one slice.
-fn floats(rows: &mut [Row<f32, 16>]) -> &mut [f32] {
-    // SAFETY: `Row<f32, 16>` is `repr(C)` around `[f32; 16]` and exactly 64 bytes, so the rows
-    // are contiguous floats.
-    unsafe { std::slice::from_raw_parts_mut(rows.as_mut_ptr().cast::<f32>(), rows.len() * 16) }
+fn flat<T>(rows: &mut [Row<T, 16>]) -> &mut [T] {
+    const { assert!(size_of::<T>() == 4) };
+    // SAFETY: `Row<T, 16>` is `repr(C)` around `[T; 16]` of 32-bit values and exactly 64 bytes,
+    // so the rows are contiguous values.
+    unsafe { std::slice::from_raw_parts_mut(rows.as_mut_ptr().cast::<T>(), rows.len() * 16) }
 }
 
 /// One lane's fields taken out of its chunk (to move it).
@@ -278,6 +315,8 @@ struct Lane {
     asks: u32,
     attention: u32,
     budget: u32,
+    feedback: u32,
+    right: u32,
     budget_before: u32,
     seen: [u32; ROWS],
     eps: [f32; ROWS],
@@ -294,10 +333,12 @@ pub const fn bytes_per_environment(stride: usize, advice: bool) -> (usize, usize
     let q = ROWS * stride * 4;
     // x, and y and z with a trainer.
     let draws = 2 * BLOCK * (1 + 2 * advice as usize) * 4;
-    // Stream; the u32 fields; run and reward total; 7 record fields; `seen` and `eps`; initial
+    // Advise's labels, shaped as the table.
+    let labels = q * advice as usize;
+    // Stream; the u32 fields; run and reward total; 9 record fields; `seen` and `eps`; initial
     // table.
-    let lane = 4 * 8 + 12 * 4 + 8 + 8 + 7 * 4 * (BLOCK + 1) + 2 * 4 * ROWS + 4 * FULL;
-    (q, q + draws + lane)
+    let lane = 4 * 8 + 14 * 4 + 8 + 8 + 9 * 4 * (BLOCK + 1) + 2 * 4 * ROWS + 4 * FULL;
+    (q, q + labels + draws + lane)
 }
 
 /// The most bytes an environment of the batch engine holds (rows of 8, with a trainer).
@@ -319,8 +360,8 @@ pub fn run_with(
 ) {
     assert!(kernel.is_available(), "kernel {kernel:?} is not available");
     if !exp.batch_supported() || (kernel == Kernel::Avx512V1 && !exp.paper_teacher()) {
-        // Explorations, Advise and evaluation the batch engine does not step yet (and the
-        // strategies the previous kernel never stepped).
+        // Evaluation, which the batch engine does not step yet (and the strategies the
+        // previous kernel never stepped).
         super::run_reference_queue(exp, queue, sink);
         return;
     }
@@ -463,12 +504,19 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                         _ => given,
                     };
                     let budget = if rec.budget { r.budget[i] } else { 0 };
+                    let (feedback, right) = if rec.feedback {
+                        (r.feedback[i], r.right[i])
+                    } else {
+                        (0, 0)
+                    };
                     Counts {
                         advised,
                         given,
                         asks,
                         attention,
                         budget,
+                        feedback,
+                        right,
                     }
                 }
             };
@@ -499,6 +547,8 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                         asks: chunk.asks.0[k],
                         attention: chunk.attention.0[k],
                         budget: chunk.budget.0[k],
+                        feedback: chunk.feedback.0[k],
+                        right: chunk.right.0[k],
                     }
                 } else {
                     Counts::default()
@@ -527,8 +577,13 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         }
         let chunk = &mut *self.chunks[c];
         let epsilon = chunk.eps[k * ROWS + crate::task::INITIAL as usize];
-        let (q, _) = chunk.tables(k, layout.table_len());
-        let slot = layout.first_choice(&q[..layout.stride], epsilon, x);
+        let len = layout.table_len();
+        // The initial state's row of the lane's table and of its labels.
+        let row = k * len + crate::task::INITIAL as usize * layout.stride..;
+        let row = row.start..row.start + layout.stride;
+        let q = &flat(&mut chunk.q)[row.clone()];
+        let labels = flat(&mut chunk.labels).get(row).unwrap_or_default();
+        let slot = layout.first_choice(q, epsilon, labels, x);
         chunk.q_sa.0[k] = q[slot];
         chunk.eps_sa.0[k] = epsilon;
         chunk.cell.0[k] = slot as u32;
@@ -538,6 +593,8 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         chunk.given.0[k] = 0;
         chunk.asks.0[k] = 0;
         chunk.attention.0[k] = 0;
+        chunk.feedback.0[k] = 0;
+        chunk.right.0[k] = 0;
     }
 
     /// Puts run `run` into lane `k` of chunk `c`: fresh table, first episode, first action.
@@ -560,6 +617,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         chunk.budget_before[k] = budget;
         chunk.seen[k * ROWS..(k + 1) * ROWS].fill(NEVER_SEEN);
         chunk.eps[k * ROWS..(k + 1) * ROWS].fill(layout.rule.epsilon0);
+        chunk.labels(k, layout.table_len()).fill(0);
         chunk.active |= 1 << k;
         self.start_episode(c, k, &mut words);
         self.chunks[c].set_stream(k, words);
@@ -608,8 +666,12 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                 }
                 if tc == c {
                     let chunk = &mut *self.chunks[c];
-                    floats(&mut chunk.q).copy_within(k * len..(k + 1) * len, tk * len);
+                    flat(&mut chunk.q).copy_within(k * len..(k + 1) * len, tk * len);
                     (chunk.initial).copy_within(k * FULL..(k + 1) * FULL, tk * FULL);
+                    let labels = flat(&mut chunk.labels);
+                    if !labels.is_empty() {
+                        labels.copy_within(k * len..(k + 1) * len, tk * len);
+                    }
                     let lane = chunk.lane(k);
                     chunk.set_lane(tk, lane);
                     chunk.active &= !(1 << k);
@@ -620,6 +682,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                     let (to_q, to_initial) = dst.tables(tk, len);
                     to_q.copy_from_slice(q);
                     to_initial.copy_from_slice(initial);
+                    dst.labels(tk, len).copy_from_slice(src.labels(k, len));
                     dst.set_lane(tk, src.lane(k));
                     src.active &= !(1 << k);
                 }

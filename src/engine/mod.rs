@@ -378,9 +378,10 @@ impl Experiment {
     /// the reference engine, one run at a time per thread, with the same results.
     pub fn batch_supported(&self) -> bool {
         self.evaluation.is_none()
-            && self.advice.as_ref().is_none_or(|a| {
-                a.strategy.advises() && a.budget.is_none_or(|b| b <= u32::MAX as u64)
-            })
+            && self
+                .advice
+                .as_ref()
+                .is_none_or(|a| a.budget.is_none_or(|b| b <= u32::MAX as u64))
     }
 
     /// Whether the experiment is one the paper defines: ε-greedy, and the teacher, if any, the
@@ -467,6 +468,8 @@ pub struct AdviceTables {
     pub bad_random: bool,
     /// A third draw z per choice.
     pub draws_z: bool,
+    /// Advise's ln((1 − Ĉ) / Ĉ) (`explore::advise_ln_ratio`).
+    pub ln_ratio: f32,
 }
 
 impl Tables {
@@ -523,6 +526,7 @@ impl Tables {
                 follow: Chance::new(advice.follow),
                 bad_random: advice.bad_advice == BadAdvice::Random,
                 draws_z: advice.draws_z(),
+                ln_ratio: explore::advise_ln_ratio(advice.assumed_consistency),
             }
         });
         Tables {

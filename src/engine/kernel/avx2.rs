@@ -358,8 +358,8 @@ impl Simd<L> for Avx2 {
         unsafe { _mm256_cvttps_epi32(a) }
     }
     #[inline(always)]
-    fn u_to_f(self, a: __m256i) -> __m256 {
-        // SAFETY: see `sign`; below 2^24 the signed conversion is exact.
+    fn i_to_f(self, a: __m256i) -> __m256 {
+        // SAFETY: see `sign`.
         unsafe { _mm256_cvtepi32_ps(a) }
     }
     #[inline(always)]

@@ -248,8 +248,8 @@ impl Simd<L> for Avx512 {
         unsafe { _mm512_cvttps_epi32(a) }
     }
     #[inline(always)]
-    fn u_to_f(self, a: __m512i) -> __m512 {
-        // SAFETY: see `halves`; below 2^24 the signed conversion is exact.
+    fn i_to_f(self, a: __m512i) -> __m512 {
+        // SAFETY: see `halves`.
         unsafe { _mm512_cvtepi32_ps(a) }
     }
     #[inline(always)]

@@ -114,6 +114,10 @@ pub struct Layout {
     /// VDBE's weights d = 1/n(s) and 1 − d of each state s, as f32 bits (`explore::vdbe_weights`).
     pub vdbe_d: StateTable,
     pub vdbe_omd: StateTable,
+    /// Advise with ε-greedy: πQ of each state's non-greedy and greedy slots, (ε / n, ε / n +
+    /// 1 − ε) as f32 bits (`explore::egreedy_base_top`).
+    pub advise_base: StateTable,
+    pub advise_top: StateTable,
     pub alpha: f32,
     pub gamma: f32,
     /// The value entering the failed state sets (0 when `failure_q` is unset: then no cell has
@@ -143,6 +147,8 @@ pub struct AdviceLayout {
     pub teaching: Option<TeachingLayout>,
     /// A third draw z per choice (the follow coin, a random bad advice).
     pub draws_z: bool,
+    /// Advise's ln((1 − Ĉ) / Ĉ): πF of a slot is 1 / (1 + exp_f32(Δ · ln_ratio)).
+    pub ln_ratio: f32,
 }
 
 /// A teaching strategy as the kernels step it (`engine-v2`, "Teaching strategies").
@@ -167,6 +173,7 @@ impl TeachingLayout {
             asks: self.strategy.student_asks(),
             attention: self.strategy.teacher_watches(),
             budget: self.budget.is_some(),
+            feedback: self.strategy == Strategy::Advise,
         }
     }
 }
@@ -174,13 +181,15 @@ impl TeachingLayout {
 /// Which teaching counts the kernels record per episode. Not recorded: `given` equals the
 /// advice followed (F = 1), `asks` is 0 (the teacher starts every exchange), `attention`
 /// equals `asks` (the student starts it) or `given` (`random`: attention where advice is
-/// given), the budget is unlimited.
+/// given), the budget is unlimited, no labels are given (only Advise's teacher labels: then
+/// the labels and those that said right are recorded, and the wrong ones follow).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Recorded {
     pub given: bool,
     pub asks: bool,
     pub attention: bool,
     pub budget: bool,
+    pub feedback: bool,
 }
 
 /// The exploration rules the kernels step.
@@ -301,22 +310,30 @@ impl Layout {
                 feedback,
                 feedback_until: until as u32,
                 consistency: Coin::new(a.consistency),
+                ln_ratio: a.ln_ratio,
             }
         });
+        let rule = Rule::new(t.exploration);
         let mut vdbe_d = StateTable([0; TABLE]);
         let mut vdbe_omd = StateTable([0; TABLE]);
+        let mut advise_base = StateTable([0; TABLE]);
+        let mut advise_top = StateTable([0; TABLE]);
         for (s, &n) in count.iter().enumerate().take(ACTING_STATES) {
             let (d, omd) = explore::vdbe_weights(n as usize);
             (vdbe_d.0[s], vdbe_omd.0[s]) = (d.to_bits(), omd.to_bits());
+            let (base, top) = explore::egreedy_base_top(rule.epsilon, n as usize);
+            (advise_base.0[s], advise_top.0[s]) = (base.to_bits(), top.to_bits());
         }
         Layout {
             slots,
             stride,
             props,
             next,
-            rule: Rule::new(t.exploration),
+            rule,
             vdbe_d,
             vdbe_omd,
+            advise_base,
+            advise_top,
             count,
             actions,
             slot_of,
@@ -396,6 +413,12 @@ impl Layout {
         self.next[slot / 4].0[INITIAL as usize] >> (8 * (slot % 4)) & 0xff
     }
 
+    /// Advise's ln((1 − Ĉ) / Ĉ) when the teacher critiques (`Strategy::Advise`).
+    pub fn advise(&self) -> Option<f32> {
+        let a = self.advice.as_ref()?;
+        (a.teaching?.strategy == Strategy::Advise).then_some(a.ln_ratio)
+    }
+
     /// The exploration rule, as the kernels step it.
     pub fn exploration(&self) -> Explore {
         match self.rule.exploration {
@@ -407,15 +430,28 @@ impl Layout {
     }
 
     /// The slot of an episode's first action in the initial state (rule 2), from draw `x`, the
-    /// row of the initial state and (VDBE) its ε.
-    pub fn first_choice(&self, row: &[f32], epsilon: f32, x: u64) -> usize {
+    /// row of the initial state, (VDBE) its ε and (Advise) its labels Δ.
+    pub fn first_choice(&self, row: &[f32], epsilon: f32, labels: &[i32], x: u64) -> usize {
+        let n = (self.count[INITIAL as usize] as usize).max(1);
+        let explore_row = explore::Row {
+            values: &row[..n],
+            actions: &self.actions[INITIAL as usize][..n],
+        };
+        if let Some(ln_ratio) = self.advise() {
+            let base_top = explore::egreedy_base_top(self.rule.epsilon, n);
+            let labels = &labels[..n];
+            return explore::advise_choose(
+                &self.rule,
+                explore_row,
+                epsilon,
+                base_top,
+                labels,
+                ln_ratio,
+                x,
+            );
+        }
         if self.exploration() != Explore::EGreedy {
-            let n = (self.count[INITIAL as usize] as usize).max(1);
-            let row = explore::Row {
-                values: &row[..n],
-                actions: &self.actions[INITIAL as usize][..n],
-            };
-            return explore::choose(&self.rule, row, epsilon, x);
+            return explore::choose(&self.rule, explore_row, epsilon, x);
         }
         if self.explore.hits(high(x)) {
             return pick_index(low(x), self.count[INITIAL as usize] as u32) as usize;

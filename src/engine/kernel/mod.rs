@@ -59,11 +59,14 @@
 //!   allowed slots mapped to [−1, 1] — the min is the gap's second compare, one divide per
 //!   slot, the slots from n set to −∞ (weight 0) after the mapping, whose flat case gives 0.
 //!
+//! - **Advise** (`Stepper::advise_slot`, `Stepper::label`): the labels Δ(s, a) are an `i32`
+//!   table per lane shaped like the Q-table (the same cells), gathered with the row index and
+//!   written back at the chosen cell; the choice weighs each slot by the exploration's πQ
+//!   (ε-greedy's per-state constants from tables in registers, VDBE's from ε(s), the softmax
+//!   weights) times πF = 1 / (1 + `exp_f32`(Δ · ln ratio)), then draws as softmax does.
+//!
 //! Not stepped yet (those experiments run on the reference, `Experiment::batch_supported`),
 //! and how they fit:
-//! - **Per-lane per-slot counts** (Advise's Δ(s, a)): an `i32` table shaped like the Q-table
-//!   (same cells), gathered with the row index, updated at the chosen cell; Advise's weights
-//!   are `exp_f32` of Δ · ln ratio per slot beside the exploration's πQ.
 //! - **Evaluation episodes** take no draws and do not learn: a plain-code pass over a lane's
 //!   table after episodes K, 2K, …, reached by the same exit as a run's end (the block looks for
 //!   it only where a lane is within `BLOCK` episodes of it).
@@ -273,7 +276,12 @@ mod tests {
             let whole = p.sub_f(fa, [0.5; L]).map(|x| (x * 64.0).round());
             assert_eq!(back_u(v, v.f_to_i(v.load_f(&Row(whole)))), p.f_to_i(whole));
             let low = p.shr_u(a, 8);
-            assert_eq!(back_f(v, v.u_to_f(u_of(v, low))), p.u_to_f(low));
+            assert_eq!(back_f(v, v.i_to_f(u_of(v, low))), p.i_to_f(low));
+            // Signed, and rounded beyond 2^24 as `as f32` rounds.
+            assert_eq!(
+                back_f(v, v.i_to_f(u_of(v, a))).map(f32::to_bits),
+                p.i_to_f(a).map(f32::to_bits)
+            );
             assert_eq!(v.m_bits(v.gt_f(fva, fvb)), p.gt_f(fa, fb));
             let prod_v = back_f(v, v.mul_f_where(vm, fva, fvb));
             let prod_p = p.mul_f_where(m, fa, fb);

@@ -168,8 +168,8 @@ impl<const L: usize> Simd<L> for Portable {
         map(a, |a| a as i32 as u32)
     }
     #[inline(always)]
-    fn u_to_f(self, a: [u32; L]) -> [f32; L] {
-        map(a, |a| a as f32)
+    fn i_to_f(self, a: [u32; L]) -> [f32; L] {
+        map(a, |a| a as i32 as f32)
     }
     #[inline(always)]
     fn mul_f_where(self, m: u32, a: [f32; L], b: [f32; L]) -> [f32; L] {

@@ -68,8 +68,8 @@ pub trait Simd<const L: usize>: Copy {
     fn f_bits(self, a: Self::F) -> Self::U;
     /// `a as i32` as 32 bits, for whole numbers well inside the i32 range.
     fn f_to_i(self, a: Self::F) -> Self::U;
-    /// `a as f32`, for `a < 2²⁴` (exact).
-    fn u_to_f(self, a: Self::U) -> Self::F;
+    /// `a as i32 as f32`: a signed whole number (rounded to nearest, ties to even, beyond 2²⁴).
+    fn i_to_f(self, a: Self::U) -> Self::F;
     /// `a > b` (ordered).
     fn gt_f(self, a: Self::F, b: Self::F) -> Self::M;
     fn select_f(self, m: Self::M, a: Self::F, b: Self::F) -> Self::F;

@@ -52,9 +52,10 @@ struct Consts<V: Simd<L>, const L: usize> {
     /// Where each lane's table of the slots last seen per state starts (`predictive`); VDBE's
     /// ε(s) tables have the same shape.
     seen_base: V::U,
-    /// Softmax's 1/τ, VDBE's 1/σ.
+    /// Softmax's 1/τ, VDBE's 1/σ, Advise's ln((1 − Ĉ) / Ĉ).
     inv_tau: V::F,
     inv_sigma: V::F,
+    ln_ratio: V::F,
     max_steps: V::U,
     episodes: V::U,
     /// The last float of a row: a cell at most this is in the initial state's row.
@@ -86,6 +87,9 @@ struct Lanes<V: Simd<L>, const L: usize> {
     asks: V::U,
     attention: V::U,
     budget: V::U,
+    /// Advise's labels in this episode, and those that said right.
+    feedback: V::U,
+    right: V::U,
     active: V::M,
 }
 
@@ -205,27 +209,42 @@ fn exp_f32<V: Simd<L>, const L: usize>(v: V, x: V::F) -> V::F {
 #[inline(always)]
 fn unit<V: Simd<L>, const L: usize>(v: V, bits: V::U) -> V::F {
     v.mul_f(
-        v.u_to_f(v.shr_u(bits, 8)),
+        v.i_to_f(v.shr_u(bits, 8)),
         v.splat_f(1.0 / (1u32 << 24) as f32),
     )
 }
 
-/// Softmax's slot over a row (`explore::softmax_weights`, `weighted_pick`): weights
-/// exp((q − max) / τ) (0 in the slots from n, whose −∞ gives 0), their running sums in slot
-/// order, and the first slot whose sum exceeds u · total, else the last of the n.
+/// Softmax's weights over a row (`explore::softmax_weights`): exp((q − max) / τ), 0 in the slots
+/// from n, whose −∞ gives 0.
 #[inline(always)]
-fn softmax<V: Simd<L>, const L: usize, const S: usize>(
+fn softmax_weights<V: Simd<L>, const L: usize, const S: usize>(
     v: V,
     q: &[V::F; S],
     max: V::F,
     inv_tau: V::F,
+) -> [V::F; S] {
+    let mut weights = *q;
+    for w in weights.iter_mut() {
+        *w = exp_f32(v, v.mul_f(v.sub_f(*w, max), inv_tau));
+    }
+    weights
+}
+
+/// One weighted draw over a row (`explore::weighted_pick`): the running sums of the weights in
+/// slot order, and the first slot whose sum exceeds u · total, else the last of the n.
+/// (Weights are never negative, so the sums only grow: the first such slot is the count of
+/// sums not above u · total.)
+#[inline(always)]
+fn weighted_slot<V: Simd<L>, const L: usize, const S: usize>(
+    v: V,
+    weights: &[V::F; S],
     low: V::U,
     n: V::U,
 ) -> V::U {
     let mut sum = v.splat_f(0.0);
     let mut sums = [sum; S];
-    for (j, &value) in q.iter().enumerate() {
-        sum = v.add_f(sum, exp_f32(v, v.mul_f(v.sub_f(value, max), inv_tau)));
+    for (j, &w) in weights.iter().enumerate() {
+        sum = v.add_f(sum, w);
         sums[j] = sum;
     }
     let t = v.mul_f(unit(v, low), sum);
@@ -240,18 +259,30 @@ fn softmax<V: Simd<L>, const L: usize, const S: usize>(
     v.select_u(v.lt_u(last, below), below, last)
 }
 
-/// VDBE-softmax's exploratory slot (`explore::spread_to_unit`, then `softmax_weights` with
-/// τ = 1 and `weighted_pick`): the `n` allowed slots of a row mapped linearly to [−1, 1]
-/// (v = ((q − lo) / span) · 2 − 1, all 0 when span = max − lo is 0), the slots from n −∞ so
-/// that their weight is 0, then softmax over them from their own maximum.
+/// Softmax's slot over a row: `weighted_slot` of `softmax_weights`.
 #[inline(always)]
-fn vdbe_softmax<V: Simd<L>, const L: usize, const S: usize>(
+fn softmax<V: Simd<L>, const L: usize, const S: usize>(
     v: V,
     q: &[V::F; S],
     max: V::F,
+    inv_tau: V::F,
     low: V::U,
     n: V::U,
 ) -> V::U {
+    weighted_slot::<V, L, S>(v, &softmax_weights::<V, L, S>(v, q, max, inv_tau), low, n)
+}
+
+/// VDBE-softmax's weights of the exploratory choice (`explore::spread_to_unit`, then
+/// `softmax_weights` with τ = 1): the `n` allowed slots of a row mapped linearly to [−1, 1]
+/// (v = ((q − lo) / span) · 2 − 1, all 0 when span = max − lo is 0), the slots from n −∞ so
+/// that their weight is 0, then softmax over them from their own maximum.
+#[inline(always)]
+fn vdbe_softmax_weights<V: Simd<L>, const L: usize, const S: usize>(
+    v: V,
+    q: &[V::F; S],
+    max: V::F,
+    n: V::U,
+) -> [V::F; S] {
     let lo = minimum::<V, L, S>(v, q, n);
     let span = v.sub_f(max, lo);
     // Spans are never negative (nor NaN): "not above 0" is "equal to 0".
@@ -265,7 +296,7 @@ fn vdbe_softmax<V: Simd<L>, const L: usize, const S: usize>(
         *value = v.select_f(unused, mapped, v.splat_f(f32::NEG_INFINITY));
     }
     let (_, spread_max) = greedy::<V, L, S>(v, &spread);
-    softmax::<V, L, S>(v, &spread, spread_max, one, low, n)
+    softmax_weights::<V, L, S>(v, &spread, spread_max, one)
 }
 
 /// Whether some active lane of the chunks can truncate an episode, finish its run, or count
@@ -316,6 +347,8 @@ struct Read<V: Simd<L>, const L: usize, const S: usize> {
     stop: V::M,
     row_rel: V::U,
     row: [V::F; S],
+    /// Advise's labels Δ of the chosen-in state's slots, as f32 bits of i32.
+    labels: [V::F; S],
 }
 
 /// A block's constants and the chunks' buffers.
@@ -331,6 +364,8 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     kept: Option<Recorded>,
     draws_z: bool,
     predictive: bool,
+    /// The teacher labels (Advise): the choice is shaped by the labels.
+    advise: bool,
     explore: Explore,
     checked: bool,
     /// The experiment sets `failure_q` / bootstraps from the row's maximum.
@@ -349,8 +384,11 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     /// Each chunk's table of the slots last seen per state (`predictive`), and of ε(s) (VDBE).
     seen: [*mut u32; N],
     eps: [*mut f32; N],
-    /// Record buffers: steps (packed or not), meta, advised, given, asks, attention, budget.
-    records: [[*mut u32; 7]; N],
+    /// Each chunk's labels Δ (Advise), cell by cell as its Q-tables.
+    labels: [*mut u32; N],
+    /// Record buffers: steps (packed or not), meta, advised, given, asks, attention, budget,
+    /// feedback, right.
+    records: [[*mut u32; 9]; N],
     recorded: [usize; N],
 }
 
@@ -403,6 +441,12 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
                 None => unsafe { v.gather_u(advice.feedback.as_ptr(), l.episode) },
             };
         }
+        let mut labels = [v.splat_f(0.0); S];
+        if ADVICE && self.advise {
+            // SAFETY: as the row gather: the labels have the cells of the Q-tables.
+            labels =
+                unsafe { v.gather_row::<S>(self.labels[n].cast(), v.add_u(row_rel, self.c.base)) };
+        }
         let mut eps_choice = v.splat_f(0.0);
         if self.explore.is_vdbe() {
             let shift = if S > 4 { 3 } else { 2 };
@@ -423,6 +467,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             stop,
             row_rel,
             row,
+            labels,
         }
     }
 
@@ -476,6 +521,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             v.mul_hi_u(r.x.1, v.shr_u(word, prop::COUNT_SHIFT))
         };
         let mut slot = match self.explore {
+            _ if ADVICE && self.advise => self.advise_slot::<S>(&r, &q, greedy, max, eps_choice),
             Explore::EGreedy => {
                 let explores = v.le_u_where(c.explore_on, r.x.0, c.explore_last);
                 v.select_u(explores, greedy, random)
@@ -491,7 +537,8 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             Explore::VdbeSoftmax => {
                 let explores = v.gt_f(eps_choice, unit(v, r.x.0));
                 let n = v.shr_u(word, prop::COUNT_SHIFT);
-                let soft = vdbe_softmax::<V, L, S>(v, &q, max, r.x.1, n);
+                let weights = vdbe_softmax_weights::<V, L, S>(v, &q, max, n);
+                let soft = weighted_slot::<V, L, S>(v, &weights, r.x.1, n);
                 v.select_u(explores, greedy, soft)
             }
         };
@@ -513,6 +560,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
                     slot = v.select_u(coin, slot, v.select_u(consistent, worst, best));
                     l.advised = v.inc_where(l.advised, coin);
                 }
+                Some(_) if self.advise => self.label::<S>(n, l, &r, coin, consistent, best, slot),
                 Some(t) => {
                     slot =
                         self.teach::<S>(n, l, &r, t, &q, max, slot, coin, consistent, best, worst);
@@ -578,7 +626,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
                 v.compress_store(ended, l.advised, a_out.add(at));
             }
             if let Some(rec) = self.kept {
-                let [.., given, asks, attention, budget] = self.records[n];
+                let [.., given, asks, attention, budget, feedback, right] = self.records[n];
                 if rec.given {
                     v.compress_store(ended, l.given, given.add(at));
                 }
@@ -591,6 +639,10 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
                 if rec.budget {
                     v.compress_store(ended, l.budget, budget.add(at));
                 }
+                if rec.feedback {
+                    v.compress_store(ended, l.feedback, feedback.add(at));
+                    v.compress_store(ended, l.right, right.add(at));
+                }
             }
         }
         self.recorded[n] = at + v.m_bits(ended).count_ones() as usize;
@@ -602,6 +654,8 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             l.given = v.keep_u(going_on, l.given);
             l.asks = v.keep_u(going_on, l.asks);
             l.attention = v.keep_u(going_on, l.attention);
+            l.feedback = v.keep_u(going_on, l.feedback);
+            l.right = v.keep_u(going_on, l.right);
         }
         if (ADVICE && self.feedback_on.is_none()) || self.checked {
             l.episode = v.inc_where(l.episode, ended);
@@ -631,6 +685,118 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         let d = v.f_from_bits(v.table_u(&self.layout.vdbe_d, state));
         let omd = v.f_from_bits(v.table_u(&self.layout.vdbe_omd, state));
         v.add_f(v.mul_f(d, f), v.mul_f(omd, epsilon))
+    }
+
+    /// Advise's slot (`explore::advise_choose`): weights πQ · πF over the `n` allowed slots,
+    /// πQ the exploration rule's own distribution (unnormalised as the reference keeps it),
+    /// πF = 1 / (1 + exp(Δ · ln((1 − Ĉ) / Ĉ))); one weighted draw from low(x), from πQ alone
+    /// where every product is 0.
+    #[inline(always)]
+    fn advise_slot<const S: usize>(
+        &self,
+        r: &Read<V, L, S>,
+        q: &[V::F; S],
+        greedy: V::U,
+        max: V::F,
+        epsilon: V::F,
+    ) -> V::U {
+        let (v, c) = (self.v, &self.c);
+        let n = v.shr_u(r.props, prop::COUNT_SHIFT);
+        let (zero, one) = (v.splat_f(0.0), v.splat_f(1.0));
+        let state = v.shr_u(r.row_rel, if S > 4 { 3 } else { 2 });
+        let mut pi_q = [zero; S];
+        match self.explore {
+            Explore::EGreedy | Explore::Vdbe => {
+                let (base, top) = if self.explore == Explore::EGreedy {
+                    let base = v.f_from_bits(v.table_u(&self.layout.advise_base, state));
+                    let top = v.f_from_bits(v.table_u(&self.layout.advise_top, state));
+                    (base, top)
+                } else {
+                    let inv_n = v.f_from_bits(v.table_u(&self.layout.vdbe_d, state));
+                    let base = v.mul_f(epsilon, inv_n);
+                    (base, v.add_f(base, v.sub_f(one, epsilon)))
+                };
+                for (j, p) in pi_q.iter_mut().enumerate() {
+                    let j = v.splat_u(j as u32);
+                    let value = v.select_f(v.eq_u(greedy, j), base, top);
+                    *p = v.select_f(v.lt_u(j, n), zero, value);
+                }
+            }
+            Explore::Softmax => pi_q = softmax_weights::<V, L, S>(v, q, max, c.inv_tau),
+            Explore::VdbeSoftmax => {
+                let e = vdbe_softmax_weights::<V, L, S>(v, q, max, n);
+                let mut total = zero;
+                for &w in &e {
+                    total = v.add_f(total, w);
+                }
+                let rest = v.sub_f(one, epsilon);
+                for (j, p) in pi_q.iter_mut().enumerate() {
+                    let is_greedy = v.select_f(v.eq_u(greedy, v.splat_u(j as u32)), zero, one);
+                    let spread = v.mul_f(epsilon, v.div_f(e[j], total));
+                    *p = v.add_f(spread, v.mul_f(rest, is_greedy));
+                }
+            }
+        }
+        let mut weights = pi_q;
+        let mut total = zero;
+        for (w, &label) in weights.iter_mut().zip(&r.labels) {
+            let delta = v.i_to_f(v.f_bits(label));
+            let pi_f = v.div_f(one, v.add_f(one, exp_f32(v, v.mul_f(delta, c.ln_ratio))));
+            *w = v.mul_f(*w, pi_f);
+            total = v.add_f(total, *w);
+        }
+        // Weights are never negative: "not above 0" is "0".
+        let none = v.m_andnot(v.gt_f(total, zero), c.all);
+        for (w, &p) in weights.iter_mut().zip(&pi_q) {
+            *w = v.select_f(none, *w, p);
+        }
+        weighted_slot::<V, L, S>(v, &weights, r.x.1, n)
+    }
+
+    /// Advise's teacher at a step where the feedback coin came up: labels the slot taken right
+    /// iff it is the trainer's best, flipped where the consistency coin missed; Δ of the cell
+    /// ± 1 (saturating), counted. Every lane writes its cell back (unchanged without a label).
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn label<const S: usize>(
+        &self,
+        n: usize,
+        l: &mut Lanes<V, L>,
+        r: &Read<V, L, S>,
+        coin: V::M,
+        consistent: V::M,
+        best: V::U,
+        slot: V::U,
+    ) {
+        let (v, c) = (self.v, &self.c);
+        let is_best = v.eq_u(slot, best);
+        // right = (slot is best) XOR flip, flip = not consistent: both or neither.
+        let both = v.m_and(is_best, consistent);
+        let neither = v.m_andnot(v.m_or(is_best, consistent), c.all);
+        let right = v.m_and(coin, v.m_or(both, neither));
+        let old = v.f_bits(pick::<V, L, S>(v, &r.labels, slot));
+        let up = v.select_u(
+            v.eq_u(old, v.splat_u(i32::MAX as u32)),
+            v.add_u(old, v.splat_u(1)),
+            old,
+        );
+        let down = v.select_u(
+            v.eq_u(old, v.splat_u(i32::MIN as u32)),
+            v.add_u(old, v.splat_u(u32::MAX)),
+            old,
+        );
+        let new = v.select_u(coin, old, v.select_u(right, down, up));
+        // SAFETY: a cell is below the table length and lanes' tables do not overlap (as the Q
+        // scatter).
+        unsafe {
+            v.scatter_u(
+                self.labels[n],
+                v.add_u(v.add_u(r.row_rel, slot), c.base),
+                new,
+            )
+        };
+        l.feedback = v.inc_where(l.feedback, coin);
+        l.right = v.inc_where(l.right, right);
     }
 
     /// A teaching strategy's decision at a step (`engine-v2`, "Teaching strategies"), given the
@@ -686,7 +852,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
                 };
                 (asks, asks, give)
             }
-            Strategy::Advise => unreachable!("Advise labels; it is stepped by the reference"),
+            Strategy::Advise => unreachable!("Advise labels (`label`), it does not advise"),
         };
         l.attention = v.inc_where(l.attention, attend);
         l.asks = v.inc_where(l.asks, ask);
@@ -758,6 +924,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         seen_base: v.load_u(&Row(std::array::from_fn(|k| (k * ROWS) as u32))),
         inv_tau: v.splat_f(layout.rule.inv_tau),
         inv_sigma: v.splat_f(layout.rule.inv_sigma),
+        ln_ratio: v.splat_f(layout.advise().unwrap_or(0.0)),
         max_steps: v.splat_u(layout.max_steps),
         episodes: v.splat_u(layout.episodes),
         row_last: v.splat_u(layout.stride as u32 - 1),
@@ -788,6 +955,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         asks: v.splat_u(0),
         attention: v.splat_u(0),
         budget: v.splat_u(0),
+        feedback: v.splat_u(0),
+        right: v.splat_u(0),
         active: v.m_from_bits(0),
     }; N];
     for (l, chunk) in lanes.iter_mut().zip(&chunks) {
@@ -808,6 +977,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
             l.asks = v.load_u(&chunk.asks);
             l.attention = v.load_u(&chunk.attention);
             l.budget = v.load_u(&chunk.budget);
+            l.feedback = v.load_u(&chunk.feedback);
+            l.right = v.load_u(&chunk.right);
         }
     }
     let mut st = Stepper::<V, L, N> {
@@ -819,6 +990,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         kept: teaching.map(|t| t.recorded()),
         draws_z: layout.advice.as_ref().is_some_and(|a| a.draws_z),
         predictive: teaching.is_some_and(|t| t.strategy == Strategy::Predictive),
+        advise: layout.advise().is_some(),
         explore: layout.exploration(),
         checked,
         failure_q: layout.props.0.iter().any(|p| p & prop::FAILURE_Q != 0),
@@ -841,7 +1013,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         draws: [std::ptr::null(); N],
         seen: [std::ptr::null_mut(); N],
         eps: [std::ptr::null_mut(); N],
-        records: [[std::ptr::null_mut(); 7]; N],
+        labels: [std::ptr::null_mut(); N],
+        records: [[std::ptr::null_mut(); 9]; N],
         recorded: [0; N],
     };
     for (n, chunk) in chunks.iter_mut().enumerate() {
@@ -849,6 +1022,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         st.draws[n] = chunk.draws.as_ptr().cast();
         st.seen[n] = chunk.seen.as_mut_ptr();
         st.eps[n] = chunk.eps.as_mut_ptr();
+        st.labels[n] = chunk.labels.as_mut_ptr().cast();
         let r = &mut chunk.records;
         st.records[n] = [
             r.steps.as_mut_ptr(),
@@ -858,6 +1032,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
             r.asks.as_mut_ptr(),
             r.attention.as_mut_ptr(),
             r.budget.as_mut_ptr(),
+            r.feedback.as_mut_ptr(),
+            r.right.as_mut_ptr(),
         ];
     }
 
@@ -906,6 +1082,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
             v.store_u(&mut chunk.asks, l.asks);
             v.store_u(&mut chunk.attention, l.attention);
             v.store_u(&mut chunk.budget, l.budget);
+            v.store_u(&mut chunk.feedback, l.feedback);
+            v.store_u(&mut chunk.right, l.right);
         }
         chunk.records.len = st.recorded[n];
         if taken == BLOCK {
