@@ -525,7 +525,7 @@ fn advised_run(
     result
 }
 
-/// Every advising teaching strategy in the fastest kernel, side by side with `random` in one
+/// Every teaching strategy (and Advise) in the fastest kernel, side by side with `random` in one
 /// run (repetitions interleaved): `irl`, C = 1, unlimited budget, always followed, L = 0.5 for
 /// `random`, the default thresholds t = t_ask = 0.05; 1000 runs × 100 episodes, one thread.
 /// Each is measured into the tallies `irlab run` keeps and into a sink that only counts steps

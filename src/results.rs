@@ -98,22 +98,13 @@ impl EpisodeTally {
         }
     }
 
-    /// `merge(&of(record))`. Most episodes of most experiments count nothing but their
-    /// outcome, steps and the advice given and followed (no evaluation, no run end, no other
-    /// teaching or advisor count): those add only the fields they change — a read-modify-write
-    /// of a dozen words instead of every field, which cost the fastest kernels 40 % of their
+    /// `merge(&of(record))`. An episode without evaluation that does not end its run (all but
+    /// one in a thousand, usually) adds only the fields it can change — its outcome, steps and
+    /// reward, and the teaching and advice counts where it has any — instead of a
+    /// read-modify-write of every field, which cost the fastest kernels 40 % of their
     /// throughput. A test keeps both ways equal.
     pub fn add(&mut self, record: &EpisodeRecord) {
-        let t = &record.teaching;
-        let common = record.eval.is_none()
-            && record.run_total.is_none()
-            && *t
-                == (TeachingCounts {
-                    given: t.given,
-                    ..TeachingCounts::NONE
-                })
-            && record.advice == AdviceCounts::builtin(t.given);
-        if !common {
+        if record.eval.is_some() || record.run_total.is_some() {
             self.merge(&EpisodeTally::of(record));
             return;
         }
@@ -133,9 +124,25 @@ impl EpisodeTally {
         self.reward_centi += reward;
         self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
         self.advised += record.advised as u64;
-        self.given += t.given as u64;
-        self.asked += t.given as u64;
-        self.answered += t.given as u64;
+        let t = &record.teaching;
+        if *t != TeachingCounts::NONE {
+            self.given += t.given as u64;
+            self.asks += t.asks as u64;
+            self.attention += t.attention as u64;
+            self.budget_left += t.budget_left.unwrap_or(0);
+            self.budget_runs += t.budget_left.is_some() as u64;
+            self.budget_out += t.budget_out as u64;
+            self.feedback_given += t.feedback_given as u64;
+            self.feedback_right += t.feedback_right as u64;
+            self.feedback_wrong += t.feedback_wrong as u64;
+        }
+        let a = &record.advice;
+        if *a != AdviceCounts::default() {
+            self.asked += a.asked as u64;
+            self.answered += a.answered as u64;
+            self.timed_out += a.timed_out as u64;
+            self.rejected += a.rejected as u64;
+        }
     }
 
     /// Whether these sums are what `runs` runs of at most `max_steps` actions can give: the
@@ -798,32 +805,53 @@ mod tests {
     }
 
     proptest::proptest! {
-        /// `add` takes a shorter way for the common records; every record sums as `of` says.
+        /// `add` takes a shorter way for most records; every record sums as `of` says.
         #[test]
         fn adding_a_record_is_merging_its_tally(
             steps in 1u32..300,
             outcome in 0usize..3,
             advised in 0u32..300,
-            given in 0u32..300,
-            extra in 0usize..6,
-            n in 0u32..5,
+            counts in proptest::array::uniform9(0u32..5),
+            advice in proptest::array::uniform4(0u32..5),
+            budget in proptest::option::of(0u64..50),
+            budget_out: bool,
+            ends in 0usize..4,
         ) {
             let outcome = [Outcome::Success, Outcome::Failure, Outcome::Truncated][outcome];
-            let mut r = EpisodeRecord {
+            let [given, asks, attention, feedback_given, feedback_right, feedback_wrong, ..] =
+                counts;
+            let r = EpisodeRecord {
                 advised,
-                teaching: TeachingCounts::random(given),
-                advice: AdviceCounts::builtin(given),
+                teaching: TeachingCounts {
+                    given,
+                    asks,
+                    attention,
+                    budget_left: budget,
+                    budget_out,
+                    feedback_given,
+                    feedback_right,
+                    feedback_wrong,
+                },
+                advice: AdviceCounts {
+                    asked: advice[0],
+                    answered: advice[1],
+                    timed_out: advice[2],
+                    rejected: advice[3],
+                },
+                eval: (ends & 1 == 1).then(|| crate::engine::EvalResult {
+                    episodes: 2,
+                    successes: 1,
+                    failures: 1,
+                    truncations: 0,
+                    steps: 30,
+                    reward_centi: -130,
+                }),
+                run_total: (ends & 2 == 2).then_some(crate::engine::RunTotal {
+                    reward_centi: -7,
+                    eval_reward_centi: 3,
+                }),
                 ..EpisodeRecord::plain(steps, outcome)
             };
-            // One way at a time out of the common case.
-            match extra {
-                0 => {}
-                1 => r.teaching.asks = n + 1,
-                2 => r.teaching.budget_left = Some(n as u64),
-                3 => r.advice.timed_out = n + 1,
-                4 => r.run_total = Some(crate::engine::RunTotal { reward_centi: -7, eval_reward_centi: 3 }),
-                _ => r.teaching.feedback_wrong = n + 1,
-            }
             let mut start = EpisodeTally::of(&record(5, Outcome::Failure));
             let mut merged = start;
             merged.merge(&EpisodeTally::of(&r));
