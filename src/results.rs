@@ -838,7 +838,7 @@ mod tests {
                     timed_out: advice[2],
                     rejected: advice[3],
                 },
-                eval: (ends & 1 == 1).then(|| crate::engine::EvalResult {
+                eval: (ends & 1 == 1).then_some(crate::engine::EvalResult {
                     episodes: 2,
                     successes: 1,
                     failures: 1,
