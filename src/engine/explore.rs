@@ -271,13 +271,21 @@ pub fn choose(rule: &Rule, row: Row, epsilon: f32, x: u64) -> usize {
 }
 
 /// VDBE's new ε(s) after an update of Q(s, ·) with TD error `delta`:
-/// f = (1 − g) / (1 + g), g = e^{−|α δ| / σ}; ε ← d f + (1 − d) ε with d = 1 / n(s).
+/// f = (1 − g) / (1 + g), g = e^{−|α δ| / σ}; ε ← d f + (1 − d) ε with d = 1 / n(s); an ε
+/// below `VDBE_FLOOR` becomes 0.
 #[inline(always)]
 pub fn vdbe_update(epsilon: f32, alpha: f32, delta: f32, inv_sigma: f32, d: f32, omd: f32) -> f32 {
     let g = exp_f32(-(alpha * delta).abs() * inv_sigma);
     let f = (1.0 - g) / (1.0 + g);
-    d * f + omd * epsilon
+    let e = d * f + omd * epsilon;
+    if VDBE_FLOOR > e { 0.0 } else { e }
 }
+
+/// 2⁻⁶⁴: VDBE's ε(s) below it is 0. Once Q(s, ·) has converged (δ = 0, f = 0), ε(s) shrinks
+/// by 1 − d per update; without a floor it would pass through the subnormal floats, whose
+/// arithmetic costs a processor a hundred times a normal operation, before reaching 0. The
+/// floor changes a choice only where the coin's uniform draw (a multiple of 2⁻²⁴) is exactly 0.
+pub const VDBE_FLOOR: f32 = f32::from_bits((127 - 64) << 23);
 
 /// VDBE's per-state weight d = 1/n(s) and 1 − d, as f32 from f64.
 pub fn vdbe_weights(n: usize) -> (f32, f32) {
@@ -457,6 +465,31 @@ mod tests {
             vdbe_update(e1, 0.5, -2.0, 1.0, d, omd),
             vdbe_update(e1, 0.5, 2.0, 1.0, d, omd)
         );
+    }
+
+    #[test]
+    fn vdbe_epsilon_of_a_converged_state_falls_to_zero_without_subnormals() {
+        // δ = 0 from now on: ε ← (1 − d) ε, geometrically, until the floor makes it 0.
+        for n in [2, 3, 8] {
+            let (d, omd) = vdbe_weights(n);
+            let mut e = 1.0f32;
+            let mut updates = 0;
+            while e != 0.0 {
+                let next = vdbe_update(e, 0.1, 0.0, 1.0, d, omd);
+                assert!(next.is_normal() || next == 0.0, "n {n}: {next:e}");
+                assert!(next == 0.0 || next >= VDBE_FLOOR);
+                // Above the floor, the plain formula.
+                if next != 0.0 {
+                    assert_eq!(next, d * 0.0 + omd * e);
+                } else {
+                    assert!(omd * e < VDBE_FLOOR);
+                }
+                e = next;
+                updates += 1;
+                assert!(updates < 1000);
+            }
+        }
+        assert_eq!(VDBE_FLOOR, 2f32.powi(-64));
     }
 
     #[test]

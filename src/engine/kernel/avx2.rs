@@ -545,5 +545,5 @@ unsafe fn block<const N: usize, const S: usize, const ADVICE: bool>(
     layout: &Layout,
     chunks: [&mut Chunk<L>; N],
 ) -> bool {
-    step::run_block::<Avx2, L, N, S, ADVICE>(v, layout, chunks)
+    step::run_block::<Avx2, L, N, S, ADVICE, { step::shape::ANY }>(v, layout, chunks)
 }

@@ -413,5 +413,21 @@ unsafe fn block<const N: usize, const S: usize, const ADVICE: bool>(
     layout: &Layout,
     chunks: [&mut Chunk<L>; N],
 ) -> bool {
-    step::run_block::<Avx512, L, N, S, ADVICE>(v, layout, chunks)
+    // The fastest kernel compiles each shape of block apart (`step::shape`).
+    use step::shape;
+    match shape::of(layout) {
+        shape::PLAIN => {
+            step::run_block::<Avx512, L, N, S, ADVICE, { shape::PLAIN }>(v, layout, chunks)
+        }
+        shape::EGREEDY => {
+            step::run_block::<Avx512, L, N, S, ADVICE, { shape::EGREEDY }>(v, layout, chunks)
+        }
+        shape::SOFTMAX => {
+            step::run_block::<Avx512, L, N, S, ADVICE, { shape::SOFTMAX }>(v, layout, chunks)
+        }
+        shape::VDBE => {
+            step::run_block::<Avx512, L, N, S, ADVICE, { shape::VDBE }>(v, layout, chunks)
+        }
+        _ => step::run_block::<Avx512, L, N, S, ADVICE, { shape::ANY }>(v, layout, chunks),
+    }
 }

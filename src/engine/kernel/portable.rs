@@ -286,6 +286,6 @@ impl<const L: usize> Simd<L> for Portable {
         layout: &Layout,
         chunks: [&mut Chunk<L>; N],
     ) -> bool {
-        step::run_block::<Portable, L, N, S, ADVICE>(self, layout, chunks)
+        step::run_block::<Portable, L, N, S, ADVICE, { step::shape::ANY }>(self, layout, chunks)
     }
 }

@@ -27,7 +27,49 @@ use super::layout::{BLOCK, Explore, Layout, ROWS, Recorded, TeachingLayout, prop
 use super::simd::Simd;
 use crate::engine::Strategy;
 use crate::engine::batch::{Chunk, Row};
-use crate::engine::explore::{EXP_HIGH, EXP_LOW, EXP_POLY, LN2_HI, LN2_LO, LOG2E, ROUNDER};
+use crate::engine::explore::{
+    EXP_HIGH, EXP_LOW, EXP_POLY, LN2_HI, LN2_LO, LOG2E, ROUNDER, VDBE_FLOOR,
+};
+
+/// Shapes of a block that a backend may compile separately (`run_block`'s `E`), so that the
+/// fastest one steps each without the branches and live values of the others: the paper's
+/// experiments (ε-greedy, no teacher or the paper's), and each exploration rule; `ANY` reads
+/// everything from the layout.
+pub mod shape {
+    use super::{Explore, Layout};
+
+    pub const PLAIN: u8 = 0;
+    pub const EGREEDY: u8 = 1;
+    pub const SOFTMAX: u8 = 2;
+    pub const VDBE: u8 = 3;
+    pub const VDBE_SOFTMAX: u8 = 4;
+    pub const ANY: u8 = u8::MAX;
+
+    /// The shape of an experiment's blocks.
+    pub fn of(layout: &Layout) -> u8 {
+        match layout.exploration() {
+            Explore::EGreedy if layout.advice.as_ref().is_none_or(|a| a.teaching.is_none()) => {
+                PLAIN
+            }
+            Explore::EGreedy => EGREEDY,
+            Explore::Softmax => SOFTMAX,
+            Explore::Vdbe => VDBE,
+            Explore::VdbeSoftmax => VDBE_SOFTMAX,
+        }
+    }
+
+    /// The exploration rule a shape fixes.
+    #[inline(always)]
+    pub const fn explore(shape: u8) -> Option<Explore> {
+        match shape {
+            PLAIN | EGREEDY => Some(Explore::EGreedy),
+            SOFTMAX => Some(Explore::Softmax),
+            VDBE => Some(Explore::Vdbe),
+            VDBE_SOFTMAX => Some(Explore::VdbeSoftmax),
+            _ => None,
+        }
+    }
+}
 
 /// The loop-invariant vectors of a block.
 struct Consts<V: Simd<L>, const L: usize> {
@@ -77,6 +119,11 @@ struct Lanes<V: Simd<L>, const L: usize> {
     q_sa: V::F,
     /// VDBE's ε of the pending pair's state, read when its action was chosen.
     eps_sa: V::F,
+    /// VDBE's last new ε(s), not yet written, and where it goes (index into the ε tables): it
+    /// is written one step later, after the next step's reads, so that no read waits for the
+    /// long computation of its value; a read of that state takes it from here.
+    eps_new: V::F,
+    eps_new_at: V::U,
     steps: V::U,
     /// Episodes finished (kept here only where the block needs it).
     episode: V::U,
@@ -352,7 +399,7 @@ struct Read<V: Simd<L>, const L: usize, const S: usize> {
 }
 
 /// A block's constants and the chunks' buffers.
-struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
+struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize, const E: u8> {
     v: V,
     c: Consts<V, L>,
     layout: &'l Layout,
@@ -392,7 +439,40 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize> {
     recorded: [usize; N],
 }
 
-impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
+impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, N, E> {
+    // What the block's shape `E` fixes at compile time (`shape`), else the layout's values.
+
+    #[inline(always)]
+    fn explore(&self) -> Explore {
+        shape::explore(E).unwrap_or(self.explore)
+    }
+    #[inline(always)]
+    fn teaching(&self) -> Option<TeachingLayout> {
+        if E == shape::PLAIN {
+            None
+        } else {
+            self.teaching
+        }
+    }
+    #[inline(always)]
+    fn kept(&self) -> Option<Recorded> {
+        if E == shape::PLAIN { None } else { self.kept }
+    }
+    #[inline(always)]
+    fn advise(&self) -> bool {
+        E != shape::PLAIN && self.advise
+    }
+    #[inline(always)]
+    fn predictive(&self) -> bool {
+        E != shape::PLAIN && self.predictive
+    }
+    #[inline(always)]
+    fn draws_z(&self) -> bool {
+        E != shape::PLAIN && self.draws_z
+    }
+}
+
+impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, N, E> {
     /// The reads of step `i` for chunk `n`: the entered state's facts from the per-state tables,
     /// the draws, feedback thresholds, then the chosen-in state's rows.
     #[inline(always)]
@@ -420,12 +500,12 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         let (mut y, mut last) = ((v.splat_u(0), v.splat_u(0)), v.splat_u(0));
         let (mut z, mut seen) = ((v.splat_u(0), v.splat_u(0)), v.splat_u(0));
         if ADVICE {
-            if self.draws_z {
+            if self.draws_z() {
                 // SAFETY: as above, the third draw of the step.
                 let e = unsafe { &*self.draws[n].add(self.k * i + 2) };
                 z = (v.load_u(&e[0]), v.load_u(&e[1]));
             }
-            if self.predictive {
+            if self.predictive() {
                 // SAFETY: each lane's table has `ROWS` entries from its base, and a state
                 // entered is below `ROWS`.
                 seen = unsafe { v.gather_u(self.seen[n], v.add_u(self.c.seen_base, l.next)) };
@@ -442,18 +522,19 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             };
         }
         let mut labels = [v.splat_f(0.0); S];
-        if ADVICE && self.advise {
+        if ADVICE && self.advise() {
             // SAFETY: as the row gather: the labels have the cells of the Q-tables.
             labels =
                 unsafe { v.gather_row::<S>(self.labels[n].cast(), v.add_u(row_rel, self.c.base)) };
         }
         let mut eps_choice = v.splat_f(0.0);
-        if self.explore.is_vdbe() {
+        if self.explore().is_vdbe() {
             let shift = if S > 4 { 3 } else { 2 };
             let choice = v.add_u(self.c.seen_base, v.shr_u(row_rel, shift));
             // SAFETY: as `seen`: a lane's ε table has `ROWS` entries, and a row start divided
             // by the stride is a state below `ROWS`.
             eps_choice = unsafe { v.f_from_bits(v.gather_u(self.eps[n].cast(), choice)) };
+            eps_choice = v.select_f(v.eq_u(choice, l.eps_new_at), eps_choice, l.eps_new);
         }
         Read {
             x,
@@ -503,7 +584,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
                 let here = v.m_and(from_initial, v.eq_u(l.cell, v.splat_u(j as u32)));
                 *value = v.select_f(here, *value, updated);
             }
-            if self.explore.is_vdbe() {
+            if self.explore().is_vdbe() {
                 // And its ε(initial), which the choice reads.
                 let delta = v.sub_f(reward, l.q_sa);
                 let updated = self.vdbe::<S>(l.cell, l.eps_sa, delta);
@@ -520,8 +601,8 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         } else {
             v.mul_hi_u(r.x.1, v.shr_u(word, prop::COUNT_SHIFT))
         };
-        let mut slot = match self.explore {
-            _ if ADVICE && self.advise => self.advise_slot::<S>(&r, &q, greedy, max, eps_choice),
+        let mut slot = match self.explore() {
+            _ if ADVICE && self.advise() => self.advise_slot::<S>(&r, &q, greedy, max, eps_choice),
             Explore::EGreedy => {
                 let explores = v.le_u_where(c.explore_on, r.x.0, c.explore_last);
                 v.select_u(explores, greedy, random)
@@ -555,12 +636,12 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             let consistent = v.le_u_where(c.consistent_on, y_low, c.consistent_last);
             let best = v.and_u(v.shr_u(word, prop::BEST_SHIFT), v.splat_u(prop::SLOT_BITS));
             let worst = v.and_u(v.shr_u(word, prop::WORST_SHIFT), v.splat_u(prop::SLOT_BITS));
-            match self.teaching {
+            match self.teaching() {
                 None => {
                     slot = v.select_u(coin, slot, v.select_u(consistent, worst, best));
                     l.advised = v.inc_where(l.advised, coin);
                 }
-                Some(_) if self.advise => self.label::<S>(n, l, &r, coin, consistent, best, slot),
+                Some(_) if self.advise() => self.label::<S>(n, l, &r, coin, consistent, best, slot),
                 Some(t) => {
                     slot =
                         self.teach::<S>(n, l, &r, t, &q, max, slot, coin, consistent, best, worst);
@@ -581,14 +662,16 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         // SAFETY: a cell is below the table length, as above, and lanes' tables do not
         // overlap, so the indices are distinct.
         unsafe { v.scatter_f(self.q[n], v.add_u(l.cell, c.base), updated) };
-        if self.explore.is_vdbe() {
+        if self.explore().is_vdbe() {
             // ε of the updated pair's state follows with the same δ (r − Q for a stop, also
             // where `failure_q` sets Q).
             let epsilon = self.vdbe::<S>(l.cell, l.eps_sa, delta);
             let shift = if S > 4 { 3 } else { 2 };
-            let at = v.add_u(c.seen_base, v.shr_u(l.cell, shift));
+            // The previous step's ε(s) goes to memory now, after this step's reads.
             // SAFETY: as the gather in `read`; lanes' tables do not overlap.
-            unsafe { v.scatter_f(self.eps[n], at, epsilon) };
+            unsafe { v.scatter_f(self.eps[n], l.eps_new_at, l.eps_new) };
+            l.eps_new = epsilon;
+            l.eps_new_at = v.add_u(c.seen_base, v.shr_u(l.cell, shift));
             // The next pair's state is the chosen-in one, whose ε no update touches before
             // the next step's (a pair never leads to its own state; the initial state's own
             // update is in `eps_choice` already).
@@ -625,7 +708,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             if ADVICE {
                 v.compress_store(ended, l.advised, a_out.add(at));
             }
-            if let Some(rec) = self.kept {
+            if let Some(rec) = self.kept() {
                 let [.., given, asks, attention, budget, feedback, right] = self.records[n];
                 if rec.given {
                     v.compress_store(ended, l.given, given.add(at));
@@ -650,7 +733,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         if ADVICE {
             l.advised = v.keep_u(going_on, l.advised);
         }
-        if self.teaching.is_some() {
+        if self.teaching().is_some() {
             l.given = v.keep_u(going_on, l.given);
             l.asks = v.keep_u(going_on, l.asks);
             l.attention = v.keep_u(going_on, l.attention);
@@ -669,7 +752,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
     }
 }
 
-impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
+impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, N, E> {
     /// VDBE's new ε of the state of `cell` (`explore::vdbe_update`): from its ε `epsilon` and
     /// the TD error `delta` of the update of Q at `cell`.
     #[inline(always)]
@@ -684,7 +767,8 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         let f = v.div_f(v.sub_f(one, g), v.add_f(one, g));
         let d = v.f_from_bits(v.table_u(&self.layout.vdbe_d, state));
         let omd = v.f_from_bits(v.table_u(&self.layout.vdbe_omd, state));
-        v.add_f(v.mul_f(d, f), v.mul_f(omd, epsilon))
+        let e = v.add_f(v.mul_f(d, f), v.mul_f(omd, epsilon));
+        v.select_f(v.gt_f(v.splat_f(VDBE_FLOOR), e), e, v.splat_f(0.0))
     }
 
     /// Advise's slot (`explore::advise_choose`): weights πQ · πF over the `n` allowed slots,
@@ -705,9 +789,9 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         let (zero, one) = (v.splat_f(0.0), v.splat_f(1.0));
         let state = v.shr_u(r.row_rel, if S > 4 { 3 } else { 2 });
         let mut pi_q = [zero; S];
-        match self.explore {
+        match self.explore() {
             Explore::EGreedy | Explore::Vdbe => {
-                let (base, top) = if self.explore == Explore::EGreedy {
+                let (base, top) = if self.explore() == Explore::EGreedy {
                     let base = v.f_from_bits(v.table_u(&self.layout.advise_base, state));
                     let top = v.f_from_bits(v.table_u(&self.layout.advise_top, state));
                     (base, top)
@@ -869,7 +953,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
         let followed = v.le_u_where(v.m_and(give, c.follow_on), r.z.0, c.follow_last);
         l.advised = v.inc_where(l.advised, followed);
         let slot = v.select_u(followed, own, advice);
-        if self.predictive {
+        if self.predictive() {
             // The slot the teacher sees taken in the state entered; a stop lane writes into its
             // stop state's entry, which no choice reads.
             // SAFETY: as the gather in `read`; lanes' tables do not overlap.
@@ -886,7 +970,14 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
 /// before the arithmetic of the other, so each chunk's row gather runs while the other
 /// computes. (With rows of 8 the skew keeps too many vectors live; they step in turn.)
 #[inline(always)]
-pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, const ADVICE: bool>(
+pub fn run_block<
+    V: Simd<L>,
+    const L: usize,
+    const N: usize,
+    const S: usize,
+    const ADVICE: bool,
+    const E: u8,
+>(
     v: V,
     layout: &Layout,
     mut chunks: [&mut Chunk<L>; N],
@@ -948,6 +1039,8 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         next: v.splat_u(0),
         q_sa: v.splat_f(0.0),
         eps_sa: v.splat_f(0.0),
+        eps_new: v.splat_f(0.0),
+        eps_new_at: v.splat_u(0),
         steps: v.splat_u(0),
         episode: v.splat_u(0),
         advised: v.splat_u(0),
@@ -981,7 +1074,11 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
             l.right = v.load_u(&chunk.right);
         }
     }
-    let mut st = Stepper::<V, L, N> {
+    debug_assert!(
+        E == shape::ANY || E == shape::of(layout),
+        "a block of another shape"
+    );
+    let mut st = Stepper::<V, L, N, E> {
         v,
         c,
         layout,
@@ -1037,6 +1134,16 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         ];
     }
 
+    let vdbe = layout.exploration().is_vdbe();
+    if vdbe {
+        // Nothing waits to be written yet: the ε of each lane's pending pair, as it is.
+        let shift = if S > 4 { 3 } else { 2 };
+        for (n, l) in lanes.iter_mut().enumerate() {
+            l.eps_new_at = v.add_u(st.c.seen_base, v.shr_u(l.cell, shift));
+            // SAFETY: as the gather in `Stepper::read`.
+            l.eps_new = unsafe { v.f_from_bits(v.gather_u(st.eps[n].cast(), l.eps_new_at)) };
+        }
+    }
     let (mut taken, mut rare) = (BLOCK, false);
     // Rows of 8 slots keep too many vectors live for the skew to pay.
     let skew = N == 2 && S <= 4;
@@ -1069,6 +1176,10 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
 
     for (n, chunk) in chunks.iter_mut().enumerate() {
         let l = &lanes[n];
+        if vdbe {
+            // SAFETY: as the scatter in `Stepper::finish`.
+            unsafe { v.scatter_f(st.eps[n], l.eps_new_at, l.eps_new) };
+        }
         v.store_u(&mut chunk.cell, l.cell);
         v.store_u(&mut chunk.next, l.next);
         v.store_f(&mut chunk.q_sa, l.q_sa);
