@@ -110,15 +110,13 @@ impl EpisodeTally {
         }
         let steps = record.steps as u64;
         let reward = record.outcome.reward_centi(record.steps);
+        // Without branches: the outcomes follow no pattern a predictor could learn.
+        let success = (record.outcome == Outcome::Success) as u64;
         self.runs += 1;
-        match record.outcome {
-            Outcome::Success => {
-                self.successes += 1;
-                self.success_steps += steps;
-            }
-            Outcome::Failure => self.failures += 1,
-            Outcome::Truncated => self.truncations += 1,
-        }
+        self.successes += success;
+        self.failures += (record.outcome == Outcome::Failure) as u64;
+        self.truncations += (record.outcome == Outcome::Truncated) as u64;
+        self.success_steps += success * steps;
         self.steps += steps;
         self.steps_sq += (steps as u128).pow(2);
         self.reward_centi += reward;

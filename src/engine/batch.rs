@@ -521,11 +521,14 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                 }
             };
             let lane = (meta & record::LANE_BITS) as usize;
-            let outcome = match meta >> record::KIND_SHIFT {
-                1 => Outcome::Success,
-                2 => Outcome::Failure,
-                _ => Outcome::Truncated,
-            };
+            // By a table: a branch on the outcome would be mispredicted often.
+            const OUTCOME: [Outcome; 4] = [
+                Outcome::Truncated,
+                Outcome::Success,
+                Outcome::Failure,
+                Outcome::Truncated,
+            ];
+            let outcome = OUTCOME[(meta >> record::KIND_SHIFT) as usize & 3];
             report::<L, ADVICE>(chunk, lane, self.layout, steps, outcome, counts, sink);
         }
         chunk.records.len = 0;

@@ -96,13 +96,11 @@ impl Outcome {
 
     /// The collected reward of an episode of `steps` actions with this outcome, in hundredths.
     /// It follows from eq. 6: every action but a terminal one earns −0.01.
+    /// (100 − (steps − 1), −100 − (steps − 1), −steps: by a table, without a branch, since
+    /// the outcomes of a batch's episodes follow no pattern a branch predictor could learn.)
     pub const fn reward_centi(self, steps: u32) -> i64 {
-        let steps = steps as i64;
-        match self {
-            Outcome::Success => 100 - (steps - 1),
-            Outcome::Failure => -100 - (steps - 1),
-            Outcome::Truncated => -steps,
-        }
+        const FIRST: [i64; 3] = [101, -99, 0];
+        FIRST[self as usize] - steps as i64
     }
 }
 

@@ -119,11 +119,6 @@ struct Lanes<V: Simd<L>, const L: usize> {
     q_sa: V::F,
     /// VDBE's ε of the pending pair's state, read when its action was chosen.
     eps_sa: V::F,
-    /// VDBE's last new ε(s), not yet written, and where it goes (index into the ε tables): it
-    /// is written one step later, after the next step's reads, so that no read waits for the
-    /// long computation of its value; a read of that state takes it from here.
-    eps_new: V::F,
-    eps_new_at: V::U,
     steps: V::U,
     /// Episodes finished (kept here only where the block needs it).
     episode: V::U,
@@ -534,7 +529,6 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
             // SAFETY: as `seen`: a lane's ε table has `ROWS` entries, and a row start divided
             // by the stride is a state below `ROWS`.
             eps_choice = unsafe { v.f_from_bits(v.gather_u(self.eps[n].cast(), choice)) };
-            eps_choice = v.select_f(v.eq_u(choice, l.eps_new_at), eps_choice, l.eps_new);
         }
         Read {
             x,
@@ -667,11 +661,9 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
             // where `failure_q` sets Q).
             let epsilon = self.vdbe::<S>(l.cell, l.eps_sa, delta);
             let shift = if S > 4 { 3 } else { 2 };
-            // The previous step's ε(s) goes to memory now, after this step's reads.
+            let at = v.add_u(c.seen_base, v.shr_u(l.cell, shift));
             // SAFETY: as the gather in `read`; lanes' tables do not overlap.
-            unsafe { v.scatter_f(self.eps[n], l.eps_new_at, l.eps_new) };
-            l.eps_new = epsilon;
-            l.eps_new_at = v.add_u(c.seen_base, v.shr_u(l.cell, shift));
+            unsafe { v.scatter_f(self.eps[n], at, epsilon) };
             // The next pair's state is the chosen-in one, whose ε no update touches before
             // the next step's (a pair never leads to its own state; the initial state's own
             // update is in `eps_choice` already).
@@ -1039,8 +1031,6 @@ pub fn run_block<
         next: v.splat_u(0),
         q_sa: v.splat_f(0.0),
         eps_sa: v.splat_f(0.0),
-        eps_new: v.splat_f(0.0),
-        eps_new_at: v.splat_u(0),
         steps: v.splat_u(0),
         episode: v.splat_u(0),
         advised: v.splat_u(0),
@@ -1134,16 +1124,6 @@ pub fn run_block<
         ];
     }
 
-    let vdbe = layout.exploration().is_vdbe();
-    if vdbe {
-        // Nothing waits to be written yet: the ε of each lane's pending pair, as it is.
-        let shift = if S > 4 { 3 } else { 2 };
-        for (n, l) in lanes.iter_mut().enumerate() {
-            l.eps_new_at = v.add_u(st.c.seen_base, v.shr_u(l.cell, shift));
-            // SAFETY: as the gather in `Stepper::read`.
-            l.eps_new = unsafe { v.f_from_bits(v.gather_u(st.eps[n].cast(), l.eps_new_at)) };
-        }
-    }
     let (mut taken, mut rare) = (BLOCK, false);
     // Rows of 8 slots keep too many vectors live for the skew to pay.
     let skew = N == 2 && S <= 4;
@@ -1176,10 +1156,6 @@ pub fn run_block<
 
     for (n, chunk) in chunks.iter_mut().enumerate() {
         let l = &lanes[n];
-        if vdbe {
-            // SAFETY: as the scatter in `Stepper::finish`.
-            unsafe { v.scatter_f(st.eps[n], l.eps_new_at, l.eps_new) };
-        }
         v.store_u(&mut chunk.cell, l.cell);
         v.store_u(&mut chunk.next, l.next);
         v.store_f(&mut chunk.q_sa, l.q_sa);
