@@ -468,6 +468,90 @@ fn every_kernel_steps_vdbe_softmax_as_the_reference_does() {
     }
 }
 
+/// Evaluation episodes run by the kernels themselves (no fall-back to the reference): rl, aff
+/// and irl, ε-greedy and VDBE, rows of 3, 4 and 8 slots, evaluation after every 1, 3 and 10
+/// episodes (3 does not divide the 40 episodes; 10 evaluates after the last), 1 and 4 episodes
+/// each, many truncations (some at an evaluation point) or few; every kernel but `avx512-v1`, several batch sizes and
+/// thread counts, every record and final table bit for bit against the reference.
+#[test]
+fn every_kernel_runs_evaluation_episodes_as_the_reference_does() {
+    use irlab::engine::explore::ExplorationKind as E;
+    let oracle = irlab::task::ORACLE_MASKS;
+    let mut four = oracle;
+    four[7] = 0b0111_1000;
+    four[0] = 0b0110_1001;
+    let (mut truncated_at_eval, mut evaluated_last, mut solved) = (0, 0, 0);
+    for method in Method::ALL {
+        let masks: &[(&str, [u8; irlab::task::ACTING_STATES])] = match method {
+            Method::Rl => &[("oracle", oracle)],
+            _ => &[("oracle", oracle), ("four", four)],
+        };
+        for &(masks_name, masks) in masks {
+            for kind in [E::EGreedy, E::Vdbe] {
+                for (every, eval_episodes) in [(1, 1), (1, 4), (3, 1), (3, 4), (10, 1), (10, 4)] {
+                    let spec = ExperimentSpec {
+                        method,
+                        episodes: 40,
+                        // Truncations often (at evaluation points too), or rarely.
+                        max_steps: match (method, eval_episodes) {
+                            (Method::Rl, 1) => 40,
+                            (Method::Rl, _) => 400,
+                            (_, 1) => 14,
+                            _ => 80,
+                        },
+                        exploration: Some(kind),
+                        sigma: kind.is_vdbe().then_some(0.5),
+                        eval_every: Some(every),
+                        eval_episodes: Some(eval_episodes),
+                        advice: (method == Method::Irl).then_some(Strategy::Random),
+                        ..Default::default()
+                    };
+                    let name = format!(
+                        "{method}, {masks_name}, {}, eval every {every} × {eval_episodes}",
+                        kind.name()
+                    );
+                    let exp = experiment_with(spec, Affordances::from_masks(masks));
+                    assert!(exp.batch_supported(), "{name}: stepped by the kernels");
+                    let expected = reference_all(&exp, 0..40);
+                    for (&(_, episode), r) in &expected.episodes {
+                        let due = (episode + 1) % every == 0;
+                        assert_eq!(r.eval.is_some(), due, "{name}: episode {episode}");
+                        truncated_at_eval +=
+                            (due && r.outcome == irlab::engine::Outcome::Truncated) as u32;
+                        evaluated_last += (due && episode + 1 == exp.episodes) as u32;
+                        solved += r.eval.is_some_and(|e| e.successes > 0) as u32;
+                    }
+                    let kernels = Kernel::available().into_iter();
+                    for kernel in kernels.filter(|&k| k != Kernel::Avx512V1) {
+                        for batch in [1, 9, 16, 40] {
+                            let mut got = Everything::default();
+                            let queue = RangeQueue::new(0..40);
+                            batch::run_with(kernel, &exp, batch, &queue, &mut got);
+                            assert!(got == expected, "{name}: {kernel:?} batch {batch}");
+                        }
+                    }
+                    for threads in [1, 3] {
+                        let parts = run_threads(&exp, 0..40, threads, 16, Everything::default);
+                        assert!(
+                            Everything::merge(parts) == expected,
+                            "{name}: {threads} threads"
+                        );
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        truncated_at_eval > 100,
+        "{truncated_at_eval} truncations at an evaluation point"
+    );
+    assert!(
+        evaluated_last > 100,
+        "{evaluated_last} evaluations after a run's last episode"
+    );
+    assert!(solved > 200, "{solved} evaluations solved the task");
+}
+
 #[test]
 fn evaluation_episodes_are_greedy_and_counted_per_run() {
     let exp = experiment(ExperimentSpec {

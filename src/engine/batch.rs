@@ -5,8 +5,10 @@
 //! episode. Chunks are stepped a block at a time, two chunks together (`kernel::step`); episode
 //! ends stay inside the vector loop. After a block this module hands the compress-stored episode
 //! records to the sink and, when the block ended early, does in plain code what the vector loop
-//! leaves out: a truncated episode (whose next first action takes fresh draws), a run's end (its
-//! table goes to the sink, the lane takes the next run from the queue or goes idle). Once the
+//! leaves out: evaluation episodes (on the lane's table as the episode before them left it: the
+//! block ends right after that episode), a truncated episode (whose next first action takes
+//! fresh draws), a run's end (its table goes to the sink, the lane takes the next run from the
+//! queue or goes idle). Once the
 //! queue is empty, idle lanes are squeezed out so that fewer chunks step. After set-up the
 //! stepping does not allocate.
 
@@ -14,7 +16,8 @@ use super::kernel::layout::{FULL, Layout, ROWS, Recorded, record};
 use super::kernel::simd::Simd;
 use super::kernel::{Kernel, layout::BLOCK};
 use super::{
-    AdviceCounts, EpisodeRecord, Experiment, Outcome, RunTotal, Sink, Tables, TeachingCounts,
+    AdviceCounts, EpisodeRecord, EvalResult, Evaluation, Experiment, Outcome, RunTotal, Sink,
+    Tables, TeachingCounts,
 };
 use crate::rng::{self, xoshiro_next};
 
@@ -59,6 +62,9 @@ pub struct Chunk<const L: usize> {
     pub(crate) steps: Row<u32, L>,
     /// Episodes the lane's run has finished (and reported to the sink).
     pub(crate) episode: Row<u32, L>,
+    /// Finished episodes at which the kernel ends the block: the run's last episode, or the
+    /// one after which the lane's next evaluation is due if that comes first.
+    pub(crate) until: Row<u32, L>,
     /// The advice followed in the episode.
     pub(crate) advised: Row<u32, L>,
     /// The teaching strategy's counts in the episode, and the budget left in the run.
@@ -73,6 +79,8 @@ pub struct Chunk<const L: usize> {
     pub(crate) run: [u64; L],
     /// Σ reward of the run's episodes so far, in hundredths.
     pub(crate) reward_total: [i64; L],
+    /// Σ reward of the run's evaluation episodes so far, in hundredths.
+    pub(crate) eval_total: [i64; L],
     /// This block's draws: for step i, draw d of the lanes in rows `2 (k i + d)` and the next.
     pub(crate) draws: Box<[Row<u32, L>]>,
     pub(crate) records: Records,
@@ -104,6 +112,7 @@ impl<const L: usize> Chunk<L> {
             eps_sa: Row([0.0; L]),
             steps: Row([0; L]),
             episode: Row([0; L]),
+            until: Row([0; L]),
             advised: Row([0; L]),
             given: Row([0; L]),
             asks: Row([0; L]),
@@ -113,6 +122,7 @@ impl<const L: usize> Chunk<L> {
             active: 0,
             run: [0; L],
             reward_total: [0; L],
+            eval_total: [0; L],
             draws: vec![Row([0; L]); 2 * BLOCK * layout.draws_per_choice()].into_boxed_slice(),
             records: Records {
                 steps: vec![0; records].into_boxed_slice(),
@@ -150,6 +160,7 @@ impl<const L: usize> Chunk<L> {
             eps_sa: self.eps_sa.0[k],
             steps: self.steps.0[k],
             episode: self.episode.0[k],
+            until: self.until.0[k],
             advised: self.advised.0[k],
             given: self.given.0[k],
             asks: self.asks.0[k],
@@ -160,6 +171,7 @@ impl<const L: usize> Chunk<L> {
             eps: std::array::from_fn(|s| self.eps[k * ROWS + s]),
             run: self.run[k],
             reward_total: self.reward_total[k],
+            eval_total: self.eval_total[k],
         }
     }
 
@@ -172,6 +184,7 @@ impl<const L: usize> Chunk<L> {
         self.eps_sa.0[k] = lane.eps_sa;
         self.steps.0[k] = lane.steps;
         self.episode.0[k] = lane.episode;
+        self.until.0[k] = lane.until;
         self.advised.0[k] = lane.advised;
         self.given.0[k] = lane.given;
         self.asks.0[k] = lane.asks;
@@ -182,6 +195,7 @@ impl<const L: usize> Chunk<L> {
         self.eps[k * ROWS..(k + 1) * ROWS].copy_from_slice(&lane.eps);
         self.run[k] = lane.run;
         self.reward_total[k] = lane.reward_total;
+        self.eval_total[k] = lane.eval_total;
         self.active |= 1 << k;
     }
 
@@ -206,11 +220,14 @@ struct Counts {
     budget: u32,
 }
 
-/// Reports lane `k`'s episode to the sink, as every engine describes it, and counts it.
+/// Reports lane `k`'s episode to the sink, as every engine describes it, with the evaluation
+/// episodes due after it, and counts it.
+#[allow(clippy::too_many_arguments)]
 fn report<const L: usize, const ADVICE: bool>(
     chunk: &mut Chunk<L>,
     k: usize,
     layout: &Layout,
+    evaluator: Option<&mut Evaluator>,
     steps: u32,
     outcome: Outcome,
     counts: Counts,
@@ -219,6 +236,7 @@ fn report<const L: usize, const ADVICE: bool>(
     chunk.reward_total[k] += outcome.reward_centi(steps);
     let episode = chunk.episode.0[k];
     let last = episode + 1 == layout.episodes;
+    let eval = evaluator.and_then(|e| e.after(chunk, k, layout, episode + 1));
     let teaching = match layout.advice.as_ref().and_then(|a| a.teaching) {
         _ if !ADVICE => TeachingCounts::NONE,
         None => TeachingCounts::random(counts.advised),
@@ -247,14 +265,58 @@ fn report<const L: usize, const ADVICE: bool>(
             } else {
                 AdviceCounts::default()
             },
-            eval: None,
+            eval,
             run_total: last.then_some(RunTotal {
                 reward_centi: chunk.reward_total[k],
-                eval_reward_centi: 0,
+                eval_reward_centi: chunk.eval_total[k],
             }),
         },
     );
     chunk.episode.0[k] += 1;
+}
+
+/// Evaluation episodes as the batch engine runs them: in plain code on a lane's table, right
+/// after the episode they follow (the kernel ends the block after it: `Chunk::until`).
+struct Evaluator<'e> {
+    exp: &'e Experiment,
+    plan: Evaluation,
+    /// A lane's table as the reference keeps it.
+    full: Vec<[f32; crate::task::ACTIONS]>,
+}
+
+impl<'e> Evaluator<'e> {
+    fn new(exp: &'e Experiment) -> Option<Evaluator<'e>> {
+        Some(Evaluator {
+            exp,
+            plan: exp.evaluation?,
+            full: vec![[0.0; crate::task::ACTIONS]; crate::task::REGULAR_STATES],
+        })
+    }
+
+    /// `Chunk::until` of a lane whose run has finished `done` episodes.
+    fn until(&self, done: u32, episodes: u32) -> u32 {
+        self.plan.next_after(done).min(episodes)
+    }
+
+    /// The evaluation after lane `k`'s `done`-th episode, if one is due (counted in the lane's
+    /// total, and the lane's next stop set), on its table as it is.
+    fn after<const L: usize>(
+        &mut self,
+        chunk: &mut Chunk<L>,
+        k: usize,
+        layout: &Layout,
+        done: u32,
+    ) -> Option<EvalResult> {
+        if !self.plan.due_after(done) {
+            return None;
+        }
+        let (q, initial) = chunk.tables(k, layout.table_len());
+        layout.full_table(initial, q, self.full.as_flattened_mut());
+        let result = super::reference::evaluate(&self.full, self.exp, self.plan.episodes);
+        chunk.eval_total[k] += result.reward_centi;
+        chunk.until.0[k] = self.until(done, layout.episodes);
+        Some(result)
+    }
 }
 
 /// Rows of 16 floats as one slice.
@@ -273,6 +335,7 @@ struct Lane {
     eps_sa: f32,
     steps: u32,
     episode: u32,
+    until: u32,
     advised: u32,
     given: u32,
     asks: u32,
@@ -283,6 +346,7 @@ struct Lane {
     eps: [f32; ROWS],
     run: u64,
     reward_total: i64,
+    eval_total: i64,
 }
 
 /// `predictive`'s entry of a state where the teacher has seen nothing yet.
@@ -294,9 +358,9 @@ pub const fn bytes_per_environment(stride: usize, advice: bool) -> (usize, usize
     let q = ROWS * stride * 4;
     // x, and y and z with a trainer.
     let draws = 2 * BLOCK * (1 + 2 * advice as usize) * 4;
-    // Stream; the u32 fields; run and reward total; 7 record fields; `seen` and `eps`; initial
+    // Stream; the u32 fields; run and reward totals; 7 record fields; `seen` and `eps`; initial
     // table.
-    let lane = 4 * 8 + 12 * 4 + 8 + 8 + 7 * 4 * (BLOCK + 1) + 2 * 4 * ROWS + 4 * FULL;
+    let lane = 4 * 8 + 13 * 4 + 8 + 2 * 8 + 7 * 4 * (BLOCK + 1) + 2 * 4 * ROWS + 4 * FULL;
     (q, q + draws + lane)
 }
 
@@ -318,9 +382,10 @@ pub fn run_with(
     sink: &mut impl Sink,
 ) {
     assert!(kernel.is_available(), "kernel {kernel:?} is not available");
-    if !exp.batch_supported() || (kernel == Kernel::Avx512V1 && !exp.paper_teacher()) {
-        // Explorations, Advise and evaluation the batch engine does not step yet (and the
-        // strategies the previous kernel never stepped).
+    let v1_only = kernel == Kernel::Avx512V1 && (!exp.paper_teacher() || exp.evaluation.is_some());
+    if !exp.batch_supported() || v1_only {
+        // Advise, which the batch engine does not step yet (and what the previous kernel never
+        // stepped: strategies and explorations beyond the paper's, evaluation episodes).
         super::run_reference_queue(exp, queue, sink);
         return;
     }
@@ -358,12 +423,12 @@ fn drive<V: Simd<L>, const L: usize>(
 ) {
     let layout = Layout::new(&Tables::new(exp));
     match (layout.slots, layout.advice.is_some()) {
-        (3, false) => Batch::<V, L, 3, false>::new(v, &layout).run(batch, queue, sink),
-        (3, true) => Batch::<V, L, 3, true>::new(v, &layout).run(batch, queue, sink),
-        (4, false) => Batch::<V, L, 4, false>::new(v, &layout).run(batch, queue, sink),
-        (4, true) => Batch::<V, L, 4, true>::new(v, &layout).run(batch, queue, sink),
-        (8, false) => Batch::<V, L, 8, false>::new(v, &layout).run(batch, queue, sink),
-        (8, true) => Batch::<V, L, 8, true>::new(v, &layout).run(batch, queue, sink),
+        (3, false) => Batch::<V, L, 3, false>::new(v, &layout, exp).run(batch, queue, sink),
+        (3, true) => Batch::<V, L, 3, true>::new(v, &layout, exp).run(batch, queue, sink),
+        (4, false) => Batch::<V, L, 4, false>::new(v, &layout, exp).run(batch, queue, sink),
+        (4, true) => Batch::<V, L, 4, true>::new(v, &layout, exp).run(batch, queue, sink),
+        (8, false) => Batch::<V, L, 8, false>::new(v, &layout, exp).run(batch, queue, sink),
+        (8, true) => Batch::<V, L, 8, true>::new(v, &layout, exp).run(batch, queue, sink),
         (slots, _) => unreachable!("rows of {slots} slots"),
     }
 }
@@ -376,6 +441,8 @@ struct Batch<'l, V, const L: usize, const S: usize, const ADVICE: bool> {
     recorded: Option<Recorded>,
     /// The queue has run dry: lanes that finish go idle.
     dry: bool,
+    /// The experiment's evaluation episodes, if it has them.
+    evaluator: Option<Evaluator<'l>>,
     /// A finished run's table for the sink (allocated once).
     finished: Vec<f32>,
 }
@@ -383,7 +450,7 @@ struct Batch<'l, V, const L: usize, const S: usize, const ADVICE: bool> {
 impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
     Batch<'l, V, L, S, ADVICE>
 {
-    fn new(v: V, layout: &'l Layout) -> Self {
+    fn new(v: V, layout: &'l Layout, exp: &'l Experiment) -> Self {
         Batch {
             v,
             layout,
@@ -394,6 +461,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                 .and_then(|a| a.teaching)
                 .map(|t| t.recorded()),
             dry: false,
+            evaluator: Evaluator::new(exp),
             finished: vec![0.0; FULL],
         }
     }
@@ -478,7 +546,17 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                 2 => Outcome::Failure,
                 _ => Outcome::Truncated,
             };
-            report::<L, ADVICE>(chunk, lane, self.layout, steps, outcome, counts, sink);
+            let evaluator = self.evaluator.as_mut();
+            report::<L, ADVICE>(
+                chunk,
+                lane,
+                self.layout,
+                evaluator,
+                steps,
+                outcome,
+                counts,
+                sink,
+            );
         }
         chunk.records.len = 0;
     }
@@ -504,7 +582,8 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                     Counts::default()
                 };
                 let steps = chunk.steps.0[k];
-                report::<L, ADVICE>(chunk, k, layout, steps, Outcome::Truncated, counts, sink);
+                let (evaluator, truncated) = (self.evaluator.as_mut(), Outcome::Truncated);
+                report::<L, ADVICE>(chunk, k, layout, evaluator, steps, truncated, counts, sink);
                 if chunk.episode.0[k] < layout.episodes {
                     // The truncated episode chose a next action; the new one draws afresh.
                     let mut words = chunk.stream(k);
@@ -549,7 +628,12 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         layout.init_table(&mut words, initial, q);
         chunk.run[k] = run;
         chunk.episode.0[k] = 0;
+        chunk.until.0[k] = self
+            .evaluator
+            .as_ref()
+            .map_or(layout.episodes, |e| e.until(0, layout.episodes));
         chunk.reward_total[k] = 0;
+        chunk.eval_total[k] = 0;
         let budget = layout
             .advice
             .as_ref()

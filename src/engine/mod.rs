@@ -230,6 +230,20 @@ pub struct Evaluation {
     pub episodes: u32,
 }
 
+impl Evaluation {
+    /// Whether evaluation episodes follow the run's `done`-th training episode (1-based).
+    pub fn due_after(&self, done: u32) -> bool {
+        done.is_multiple_of(self.every)
+    }
+
+    /// The first `n > done` after whose training episode evaluation episodes are due.
+    pub fn next_after(&self, done: u32) -> u32 {
+        (done / self.every)
+            .saturating_add(1)
+            .saturating_mul(self.every)
+    }
+}
+
 /// Actions after which an evaluation episode is truncated.
 pub const EVAL_MAX_STEPS: u32 = 100;
 
@@ -372,15 +386,14 @@ impl Experiment {
         }
     }
 
-    /// Whether the batch engine steps this experiment itself: any exploration rule without
-    /// evaluation episodes, with no teacher or with any teaching strategy that gives advice (a
-    /// budget of at most `u32::MAX`). Everything else — Advise, evaluation episodes — runs in
-    /// the reference engine, one run at a time per thread, with the same results.
+    /// Whether the batch engine steps this experiment itself: any exploration rule, with or
+    /// without evaluation episodes, with no teacher or with any teaching strategy that gives
+    /// advice (a budget of at most `u32::MAX`). Everything else — Advise — runs in the
+    /// reference engine, one run at a time per thread, with the same results.
     pub fn batch_supported(&self) -> bool {
-        self.evaluation.is_none()
-            && self.advice.as_ref().is_none_or(|a| {
-                a.strategy.advises() && a.budget.is_none_or(|b| b <= u32::MAX as u64)
-            })
+        self.advice
+            .as_ref()
+            .is_none_or(|a| a.strategy.advises() && a.budget.is_none_or(|b| b <= u32::MAX as u64))
     }
 
     /// Whether the experiment is one the paper defines: ε-greedy, and the teacher, if any, the

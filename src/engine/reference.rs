@@ -265,7 +265,7 @@ pub fn run_traced(exp: &Experiment, run: u64, sink: &mut impl Sink, trace: &mut 
         teaching.budget_left = budget;
         let eval = exp
             .evaluation
-            .filter(|e| (episode + 1) % e.every == 0)
+            .filter(|e| e.due_after(episode + 1))
             .map(|e| evaluate(&q, exp, e.episodes));
         run_total.reward_centi += outcome.reward_centi(steps);
         if let Some(e) = &eval {
@@ -303,7 +303,7 @@ fn vdbe(rule: &Rule, allowed: &[u8], epsilon: f32, alpha: f32, delta: f32) -> f3
 
 /// `episodes` greedy episodes from the initial state with the table as it is: no exploration,
 /// no advice, no learning, truncated after `EVAL_MAX_STEPS` actions.
-fn evaluate(q: &[[f32; ACTIONS]], exp: &Experiment, episodes: u32) -> EvalResult {
+pub(crate) fn evaluate(q: &[[f32; ACTIONS]], exp: &Experiment, episodes: u32) -> EvalResult {
     let mut result = EvalResult::default();
     for _ in 0..episodes {
         let mut state = task::INITIAL;

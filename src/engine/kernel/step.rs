@@ -12,10 +12,11 @@
 //! Episode ends stay in the loop: a lane that enters a stop state chooses the first action of
 //! its next episode with the same draws (the stop state's entry names the initial state's
 //! row). What leaves it — a truncation (the next first action takes fresh draws), the last
-//! episode of a run — ends the block after that step: `run_block` then winds every stream back
-//! to where its lane stands and returns `true`, and the batch engine handles those lanes in
+//! episode of a run, an episode after which evaluation episodes are due (they read the table as
+//! that episode left it) — ends the block after that step: `run_block` then winds every stream
+//! back to where its lane stands and returns `true`, and the batch engine handles those lanes in
 //! plain code. Only a block in which some lane can get there (`BLOCK` steps from `max_steps`,
-//! or episodes from the run's end) looks for them at all: one well-predicted branch per step
+//! or episodes from `Chunk::until`) looks for them at all: one well-predicted branch per step
 //! elsewhere.
 //!
 //! Two orderings keep the values exact where a read could see a stale table: the row a step
@@ -56,7 +57,6 @@ struct Consts<V: Simd<L>, const L: usize> {
     inv_tau: V::F,
     inv_sigma: V::F,
     max_steps: V::U,
-    episodes: V::U,
     /// The last float of a row: a cell at most this is in the initial state's row.
     row_last: V::U,
     /// Per lane, the byte shuffle that takes byte 0 of its own 32 bits (slot j: byte j, from
@@ -79,6 +79,8 @@ struct Lanes<V: Simd<L>, const L: usize> {
     steps: V::U,
     /// Episodes finished (kept here only where the block needs it).
     episode: V::U,
+    /// `Chunk::until` (checked blocks).
+    until: V::U,
     /// The advice followed in this episode (irl).
     advised: V::U,
     /// The teaching strategy's counts in this episode, and the budget left in the run.
@@ -268,8 +270,9 @@ fn vdbe_softmax<V: Simd<L>, const L: usize, const S: usize>(
     softmax::<V, L, S>(v, &spread, spread_max, one, low, n)
 }
 
-/// Whether some active lane of the chunks can truncate an episode, finish its run, or count
-/// more steps than a packed record holds within the next `BLOCK` steps.
+/// Whether some active lane of the chunks can truncate an episode, finish its run or the
+/// episode before its next evaluation (`Chunk::until`), or count more steps than a packed
+/// record holds within the next `BLOCK` steps.
 #[inline(always)]
 fn needs_checks<V: Simd<L>, const L: usize>(
     v: V,
@@ -282,13 +285,19 @@ fn needs_checks<V: Simd<L>, const L: usize>(
         .max_steps
         .min(record::PACKED_STEPS)
         .saturating_sub(block);
-    let episodes_from = layout.episodes.saturating_sub(block);
     // (A loop, not `any` with a closure: see `greedy`.)
     let mut near = 0;
     for chunk in chunks {
         let active = v.m_from_bits(chunk.active);
         let safe_steps = v.lt_u(v.load_u(&chunk.steps), v.splat_u(steps_from));
-        let safe_episodes = v.lt_u(v.load_u(&chunk.episode), v.splat_u(episodes_from));
+        // until − BLOCK, saturating at 0.
+        let until = v.load_u(&chunk.until);
+        let episodes_from = v.select_u(
+            v.lt_u(until, v.splat_u(block)),
+            v.add_u(until, v.splat_u(block.wrapping_neg())),
+            v.splat_u(0),
+        );
+        let safe_episodes = v.lt_u(v.load_u(&chunk.episode), episodes_from);
         near |= v.m_bits(v.m_andnot(v.m_and(safe_steps, safe_episodes), active));
     }
     near != 0
@@ -610,7 +619,7 @@ impl<V: Simd<L>, const L: usize, const N: usize> Stepper<'_, V, L, N> {
             return 0;
         }
         let truncated = v.m_andnot(stop, v.eq_u(steps, c.max_steps));
-        let over = v.m_and(ended, v.eq_u(l.episode, c.episodes));
+        let over = v.m_and(ended, v.eq_u(l.episode, l.until));
         v.m_bits(v.m_and(l.active, v.m_or(truncated, over)))
     }
 }
@@ -759,7 +768,6 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         inv_tau: v.splat_f(layout.rule.inv_tau),
         inv_sigma: v.splat_f(layout.rule.inv_sigma),
         max_steps: v.splat_u(layout.max_steps),
-        episodes: v.splat_u(layout.episodes),
         row_last: v.splat_u(layout.stride as u32 - 1),
         own_byte: v.load_u(&Row(std::array::from_fn(|k| {
             (4 * (k as u32 % 4)) | 0x8080_8000
@@ -783,6 +791,7 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         eps_sa: v.splat_f(0.0),
         steps: v.splat_u(0),
         episode: v.splat_u(0),
+        until: v.splat_u(0),
         advised: v.splat_u(0),
         given: v.splat_u(0),
         asks: v.splat_u(0),
@@ -799,6 +808,9 @@ pub fn run_block<V: Simd<L>, const L: usize, const N: usize, const S: usize, con
         l.active = v.m_from_bits(chunk.active);
         if ADVICE || checked {
             l.episode = v.load_u(&chunk.episode);
+        }
+        if checked {
+            l.until = v.load_u(&chunk.until);
         }
         if ADVICE {
             l.advised = v.load_u(&chunk.advised);
