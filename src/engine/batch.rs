@@ -227,7 +227,7 @@ fn report<const L: usize, const ADVICE: bool>(
     chunk: &mut Chunk<L>,
     k: usize,
     layout: &Layout,
-    evaluator: Option<&mut Evaluator>,
+    evaluator: Option<&Evaluator>,
     steps: u32,
     outcome: Outcome,
     counts: Counts,
@@ -275,21 +275,16 @@ fn report<const L: usize, const ADVICE: bool>(
     chunk.episode.0[k] += 1;
 }
 
-/// Evaluation episodes as the batch engine runs them: in plain code on a lane's table, right
-/// after the episode they follow (the kernel ends the block after it: `Chunk::until`).
-struct Evaluator<'e> {
-    exp: &'e Experiment,
+/// Evaluation episodes as the batch engine runs them: in plain code on a lane's compact table,
+/// right after the episode they follow (the kernel ends the block after it: `Chunk::until`).
+struct Evaluator {
     plan: Evaluation,
-    /// A lane's table as the reference keeps it.
-    full: Vec<[f32; crate::task::ACTIONS]>,
 }
 
-impl<'e> Evaluator<'e> {
-    fn new(exp: &'e Experiment) -> Option<Evaluator<'e>> {
+impl Evaluator {
+    fn new(exp: &Experiment) -> Option<Evaluator> {
         Some(Evaluator {
-            exp,
             plan: exp.evaluation?,
-            full: vec![[0.0; crate::task::ACTIONS]; crate::task::REGULAR_STATES],
         })
     }
 
@@ -301,7 +296,7 @@ impl<'e> Evaluator<'e> {
     /// The evaluation after lane `k`'s `done`-th episode, if one is due (counted in the lane's
     /// total, and the lane's next stop set), on its table as it is.
     fn after<const L: usize>(
-        &mut self,
+        &self,
         chunk: &mut Chunk<L>,
         k: usize,
         layout: &Layout,
@@ -310,13 +305,49 @@ impl<'e> Evaluator<'e> {
         if !self.plan.due_after(done) {
             return None;
         }
-        let (q, initial) = chunk.tables(k, layout.table_len());
-        layout.full_table(initial, q, self.full.as_flattened_mut());
-        let result = super::reference::evaluate(&self.full, self.exp, self.plan.episodes);
+        let (q, _) = chunk.tables(k, layout.table_len());
+        let result = evaluate(layout, q, self.plan.episodes);
         chunk.eval_total[k] += result.reward_centi;
         chunk.until.0[k] = self.until(done, layout.episodes);
         Some(result)
     }
+}
+
+/// `reference::evaluate` on a compact table `q` (`Layout::table_len` floats): `episodes` greedy
+/// episodes from the initial state, ties to the lowest slot (the lowest action). They take no
+/// draws and change nothing, so they are all the same: one is walked and counted `episodes`
+/// times.
+fn evaluate(layout: &Layout, q: &[f32], episodes: u32) -> EvalResult {
+    use crate::task::{FAILED, FINAL, INITIAL, next_state};
+    let mut state = INITIAL;
+    let mut steps = 0;
+    let outcome = loop {
+        let s = state as usize;
+        // A dead end has no allowed action (its one slot is the kernels' own).
+        let n = layout.count[s] as usize;
+        if n == 0 {
+            break Outcome::Truncated;
+        }
+        let row = &q[s * layout.stride..s * layout.stride + n];
+        let mut best = 0;
+        for (j, &value) in row.iter().enumerate().skip(1) {
+            if value > row[best] {
+                best = j;
+            }
+        }
+        steps += 1;
+        match next_state(state, layout.actions[s][best]) {
+            FINAL => break Outcome::Success,
+            FAILED => break Outcome::Failure,
+            _ if steps == super::EVAL_MAX_STEPS => break Outcome::Truncated,
+            next => state = next,
+        }
+    };
+    let mut result = EvalResult::default();
+    for _ in 0..episodes {
+        result.add(steps, outcome);
+    }
+    result
 }
 
 /// Rows of 16 floats as one slice.
@@ -442,7 +473,7 @@ struct Batch<'l, V, const L: usize, const S: usize, const ADVICE: bool> {
     /// The queue has run dry: lanes that finish go idle.
     dry: bool,
     /// The experiment's evaluation episodes, if it has them.
-    evaluator: Option<Evaluator<'l>>,
+    evaluator: Option<Evaluator>,
     /// A finished run's table for the sink (allocated once).
     finished: Vec<f32>,
 }
@@ -450,7 +481,7 @@ struct Batch<'l, V, const L: usize, const S: usize, const ADVICE: bool> {
 impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
     Batch<'l, V, L, S, ADVICE>
 {
-    fn new(v: V, layout: &'l Layout, exp: &'l Experiment) -> Self {
+    fn new(v: V, layout: &'l Layout, exp: &Experiment) -> Self {
         Batch {
             v,
             layout,
@@ -546,7 +577,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                 2 => Outcome::Failure,
                 _ => Outcome::Truncated,
             };
-            let evaluator = self.evaluator.as_mut();
+            let evaluator = self.evaluator.as_ref();
             report::<L, ADVICE>(
                 chunk,
                 lane,
@@ -582,7 +613,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                     Counts::default()
                 };
                 let steps = chunk.steps.0[k];
-                let (evaluator, truncated) = (self.evaluator.as_mut(), Outcome::Truncated);
+                let (evaluator, truncated) = (self.evaluator.as_ref(), Outcome::Truncated);
                 report::<L, ADVICE>(chunk, k, layout, evaluator, steps, truncated, counts, sink);
                 if chunk.episode.0[k] < layout.episodes {
                     // The truncated episode chose a next action; the new one draws afresh.
@@ -710,5 +741,90 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             }
         }
         self.chunks.truncate(needed);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::affordances::Affordances;
+    use crate::engine::{Method, reference};
+    use crate::params::ExperimentSpec;
+    use crate::rng::{run_stream_words, xoshiro_next};
+    use crate::task::{ACTING_STATES, ACTIONS, ORACLE_MASKS, REGULAR_STATES};
+
+    /// The final tables of the runs reported to it.
+    #[derive(Default)]
+    struct Finals(Vec<Vec<f32>>);
+
+    impl Sink for Finals {
+        fn episode(&mut self, _: u64, _: u32, _: EpisodeRecord) {}
+        fn run_finished(&mut self, _: u64, q: &[f32]) {
+            self.0.push(q[..FULL].to_vec());
+        }
+    }
+
+    /// The compact evaluation against the reference's on trained tables, the same rounded to
+    /// 0.1 (ties), and tables of three values (ties everywhere, paths that fail and loop); rows
+    /// of 3, 4 and 8 slots, and a dead end.
+    #[test]
+    fn the_compact_evaluation_is_the_references() {
+        let mut four = ORACLE_MASKS;
+        four[7] = 0b0111_1000;
+        four[0] = 0b0110_1001;
+        let mut dead = four;
+        dead[9] = 0;
+        let mut seen = [0u32; 3];
+        for (method, masks) in [
+            (Method::Rl, ORACLE_MASKS),
+            (Method::Aff, ORACLE_MASKS),
+            (Method::Aff, four),
+            (Method::Aff, dead),
+        ] {
+            let exp = ExperimentSpec {
+                method,
+                episodes: 150,
+                eval_every: Some(1),
+                ..Default::default()
+            }
+            .build(Affordances::from_masks(masks), None)
+            .unwrap();
+            let layout = Layout::new(&Tables::new(&exp));
+            let mut finals = Finals::default();
+            for run in 0..20 {
+                reference::run(&exp, run, &mut finals);
+            }
+            let mut words = run_stream_words(11, 0);
+            let mut tables = Vec::new();
+            for full in finals.0 {
+                tables.push(full.iter().map(|v| (v * 10.0).round() / 10.0).collect());
+                tables.push(full);
+            }
+            for _ in 0..3000 {
+                let table: Vec<f32> = (0..FULL)
+                    .map(|_| (xoshiro_next(&mut words) % 3) as f32)
+                    .collect();
+                tables.push(table);
+            }
+            let mut q = vec![0f32; layout.table_len()];
+            for flat in tables {
+                let full: Vec<[f32; ACTIONS]> = (0..REGULAR_STATES)
+                    .map(|s| std::array::from_fn(|a| flat[s * ACTIONS + a]))
+                    .collect();
+                for s in 0..ACTING_STATES {
+                    for j in 0..layout.count[s] as usize {
+                        q[s * layout.stride + j] = full[s][layout.actions[s][j] as usize];
+                    }
+                }
+                for episodes in [1, 4] {
+                    let got = evaluate(&layout, &q, episodes);
+                    assert_eq!(got, reference::evaluate(&full, &exp, episodes), "{method}");
+                    seen[0] += (got.successes > 0) as u32;
+                    seen[1] += (got.failures > 0) as u32;
+                    seen[2] += (got.truncations > 0) as u32;
+                }
+            }
+        }
+        assert!(seen.iter().all(|&n| n > 50), "{seen:?}");
     }
 }
