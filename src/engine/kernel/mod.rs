@@ -59,14 +59,16 @@
 //!   allowed slots mapped to [−1, 1] — the min is the gap's second compare, one divide per
 //!   slot, the slots from n set to −∞ (weight 0) after the mapping, whose flat case gives 0.
 //!
+//! - **Evaluation episodes** take no draws and do not learn: the batch engine walks them in
+//!   plain code on a lane's compact rows after episodes K, 2K, …, reached by the same exit as a
+//!   run's end (`Chunk::until`, the nearer of the two; the block looks for it only where a lane
+//!   is within `BLOCK` episodes of it).
+//!
 //! Not stepped yet (those experiments run on the reference, `Experiment::batch_supported`),
 //! and how they fit:
 //! - **Per-lane per-slot counts** (Advise's Δ(s, a)): an `i32` table shaped like the Q-table
 //!   (same cells), gathered with the row index, updated at the chosen cell; Advise's weights
 //!   are `exp_f32` of Δ · ln ratio per slot beside the exploration's πQ.
-//! - **Evaluation episodes** take no draws and do not learn: a plain-code pass over a lane's
-//!   table after episodes K, 2K, …, reached by the same exit as a run's end (the block looks for
-//!   it only where a lane is within `BLOCK` episodes of it).
 //!
 //! # Backends
 //! `Simd` is the set of lane-parallel operations; `Avx512`, `Avx2` and `Portable` implement
