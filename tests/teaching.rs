@@ -361,6 +361,68 @@ fn every_kernel_steps_every_advising_strategy_as_the_reference_does() {
     );
 }
 
+/// Advise stepped by the kernels themselves: every exploration rule, several L, C and Ĉ
+/// (Ĉ = 1 used as 1 − 10⁻⁶), decaying L, truncations, rows of 3, 4 and 8 slots; every kernel,
+/// several batch sizes and thread counts, bit for bit against the reference — the labels
+/// given, right and wrong in every episode and the final tables.
+#[test]
+fn every_kernel_steps_advise_as_the_reference_does() {
+    use irlab::engine::explore::ExplorationKind as E;
+    let oracle = irlab::task::ORACLE_MASKS;
+    let mut four = oracle;
+    four[7] = 0b0111_1000;
+    four[0] = 0b0110_1001;
+    let mut six = four;
+    six[12] = 0b1011_1101;
+    let mut labels = 0u64;
+    for (masks_name, masks) in [("oracle", oracle), ("four", four), ("six", six)] {
+        for kind in [E::EGreedy, E::Softmax, E::Vdbe, E::VdbeSoftmax] {
+            for (l, c, assumed, decay, max_steps) in [
+                (0.5, 1.0, None, None, 1000),
+                (0.3, 0.8, Some(0.7), Some(0.9), 1000),
+                (0.9, 0.6, Some(1.0), None, 20),
+            ] {
+                let name = format!(
+                    "{masks_name}, {}, L {l} C {c} Ĉ {assumed:?} η {decay:?} max {max_steps}",
+                    kind.name()
+                );
+                let spec = ExperimentSpec {
+                    feedback: Some(l),
+                    consistency: Some(c),
+                    assumed_consistency: assumed,
+                    decay,
+                    max_steps,
+                    exploration: Some(kind),
+                    tau: (kind == E::Softmax).then_some(0.05),
+                    sigma: kind.is_vdbe().then_some(0.5),
+                    ..irl(Strategy::Advise, 30)
+                };
+                let exp = experiment_with(spec, Affordances::from_masks(masks));
+                assert!(exp.batch_supported(), "{name}: stepped by the kernels");
+                let expected = reference_all(&exp, 0..40);
+                labels += expected
+                    .episodes
+                    .values()
+                    .map(|r| r.teaching.feedback_given as u64)
+                    .sum::<u64>();
+                for kernel in Kernel::available() {
+                    for batch in [1, 9, 16, 40] {
+                        let mut got = Everything::default();
+                        batch::run_with(kernel, &exp, batch, &RangeQueue::new(0..40), &mut got);
+                        assert!(got == expected, "{name}: {kernel:?} batch {batch}");
+                    }
+                }
+                for threads in [2, 3] {
+                    let parts = run_threads(&exp, 0..40, threads, 16, Everything::default);
+                    let got = Everything::merge(parts);
+                    assert!(got == expected, "{name}: {threads} threads");
+                }
+            }
+        }
+    }
+    assert!(labels > 100_000, "{labels} labels given");
+}
+
 /// VDBE-softmax stepped by the kernels themselves: rl, aff and irl (the paper's teacher and a
 /// strategy with a budget), rows of 3, 4 and 8 slots (−∞ beyond n), ε(s) starting at 1 and
 /// lower, truncations, the authors' reading (failure_q) and Q-learning; every kernel, several
@@ -469,7 +531,7 @@ fn every_kernel_steps_vdbe_softmax_as_the_reference_does() {
 }
 
 /// Evaluation episodes run by the kernels themselves (no fall-back to the reference): rl, aff
-/// and irl, ε-greedy and VDBE, rows of 3, 4 and 8 slots, evaluation after every 1, 3 and 10
+/// and irl (the paper's teacher, Advise), ε-greedy and VDBE, rows of 3, 4 and 8 slots, evaluation after every 1, 3 and 10
 /// episodes (3 does not divide the 40 episodes; 10 evaluates after the last), 1 and 4 episodes
 /// each, many truncations (some at an evaluation point) or few; every kernel but `avx512-v1`, several batch sizes and
 /// thread counts, every record and final table bit for bit against the reference.
@@ -481,62 +543,63 @@ fn every_kernel_runs_evaluation_episodes_as_the_reference_does() {
     four[7] = 0b0111_1000;
     four[0] = 0b0110_1001;
     let (mut truncated_at_eval, mut evaluated_last, mut solved) = (0, 0, 0);
-    for method in Method::ALL {
-        let masks: &[(&str, [u8; irlab::task::ACTING_STATES])] = match method {
-            Method::Rl => &[("oracle", oracle)],
-            _ => &[("oracle", oracle), ("four", four)],
-        };
-        for &(masks_name, masks) in masks {
-            for kind in [E::EGreedy, E::Vdbe] {
-                for (every, eval_episodes) in [(1, 1), (1, 4), (3, 1), (3, 4), (10, 1), (10, 4)] {
-                    let spec = ExperimentSpec {
-                        method,
-                        episodes: 40,
-                        // Truncations often (at evaluation points too), or rarely.
-                        max_steps: match (method, eval_episodes) {
-                            (Method::Rl, 1) => 40,
-                            (Method::Rl, _) => 400,
-                            (_, 1) => 14,
-                            _ => 80,
-                        },
-                        exploration: Some(kind),
-                        sigma: kind.is_vdbe().then_some(0.5),
-                        eval_every: Some(every),
-                        eval_episodes: Some(eval_episodes),
-                        advice: (method == Method::Irl).then_some(Strategy::Random),
-                        ..Default::default()
-                    };
-                    let name = format!(
-                        "{method}, {masks_name}, {}, eval every {every} × {eval_episodes}",
-                        kind.name()
+    let mut cases = vec![(Method::Rl, "oracle", oracle, None)];
+    for (masks_name, masks) in [("oracle", oracle), ("four", four)] {
+        cases.push((Method::Aff, masks_name, masks, None));
+        for strategy in [Strategy::Random, Strategy::Advise] {
+            cases.push((Method::Irl, masks_name, masks, Some(strategy)));
+        }
+    }
+    for (method, masks_name, masks, strategy) in cases {
+        for kind in [E::EGreedy, E::Vdbe] {
+            for (every, eval_episodes) in [(1, 1), (1, 4), (3, 1), (3, 4), (10, 1), (10, 4)] {
+                let spec = ExperimentSpec {
+                    method,
+                    episodes: 40,
+                    // Truncations often (at evaluation points too), or rarely.
+                    max_steps: match (method, eval_episodes) {
+                        (Method::Rl, 1) => 40,
+                        (Method::Rl, _) => 400,
+                        (_, 1) => 14,
+                        _ => 80,
+                    },
+                    exploration: Some(kind),
+                    sigma: kind.is_vdbe().then_some(0.5),
+                    eval_every: Some(every),
+                    eval_episodes: Some(eval_episodes),
+                    advice: strategy,
+                    ..Default::default()
+                };
+                let name = format!(
+                    "{method} {strategy:?}, {masks_name}, {}, eval every {every} × {eval_episodes}",
+                    kind.name()
+                );
+                let exp = experiment_with(spec, Affordances::from_masks(masks));
+                assert!(exp.batch_supported(), "{name}: stepped by the kernels");
+                let expected = reference_all(&exp, 0..40);
+                for (&(_, episode), r) in &expected.episodes {
+                    let due = (episode + 1) % every == 0;
+                    assert_eq!(r.eval.is_some(), due, "{name}: episode {episode}");
+                    truncated_at_eval +=
+                        (due && r.outcome == irlab::engine::Outcome::Truncated) as u32;
+                    evaluated_last += (due && episode + 1 == exp.episodes) as u32;
+                    solved += r.eval.is_some_and(|e| e.successes > 0) as u32;
+                }
+                let kernels = Kernel::available().into_iter();
+                for kernel in kernels.filter(|&k| k != Kernel::Avx512V1) {
+                    for batch in [1, 9, 16, 40] {
+                        let mut got = Everything::default();
+                        let queue = RangeQueue::new(0..40);
+                        batch::run_with(kernel, &exp, batch, &queue, &mut got);
+                        assert!(got == expected, "{name}: {kernel:?} batch {batch}");
+                    }
+                }
+                for threads in [1, 3] {
+                    let parts = run_threads(&exp, 0..40, threads, 16, Everything::default);
+                    assert!(
+                        Everything::merge(parts) == expected,
+                        "{name}: {threads} threads"
                     );
-                    let exp = experiment_with(spec, Affordances::from_masks(masks));
-                    assert!(exp.batch_supported(), "{name}: stepped by the kernels");
-                    let expected = reference_all(&exp, 0..40);
-                    for (&(_, episode), r) in &expected.episodes {
-                        let due = (episode + 1) % every == 0;
-                        assert_eq!(r.eval.is_some(), due, "{name}: episode {episode}");
-                        truncated_at_eval +=
-                            (due && r.outcome == irlab::engine::Outcome::Truncated) as u32;
-                        evaluated_last += (due && episode + 1 == exp.episodes) as u32;
-                        solved += r.eval.is_some_and(|e| e.successes > 0) as u32;
-                    }
-                    let kernels = Kernel::available().into_iter();
-                    for kernel in kernels.filter(|&k| k != Kernel::Avx512V1) {
-                        for batch in [1, 9, 16, 40] {
-                            let mut got = Everything::default();
-                            let queue = RangeQueue::new(0..40);
-                            batch::run_with(kernel, &exp, batch, &queue, &mut got);
-                            assert!(got == expected, "{name}: {kernel:?} batch {batch}");
-                        }
-                    }
-                    for threads in [1, 3] {
-                        let parts = run_threads(&exp, 0..40, threads, 16, Everything::default);
-                        assert!(
-                            Everything::merge(parts) == expected,
-                            "{name}: {threads} threads"
-                        );
-                    }
                 }
             }
         }

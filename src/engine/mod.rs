@@ -387,13 +387,13 @@ impl Experiment {
     }
 
     /// Whether the batch engine steps this experiment itself: any exploration rule, with or
-    /// without evaluation episodes, with no teacher or with any teaching strategy that gives
-    /// advice (a budget of at most `u32::MAX`). Everything else — Advise — runs in the
-    /// reference engine, one run at a time per thread, with the same results.
+    /// without evaluation episodes, with no teacher or with any teaching strategy (a budget of
+    /// at most `u32::MAX`). Everything else — a larger budget — runs in the reference engine,
+    /// one run at a time per thread, with the same results.
     pub fn batch_supported(&self) -> bool {
         self.advice
             .as_ref()
-            .is_none_or(|a| a.strategy.advises() && a.budget.is_none_or(|b| b <= u32::MAX as u64))
+            .is_none_or(|a| a.budget.is_none_or(|b| b <= u32::MAX as u64))
     }
 
     /// Whether the experiment is one the paper defines: ε-greedy, and the teacher, if any, the
@@ -480,6 +480,8 @@ pub struct AdviceTables {
     pub bad_random: bool,
     /// A third draw z per choice.
     pub draws_z: bool,
+    /// Advise's ln((1 − Ĉ) / Ĉ) (`explore::advise_ln_ratio`).
+    pub ln_ratio: f32,
 }
 
 impl Tables {
@@ -536,6 +538,7 @@ impl Tables {
                 follow: Chance::new(advice.follow),
                 bad_random: advice.bad_advice == BadAdvice::Random,
                 draws_z: advice.draws_z(),
+                ln_ratio: explore::advise_ln_ratio(advice.assumed_consistency),
             }
         });
         Tables {
