@@ -65,11 +65,10 @@
 //!   (ε-greedy's per-state constants from tables in registers, VDBE's from ε(s), the softmax
 //!   weights) times πF = 1 / (1 + `exp_f32`(Δ · ln ratio)), then draws as softmax does.
 //!
-//! Not stepped yet (those experiments run on the reference, `Experiment::batch_supported`),
-//! and how they fit:
-//! - **Evaluation episodes** take no draws and do not learn: a plain-code pass over a lane's
-//!   table after episodes K, 2K, …, reached by the same exit as a run's end (the block looks for
-//!   it only where a lane is within `BLOCK` episodes of it).
+//! - **Evaluation episodes** take no draws and do not learn: the batch engine walks them in
+//!   plain code on a lane's compact rows after episodes K, 2K, …, reached by the same exit as a
+//!   run's end (`Chunk::until`, the nearer of the two; the block looks for it only where a lane
+//!   is within `BLOCK` episodes of it).
 //!
 //! # Backends
 //! `Simd` is the set of lane-parallel operations; `Avx512`, `Avx2` and `Portable` implement
