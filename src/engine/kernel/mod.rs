@@ -53,9 +53,11 @@
 //!   chosen-in state (the coin) and at the pending pair's state (the update), and scattered
 //!   after the Q update with the same δ; d = 1/n(s) and 1 − d come from per-state tables in
 //!   registers. A lane that steps from the initial state into a stop state chooses with the
-//!   ε(initial) its update has just set, as with the Q row.
+//!   ε(initial) its update has just set, as with the Q row. An ε below 2⁻⁶⁴ becomes 0 in every
+//!   engine (`explore::VDBE_FLOOR`): a converged state's ε otherwise shrinks through the
+//!   subnormal floats, and one subnormal lane makes a vector operation a microcode assist.
 //!
-//! - **VDBE-softmax** (`step::vdbe_softmax`): VDBE's coin, then softmax with τ = 1 over the
+//! - **VDBE-softmax** (`step::vdbe_softmax_weights`): VDBE's coin, then softmax with τ = 1 over the
 //!   allowed slots mapped to [−1, 1] — the min is the gap's second compare, one divide per
 //!   slot, the slots from n set to −∞ (weight 0) after the mapping, whose flat case gives 0.
 //!
@@ -73,7 +75,10 @@
 //! # Backends
 //! `Simd` is the set of lane-parallel operations; `Avx512`, `Avx2` and `Portable` implement
 //! it, and `step` is written once over it, so every kernel makes the same decisions by the same
-//! operations. `v1` is the previous AVX-512 kernel with its own batch engine, kept for one
+//! operations. The AVX-512 backend compiles each shape of block apart (`step::shape`: the
+//! paper's experiments — ε-greedy, no teacher or the paper's — and each exploration rule), so
+//! that each steps without the branches and live values of the others; the other backends
+//! compile one block for all. `v1` is the previous AVX-512 kernel with its own batch engine, kept for one
 //! release as `avx512-v1` so that the gain is measured side by side.
 
 pub mod layout;
