@@ -122,8 +122,13 @@ impl EpisodeTally {
         self.reward_centi += reward;
         self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
         self.advised += record.advised as u64;
+        // No teacher, or the paper's (attention where advice is given, answered at once): two
+        // sums each; anything else, every count.
         let t = &record.teaching;
-        if *t != TeachingCounts::NONE {
+        if *t == TeachingCounts::random(t.given) {
+            self.given += t.given as u64;
+            self.attention += t.given as u64;
+        } else {
             self.given += t.given as u64;
             self.asks += t.asks as u64;
             self.attention += t.attention as u64;
@@ -135,7 +140,10 @@ impl EpisodeTally {
             self.feedback_wrong += t.feedback_wrong as u64;
         }
         let a = &record.advice;
-        if *a != AdviceCounts::default() {
+        if *a == AdviceCounts::builtin(a.asked) {
+            self.asked += a.asked as u64;
+            self.answered += a.asked as u64;
+        } else {
             self.asked += a.asked as u64;
             self.answered += a.answered as u64;
             self.timed_out += a.timed_out as u64;
@@ -814,6 +822,7 @@ mod tests {
             budget in proptest::option::of(0u64..50),
             budget_out: bool,
             ends in 0usize..4,
+            teacher in 0usize..3,
         ) {
             let outcome = [Outcome::Success, Outcome::Failure, Outcome::Truncated][outcome];
             let [given, asks, attention, feedback_given, feedback_right, feedback_wrong, ..] =
@@ -849,6 +858,20 @@ mod tests {
                     eval_reward_centi: 3,
                 }),
                 ..EpisodeRecord::plain(steps, outcome)
+            };
+            // The common teachers as engines report them, and any counts.
+            let r = match teacher {
+                0 => EpisodeRecord {
+                    teaching: TeachingCounts::random(given),
+                    advice: AdviceCounts::builtin(given),
+                    ..r
+                },
+                1 => EpisodeRecord {
+                    teaching: TeachingCounts::NONE,
+                    advice: AdviceCounts::default(),
+                    ..r
+                },
+                _ => r,
             };
             let mut start = EpisodeTally::of(&record(5, Outcome::Failure));
             let mut merged = start;
