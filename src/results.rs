@@ -122,16 +122,13 @@ impl EpisodeTally {
         self.reward_centi += reward;
         self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
         self.advised += record.advised as u64;
-        // No teacher, or the paper's (attention where advice is given, answered at once): two
-        // sums each; anything else, every count.
+        // No teacher, or the paper's (attention where advice is given, answered at once): the
+        // two sums they have; anything else, every count.
         let t = &record.teaching;
-        if *t == TeachingCounts::random(t.given) {
-            self.given += t.given as u64;
-            self.attention += t.given as u64;
-        } else {
-            self.given += t.given as u64;
+        self.given += t.given as u64;
+        self.attention += t.attention as u64;
+        if *t != TeachingCounts::random(t.given) {
             self.asks += t.asks as u64;
-            self.attention += t.attention as u64;
             self.budget_left += t.budget_left.unwrap_or(0);
             self.budget_runs += t.budget_left.is_some() as u64;
             self.budget_out += t.budget_out as u64;
@@ -140,12 +137,9 @@ impl EpisodeTally {
             self.feedback_wrong += t.feedback_wrong as u64;
         }
         let a = &record.advice;
-        if *a == AdviceCounts::builtin(a.asked) {
-            self.asked += a.asked as u64;
-            self.answered += a.asked as u64;
-        } else {
-            self.asked += a.asked as u64;
-            self.answered += a.answered as u64;
+        self.asked += a.asked as u64;
+        self.answered += a.answered as u64;
+        if *a != AdviceCounts::builtin(a.asked) {
             self.timed_out += a.timed_out as u64;
             self.rejected += a.rejected as u64;
         }

@@ -265,6 +265,19 @@ fn every_engine_equals_the_reference_for_every_strategy_and_exploration() {
     }
 }
 
+/// The affordances the kernel equality tests step: the task's own (rows of 3 slots), a model
+/// that affords more — 4 actions in state 0 and 7 (rows of 4) and episodes that fail — and the
+/// same with 6 in state 12 (rows of 8 with −∞ beyond n).
+fn row_widths() -> [(&'static str, [u8; irlab::task::ACTING_STATES]); 3] {
+    let oracle = irlab::task::ORACLE_MASKS;
+    let mut four = oracle;
+    four[7] = 0b0111_1000;
+    four[0] = 0b0110_1001;
+    let mut six = four;
+    six[12] = 0b1011_1101;
+    [("oracle", oracle), ("four", four), ("six", six)]
+}
+
 /// Every advising strategy stepped by the kernels themselves (no fall-back to the reference):
 /// unlimited and with budgets that run out mid-run, followed always or partly, worst or random
 /// bad advice, constant and decaying L, ε-greedy, softmax and VDBE, rows of 3, 4 and 8 slots,
@@ -272,17 +285,9 @@ fn every_engine_equals_the_reference_for_every_strategy_and_exploration() {
 /// reference.
 #[test]
 fn every_kernel_steps_every_advising_strategy_as_the_reference_does() {
-    let oracle = irlab::task::ORACLE_MASKS;
-    // A model that affords more: 4 actions in state 0 and 7 (rows of 4), 6 in state 12 (rows of
-    // 8 with −∞ beyond n), and episodes that fail.
-    let mut four = oracle;
-    four[7] = 0b0111_1000;
-    four[0] = 0b0110_1001;
-    let mut six = four;
-    six[12] = 0b1011_1101;
     use irlab::engine::explore::ExplorationKind as E;
     let mut ran_out_mid_run = 0;
-    for (masks_name, masks) in [("oracle", oracle), ("four", four), ("six", six)] {
+    for (masks_name, masks) in row_widths() {
         for spec in every_strategy(30) {
             let strategy = spec.advice.unwrap();
             if !strategy.advises() {
@@ -368,14 +373,8 @@ fn every_kernel_steps_every_advising_strategy_as_the_reference_does() {
 #[test]
 fn every_kernel_steps_advise_as_the_reference_does() {
     use irlab::engine::explore::ExplorationKind as E;
-    let oracle = irlab::task::ORACLE_MASKS;
-    let mut four = oracle;
-    four[7] = 0b0111_1000;
-    four[0] = 0b0110_1001;
-    let mut six = four;
-    six[12] = 0b1011_1101;
     let mut labels = 0u64;
-    for (masks_name, masks) in [("oracle", oracle), ("four", four), ("six", six)] {
+    for (masks_name, masks) in row_widths() {
         for kind in [E::EGreedy, E::Softmax, E::Vdbe, E::VdbeSoftmax] {
             for (l, c, assumed, decay, max_steps) in [
                 (0.5, 1.0, None, None, 1000),
@@ -431,12 +430,6 @@ fn every_kernel_steps_advise_as_the_reference_does() {
 #[test]
 fn every_kernel_steps_vdbe_softmax_as_the_reference_does() {
     use irlab::engine::explore::ExplorationKind as E;
-    let oracle = irlab::task::ORACLE_MASKS;
-    let mut four = oracle;
-    four[7] = 0b0111_1000;
-    four[0] = 0b0110_1001;
-    let mut six = four;
-    six[12] = 0b1011_1101;
     let base = ExperimentSpec {
         exploration: Some(E::VdbeSoftmax),
         sigma: Some(0.5),
@@ -495,7 +488,7 @@ fn every_kernel_steps_vdbe_softmax_as_the_reference_does() {
             },
         ),
     ];
-    for (masks_name, masks) in [("oracle", oracle), ("four", four), ("six", six)] {
+    for (masks_name, masks) in row_widths() {
         for (variant, spec) in &variants {
             let name = format!("{variant}, {masks_name}");
             let exp = experiment_with(spec.clone(), Affordances::from_masks(masks));
@@ -538,13 +531,10 @@ fn every_kernel_steps_vdbe_softmax_as_the_reference_does() {
 #[test]
 fn every_kernel_runs_evaluation_episodes_as_the_reference_does() {
     use irlab::engine::explore::ExplorationKind as E;
-    let oracle = irlab::task::ORACLE_MASKS;
-    let mut four = oracle;
-    four[7] = 0b0111_1000;
-    four[0] = 0b0110_1001;
+    let [(_, oracle), four_slots, _] = row_widths();
     let (mut truncated_at_eval, mut evaluated_last, mut solved) = (0, 0, 0);
     let mut cases = vec![(Method::Rl, "oracle", oracle, None)];
-    for (masks_name, masks) in [("oracle", oracle), ("four", four)] {
+    for (masks_name, masks) in [("oracle", oracle), four_slots] {
         cases.push((Method::Aff, masks_name, masks, None));
         for strategy in [Strategy::Random, Strategy::Advise] {
             cases.push((Method::Irl, masks_name, masks, Some(strategy)));
