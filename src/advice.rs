@@ -349,7 +349,7 @@ impl AdviceChannel for AdviceClient<'_> {
             .saturating_duration_since(Instant::now())
             .min(CLEANUP_EVERY);
         if !self.out.iter().any(|o| o.pending.has_response()) {
-            let _ = self.answered.timed_wait(|_| {}, timeout);
+            crate::ipc::sleep_on(&self.answered, timeout);
         }
         if !crate::ipc::wait(self.node, Duration::ZERO) {
             return Err(Stopped);
@@ -416,7 +416,7 @@ impl AdviceServer {
             }
             std::hint::spin_loop();
         }
-        let _ = self.requests.timed_wait(|_| {}, timeout);
+        crate::ipc::sleep_on(&self.requests, timeout);
         crate::ipc::wait(&self.node, Duration::ZERO)
     }
 

@@ -396,9 +396,49 @@ pub fn listener(service: &WakeService) -> anyhow::Result<Listener<Ipc>> {
         .map_err(|e| anyhow!("cannot create a listener: {e:?}"))
 }
 
+/// Sleeps on `listener` until a notification arrives or `timeout` passes, taking in the
+/// notifications. A timeout below a microsecond reaches the listener's socket as 0, which means
+/// no timeout at all — a wait that only a notification ends, not even a signal — so such a
+/// timeout only looks.
+pub fn sleep_on(listener: &Listener<Ipc>, timeout: Duration) {
+    if timeout < Duration::from_micros(1) {
+        let _ = listener.try_wait(|_| {});
+    } else {
+        let _ = listener.timed_wait(|_| {}, timeout);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_sleep_with_no_time_left_returns_without_a_notification() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().to_path_buf();
+        let (done, slept) = std::sync::mpsc::channel();
+        // On a thread of its own, so that a sleep that never ends fails the test.
+        std::thread::spawn(move || {
+            let scope = Scope::enter(&path).unwrap();
+            let node = scope.node("sleeper").unwrap();
+            let listener = listener(&wake_service(&node, "test").unwrap()).unwrap();
+            for timeout in [
+                Duration::ZERO,
+                Duration::from_nanos(999),
+                Duration::from_millis(20),
+            ] {
+                let start = std::time::Instant::now();
+                sleep_on(&listener, timeout);
+                done.send((timeout, start.elapsed())).unwrap();
+            }
+        });
+        for _ in 0..3 {
+            let (timeout, took) = slept
+                .recv_timeout(Duration::from_secs(20))
+                .expect("a sleep of at most 20 ms ended");
+            assert!(took >= timeout, "{timeout:?}: {took:?}");
+        }
+    }
 
     #[test]
     fn cpu_ticks_of_this_process_grow_while_it_works() {

@@ -170,6 +170,9 @@ fn with_two_advisors_every_question_is_answered_once() {
         "10",
         "--advisor",
         "external",
+        // No answer may miss its deadline, even on a loaded machine: every one is counted.
+        "--advice-timeout-ms",
+        "600000",
         "--out",
         out.to_str().unwrap(),
     ]);
