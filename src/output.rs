@@ -407,7 +407,7 @@ pub fn write_csv_parallel<T: Sync>(
     file.commit()
 }
 
-fn header_line(header: &[&str]) -> String {
+pub fn header_line(header: &[&str]) -> String {
     let mut line = String::new();
     let mut cells = Cells::new(&mut line);
     for name in header {

@@ -7,12 +7,13 @@
 
 use crate::engine::external::AdviceTraffic;
 use crate::engine::{AdviceCounts, EpisodeRecord, Outcome, Sink, TeachingCounts};
-use crate::output::{Cells, write_csv, write_csv_parallel};
+use crate::output::{AtomicFile, Cells, OutputError, header_line, write_csv, write_csv_parallel};
 use irlab_schemas::ipc::EpisodeSums;
 use irlab_schemas::manifest::AdviceSummary;
 use irlab_schemas::rows::{EpisodeRow, EvalRow, RunRow, SummaryRow};
 use statrs::distribution::{ContinuousCDF, StudentsT};
-use std::path::Path;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 
 macro_rules! define_tally {
     ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
@@ -722,23 +723,35 @@ pub fn write_experiment(dir: &Path, tallies: &Tallies, threshold_steps: f64) -> 
 pub type PointTallies<'a> = (u32, &'a Tallies, f64);
 
 /// Writes a sweep's `episodes.csv`, `summary.csv` and, when a point's runs were evaluated,
-/// `evals.csv` into `dir`: the experiment files with a leading `point` column.
-pub fn write_sweep(dir: &Path, points: &[PointTallies]) -> anyhow::Result<()> {
+/// `evals.csv` into `dir`: the experiment files with a leading `point` column. `episodes.csv`
+/// comes from `streamed` when it was written while the sweep ran.
+pub fn write_sweep(
+    dir: &Path,
+    points: &[PointTallies],
+    streamed: Option<SweepEpisodes>,
+) -> anyhow::Result<()> {
     let with_point = |columns: &[&'static str]| {
         let mut header = vec!["point"];
         header.extend(columns);
         header
     };
-    let rows: Vec<(u32, u32, &EpisodeTally)> = points
-        .iter()
-        .flat_map(|&(id, tallies, _)| (1..).zip(&tallies.episodes).map(move |(e, t)| (id, e, t)))
-        .collect();
-    write_csv_parallel(
-        &dir.join(EPISODES_CSV),
-        &with_point(&EPISODE_COLUMNS),
-        &rows,
-        |cells, &(id, episode, tally)| episode_cells(cells.int(id), &tally.row(episode)),
-    )?;
+    match streamed {
+        Some(episodes) => episodes.finish(points.len() as u32)?,
+        None => {
+            let rows: Vec<(u32, u32, &EpisodeTally)> = points
+                .iter()
+                .flat_map(|&(id, tallies, _)| {
+                    (1..).zip(&tallies.episodes).map(move |(e, t)| (id, e, t))
+                })
+                .collect();
+            write_csv_parallel(
+                &dir.join(EPISODES_CSV),
+                &with_point(&EPISODE_COLUMNS),
+                &rows,
+                |cells, &(id, episode, tally)| episode_cells(cells.int(id), &tally.row(episode)),
+            )?;
+        }
+    }
     write_csv(
         &dir.join(SUMMARY_CSV),
         &with_point(&SUMMARY_COLUMNS),
@@ -760,6 +773,91 @@ pub fn write_sweep(dir: &Path, points: &[PointTallies]) -> anyhow::Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// A sweep's `episodes.csv` written while the sweep runs, with the bytes `write_sweep` gives it:
+/// a thread of its own formats a point's rows once the point is complete and every point before
+/// it is written, so that little of the file is left when the last result comes in. Dropped
+/// without `finish`, it leaves no file.
+pub struct SweepEpisodes {
+    points: Option<std::sync::mpsc::Sender<(u32, Tallies)>>,
+    writer: Option<std::thread::JoinHandle<Result<(AtomicFile, u32), OutputError>>>,
+    path: PathBuf,
+}
+
+impl SweepEpisodes {
+    /// Starts `dir`'s `episodes.csv` (under a temporary name until `finish`).
+    pub fn start(dir: &Path) -> Result<SweepEpisodes, OutputError> {
+        let path = dir.join(EPISODES_CSV);
+        let mut file = AtomicFile::create(&path)?;
+        let mut header = vec!["point"];
+        header.extend(EPISODE_COLUMNS);
+        file.write_all(header_line(&header).as_bytes())
+            .map_err(|e| OutputError::io(&path, e))?;
+        let (points, complete) = std::sync::mpsc::channel::<(u32, Tallies)>();
+        let at = path.clone();
+        let writer = std::thread::spawn(move || {
+            // Points arrive in any order; each is written once all before it are.
+            let mut waiting = std::collections::BTreeMap::new();
+            let (mut next, mut text) = (0u32, String::new());
+            for (id, tallies) in complete {
+                waiting.insert(id, tallies);
+                while let Some(tallies) = waiting.remove(&next) {
+                    text.clear();
+                    for (episode, tally) in (1..).zip(&tallies.episodes) {
+                        episode_cells(Cells::new(&mut text).int(next), &tally.row(episode));
+                        text.push('\n');
+                    }
+                    file.write_all(text.as_bytes())
+                        .map_err(|e| OutputError::io(&at, e))?;
+                    next += 1;
+                }
+            }
+            Ok((file, next))
+        });
+        Ok(SweepEpisodes {
+            points: Some(points),
+            writer: Some(writer),
+            path,
+        })
+    }
+
+    /// Point `id` (its index in the plan) is complete: these are its final tallies.
+    pub fn complete(&self, id: u32, tallies: &Tallies) {
+        if let Some(points) = &self.points {
+            // A writer that failed has left; `finish` reports why.
+            let _ = points.send((id, tallies.clone()));
+        }
+    }
+
+    /// Waits for the rows of the `points` points of the plan, all of them complete, and puts
+    /// the file in place.
+    pub fn finish(mut self, points: u32) -> Result<(), OutputError> {
+        drop(self.points.take());
+        let writer = self.writer.take().expect("finished once");
+        let (file, written) = writer
+            .join()
+            .map_err(|_| OutputError::io(&self.path, std::io::Error::other("writer panicked")))??;
+        if written != points {
+            return Err(OutputError::io(
+                &self.path,
+                std::io::Error::other(format!(
+                    "the rows of {written} of {points} points were written: a point never completed"
+                )),
+            ));
+        }
+        file.commit()
+    }
+}
+
+impl Drop for SweepEpisodes {
+    fn drop(&mut self) {
+        drop(self.points.take());
+        // The writer drops its file, which removes it.
+        if let Some(writer) = self.writer.take() {
+            let _ = writer.join();
+        }
+    }
 }
 
 /// Totals of the advice of an experiment for its manifest.
@@ -791,6 +889,55 @@ pub fn advice_summary(
 mod tests {
     use super::*;
     use approx::assert_relative_eq;
+
+    /// Tallies of `points` points, different in each point and episode.
+    fn sweep_tallies(points: u32, episodes: u32) -> Vec<Tallies> {
+        (0..points)
+            .map(|p| {
+                let mut t = Tallies::new(episodes);
+                for (e, tally) in t.episodes.iter_mut().enumerate() {
+                    let steps = 3 + (p * 7 + e as u32 * 5) % 40;
+                    tally.add(&record(steps, Outcome::Success));
+                    tally.add(&record(steps + 1, Outcome::Failure));
+                }
+                t
+            })
+            .collect()
+    }
+
+    #[test]
+    fn episodes_written_as_points_complete_are_the_bytes_of_the_whole_sweep() {
+        let tallies = sweep_tallies(5, 30);
+        let points: Vec<PointTallies> = (0..5).map(|p| (p, &tallies[p as usize], 10.0)).collect();
+        let whole = tempfile::tempdir().unwrap();
+        write_sweep(whole.path(), &points, None).unwrap();
+        let streamed = tempfile::tempdir().unwrap();
+        let episodes = SweepEpisodes::start(streamed.path()).unwrap();
+        for p in [3, 0, 4, 1, 2] {
+            episodes.complete(p, &tallies[p as usize]);
+        }
+        write_sweep(streamed.path(), &points, Some(episodes)).unwrap();
+        for name in [EPISODES_CSV, SUMMARY_CSV] {
+            assert_eq!(
+                std::fs::read(whole.path().join(name)).unwrap(),
+                std::fs::read(streamed.path().join(name)).unwrap(),
+                "{name}"
+            );
+        }
+
+        // A point that never completes is an error, and leaves no file; so does a writer
+        // dropped unfinished.
+        let short = tempfile::tempdir().unwrap();
+        let episodes = SweepEpisodes::start(short.path()).unwrap();
+        episodes.complete(0, &tallies[0]);
+        episodes.complete(2, &tallies[2]);
+        let err = episodes.finish(3).unwrap_err();
+        assert!(err.to_string().contains("1 of 3 points"), "{err}");
+        let dropped = SweepEpisodes::start(short.path()).unwrap();
+        dropped.complete(0, &tallies[0]);
+        drop(dropped);
+        assert_eq!(std::fs::read_dir(short.path()).unwrap().count(), 0);
+    }
 
     fn record(steps: u32, outcome: Outcome) -> EpisodeRecord {
         EpisodeRecord {

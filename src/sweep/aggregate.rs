@@ -69,6 +69,15 @@ impl Results {
         self.runs_done == self.runs_wanted
     }
 
+    /// Whether every run of point `point` is recorded.
+    pub fn point_complete(&self, point: u32) -> bool {
+        let done: u64 = self.done[point as usize]
+            .iter()
+            .map(|r| r.end - r.start)
+            .sum();
+        done == self.runs
+    }
+
     /// Adds a completed job (from the journal or from a worker) after checking it against
     /// the plan: the point exists, the runs are the plan's (and the share's) and none recorded
     /// yet, every episode is there and its sums are what that many runs can give. The error

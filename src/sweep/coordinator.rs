@@ -17,6 +17,7 @@ use crate::engine::external::AdviceTraffic;
 use crate::error::{Interrupted, input_error};
 use crate::ipc::{self, MAX_WORKERS, Scope};
 use crate::output::{Intent, OutputDir};
+use crate::results::SweepEpisodes;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::path::PathBuf;
@@ -293,7 +294,10 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
         split::jobs(plan, &pieces, &results.done, job_runs, opts.workers).into();
     let jobs_to_run = queue.len();
     // The files of a complete sweep (or a shard's manifest), written while its workers exit.
-    let write_outputs = |results: &Results, served: &Served| -> anyhow::Result<SweepSummary> {
+    let write_outputs = |results: &Results,
+                         served: &Served,
+                         episodes: Option<SweepEpisodes>|
+     -> anyhow::Result<SweepSummary> {
         let summary = SweepSummary {
             points: {
                 let mut points: Vec<u32> = pieces.iter().map(|k| k.point).collect();
@@ -349,6 +353,7 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
                     results,
                     external.then_some(&served.traffic),
                     &execution,
+                    episodes,
                 )?;
             }
         }
@@ -360,8 +365,22 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
         if shard.is_none() {
             files::write_plan(&out_dir, plan)?;
         }
-        return write_outputs(&results, &Served::default());
+        return write_outputs(&results, &Served::default(), None);
     }
+    // A whole sweep's episodes.csv is written as its points complete (those of the journal
+    // first); a shard writes only its manifest.
+    let episodes = match shard {
+        Some(_) => None,
+        None => {
+            let episodes = SweepEpisodes::start(&out_dir)?;
+            for point in &plan.points {
+                if results.point_complete(point.id) {
+                    episodes.complete(point.id, &results.tallies[point.id as usize]);
+                }
+            }
+            Some(episodes)
+        }
+    };
     let mut server = Coordinator::start(
         ServerSetup {
             opts,
@@ -371,6 +390,7 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
             queue,
             results,
             journal,
+            episodes,
             resume_hint: match shard {
                 Some(_) => "run the same command again to finish the shard (a requeued task does)",
                 None => "finish with --resume",
@@ -393,7 +413,9 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
         traffic: server.traffic.clone(),
     };
     tracing::debug!("serving ended");
-    let summary = server.finish(outcome, |results| write_outputs(results, &served))?;
+    let summary = server.finish(outcome, |results, episodes| {
+        write_outputs(results, &served, episodes)
+    })?;
     tracing::debug!("workers stopped");
     Ok(summary)
 }

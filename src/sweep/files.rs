@@ -12,6 +12,7 @@ use super::inputs::Inputs;
 use super::plan::{self, SweepPlan};
 use crate::engine::external::AdviceTraffic;
 use crate::output::{self, names, write_csv};
+use crate::results::SweepEpisodes;
 use anyhow::Context;
 use irlab_schemas::manifest::{AdviceSummary, Provenance, Versions};
 use serde::Serialize;
@@ -60,7 +61,8 @@ pub fn write_plan(dir: &Path, plan: &SweepPlan) -> anyhow::Result<()> {
 
 /// Writes the result files, then `execution` as `execution.toml`, then `manifest.toml`, last
 /// (its presence says the sweep is complete). `traffic` is the external advice, if the sweep
-/// had external advisors.
+/// had external advisors; `episodes` is `episodes.csv` when it was written while the sweep ran.
+#[allow(clippy::too_many_arguments)]
 pub fn write_results(
     dir: &Path,
     plan: &SweepPlan,
@@ -69,8 +71,9 @@ pub fn write_results(
     results: &Results,
     traffic: Option<&AdviceTraffic>,
     execution: &impl Serialize,
+    episodes: Option<SweepEpisodes>,
 ) -> anyhow::Result<()> {
-    crate::results::write_sweep(dir, &results.points(plan))?;
+    crate::results::write_sweep(dir, &results.points(plan), episodes)?;
     output::write_toml(&dir.join(names::EXECUTION), execution)?;
     let total = results.total();
     let (trainers, affordances) = inputs.provenance();

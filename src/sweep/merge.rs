@@ -206,6 +206,7 @@ pub fn merge(root: &Path) -> anyhow::Result<MergeSummary> {
         &results,
         None,
         &execution,
+        None,
     )?;
     stage.commit(root)?;
     drop(locks);

@@ -15,6 +15,7 @@ use crate::engine::external::AdviceTraffic;
 use crate::error::{Interrupted, input_error};
 use crate::ipc::{self, EVENT_RESPONSE, Entered, Ipc};
 use crate::progress::Progress;
+use crate::results::SweepEpisodes;
 use anyhow::{Context, anyhow, bail};
 use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::port::notifier::Notifier;
@@ -44,6 +45,8 @@ pub(super) struct ServerSetup<'a> {
     pub queue: VecDeque<JobKey>,
     pub results: Results,
     pub journal: Journal,
+    /// `episodes.csv`, written as points complete (a whole sweep's, not a shard's).
+    pub episodes: Option<SweepEpisodes>,
     /// How to finish what an interruption leaves.
     pub resume_hint: &'static str,
 }
@@ -352,6 +355,12 @@ impl<'a> Coordinator<'a> {
             .results
             .add(&entry)
             .map_err(|why| anyhow!("worker {}: {why}", report.worker))?;
+        let results = &self.setup.results;
+        if let Some(episodes) = &self.setup.episodes
+            && results.point_complete(report.point)
+        {
+            episodes.complete(report.point, &results.tallies[report.point as usize]);
+        }
         self.setup
             .journal
             .write(&entry)
@@ -449,7 +458,7 @@ impl<'a> Coordinator<'a> {
     pub(super) fn finish<T>(
         mut self,
         ending: Ending,
-        write: impl FnOnce(&Results) -> anyhow::Result<T>,
+        write: impl FnOnce(&Results, Option<SweepEpisodes>) -> anyhow::Result<T>,
     ) -> anyhow::Result<T> {
         self.progress.done();
         let stop = stop_assignment();
@@ -469,7 +478,7 @@ impl<'a> Coordinator<'a> {
                     .journal
                     .sync()
                     .context("syncing the journal")
-                    .and_then(|()| write(&self.setup.results)),
+                    .and_then(|()| write(&self.setup.results, self.setup.episodes.take())),
             ),
             _ => None,
         };
