@@ -160,14 +160,16 @@ fn with_two_advisors_every_question_is_answered_once() {
         "9",
     ]);
     wait_until(60, "two advisors", || advisors_attached(&out) == 2);
+    // Long enough (some 35 000 questions) that both advisors get to answer even when one is
+    // not scheduled for a while on a loaded machine.
     let o = irlab(&[
         "run",
         "--method",
         "irl",
         "--runs",
-        "10",
+        "100",
         "--episodes",
-        "10",
+        "20",
         "--advisor",
         "external",
         // No answer may miss its deadline, even on a loaded machine: every one is counted.
