@@ -223,6 +223,9 @@ fn a_simulated_person_helps_learning_and_is_asked_about_l_times_the_actions() {
         "10",
         "--advisor",
         "external",
+        // Every question must be answered, even when the proxy waits for a core.
+        "--advice-timeout-ms",
+        "600000",
         "--out",
         out.to_str().unwrap(),
     ]);

@@ -209,9 +209,23 @@ fn a_worker_gets_a_signal_mid_sweep(sig: i32, extra: &[&str], noticed: &str) {
     let child = spawn_irlab(&args);
     wait_until(60, "the first journaled job", || journaled(&out));
     let canonical = out.canonicalize().unwrap();
-    let workers = processes_with_args(&["worker", "--attach", canonical.to_str().unwrap()]);
-    assert!(!workers.is_empty(), "no worker found");
-    signal(workers[0], sig);
+    // A worker that is stepping, so that it holds a job: on a loaded machine the other may
+    // still be starting when the first job is journaled.
+    let mut busy = None;
+    wait_until(60, "a worker using CPU", || {
+        let workers = processes_with_args(&["worker", "--attach", canonical.to_str().unwrap()]);
+        let before: Vec<Option<u64>> = workers
+            .iter()
+            .map(|&w| irlab::ipc::process_cpu_ticks(w as u64))
+            .collect();
+        std::thread::sleep(std::time::Duration::from_millis(300));
+        busy = workers.iter().zip(&before).find_map(|(&w, &b)| {
+            let now = irlab::ipc::process_cpu_ticks(w as u64)?;
+            (now > b? + 1).then_some(w)
+        });
+        busy.is_some()
+    });
+    signal(busy.expect("a busy worker"), sig);
     let o = finish(child, 120);
     assert!(o.status.success(), "{}", stderr(&o));
     assert!(stderr(&o).contains(noticed), "{}", stderr(&o));
