@@ -469,12 +469,22 @@ pub fn run_with(
         Kernel::Portable => drive::<_, 8>(super::kernel::Portable, exp, batch, queue, sink),
         #[cfg(target_arch = "x86_64")]
         Kernel::Avx2 => {
-            let v = super::kernel::Avx2::detect().expect("checked available");
+            let v = super::kernel::Avx2::<false>::detect().expect("checked available");
+            drive(v, exp, batch, queue, sink)
+        }
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2Gather => {
+            let v = super::kernel::Avx2::<true>::detect().expect("checked available");
             drive(v, exp, batch, queue, sink)
         }
         #[cfg(target_arch = "x86_64")]
         Kernel::Avx512 => {
-            let v = super::kernel::Avx512::detect().expect("checked available");
+            let v = super::kernel::Avx512::<false>::detect().expect("checked available");
+            drive(v, exp, batch, queue, sink)
+        }
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512Gather => {
+            let v = super::kernel::Avx512::<true>::detect().expect("checked available");
             drive(v, exp, batch, queue, sink)
         }
         #[cfg(target_arch = "x86_64")]

@@ -1,5 +1,6 @@
-//! The AVX2 backend: 8 lanes in 256-bit registers, masks as vectors of all-ones lanes. Rows are
-//! read with 4 × 64-bit gathers split into slots by shuffles; AVX2 has neither scatter nor
+//! The AVX2 backend: 8 lanes in 256-bit registers, masks as vectors of all-ones lanes. Rows of 8
+//! are read with a load per lane and a transpose; rows of up to 4 the same way, or with 4 × 64-bit
+//! gathers split into slots by shuffles (`GATHER`: which is faster depends on the processor); AVX2 has neither scatter nor
 //! compress, so updates are stored lane by lane and records compressed through a permute table.
 
 use super::layout::{Layout, StateTable, TABLE};
@@ -8,12 +9,13 @@ use super::step;
 use crate::engine::batch::{Chunk, Row};
 use std::arch::x86_64::*;
 
-/// AVX2 (with POPCNT, BMI1, BMI2): a value proves the processor has them.
+/// AVX2 (with POPCNT, BMI1, BMI2): a value proves the processor has them. `GATHER`: rows of
+/// up to 4 slots are read by gathers, else by loads and a transpose.
 #[derive(Debug, Clone, Copy)]
-pub struct Avx2(());
+pub struct Avx2<const GATHER: bool>(());
 
-impl Avx2 {
-    pub fn detect() -> Option<Avx2> {
+impl<const GATHER: bool> Avx2<GATHER> {
+    pub fn detect() -> Option<Avx2<GATHER>> {
         let has = std::arch::is_x86_feature_detected!("avx2")
             && std::arch::is_x86_feature_detected!("popcnt")
             && std::arch::is_x86_feature_detected!("bmi1")
@@ -133,7 +135,7 @@ fn in_order(v: __m256) -> __m256i {
     }
 }
 
-impl Avx2 {
+impl<const GATHER: bool> Avx2<GATHER> {
     /// The 8 rows of 8 floats that start at `base + idx[k]`.
     ///
     /// # Safety
@@ -192,7 +194,7 @@ fn transpose8(r: [__m256; 8]) -> [__m256; 8] {
     }
 }
 
-impl Simd<L> for Avx2 {
+impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
     type U = __m256i;
     type F = __m256;
     type M = __m256i;
@@ -447,6 +449,32 @@ impl Simd<L> for Avx2 {
             out.copy_from_slice(&rows[..S]);
             return out;
         }
+        if !GATHER {
+            // Rows of 4: a load per pair of lanes, and an unpack and a shuffle per slot.
+            // SAFETY: see `sign`; the caller guarantees the rows of 4 (S ≤ 4 here).
+            unsafe {
+                let mut at = [0u32; L];
+                _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
+                let row = |k: usize| base.add(at[k] as usize);
+                let r: [__m256; 4] =
+                    std::array::from_fn(|k| _mm256_loadu2_m128(row(k + 4), row(k)));
+                let t = [
+                    _mm256_unpacklo_ps(r[0], r[1]),
+                    _mm256_unpackhi_ps(r[0], r[1]),
+                    _mm256_unpacklo_ps(r[2], r[3]),
+                    _mm256_unpackhi_ps(r[2], r[3]),
+                ];
+                let slots = [
+                    _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+                    _mm256_shuffle_ps::<0xee>(t[0], t[2]),
+                    _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+                    _mm256_shuffle_ps::<0xee>(t[1], t[3]),
+                ];
+                let mut out = [slots[0]; S];
+                out.copy_from_slice(&slots[..S]);
+                return out;
+            }
+        }
         // SAFETY: see `sign`; the caller guarantees the indices. Slot pairs j, j + 1 are one
         // 64-bit element; gathering lanes 0, 1, 4, 5 and 2, 3, 6, 7 lets one shuffle per slot
         // put the lanes in order.
@@ -529,21 +557,30 @@ impl Simd<L> for Avx2 {
         store_streams(words, s);
     }
 
+    fn time_row_reads(self) -> std::time::Duration {
+        #[target_feature(enable = "avx2,popcnt,bmi1,bmi2")]
+        unsafe fn time<const GATHER: bool>(v: Avx2<GATHER>) -> std::time::Duration {
+            super::row_reads(v)
+        }
+        // SAFETY: a value of `Avx2` exists only where the processor has its instructions.
+        unsafe { time(self) }
+    }
+
     fn block<const N: usize, const S: usize, const ADVICE: bool>(
         self,
         layout: &Layout,
         chunks: [&mut Chunk<L>; N],
     ) -> bool {
         // SAFETY: a value of `Avx2` exists only where the processor has its instructions.
-        unsafe { block::<N, S, ADVICE>(self, layout, chunks) }
+        unsafe { block::<GATHER, N, S, ADVICE>(self, layout, chunks) }
     }
 }
 
 #[target_feature(enable = "avx2,popcnt,bmi1,bmi2")]
-unsafe fn block<const N: usize, const S: usize, const ADVICE: bool>(
-    v: Avx2,
+unsafe fn block<const GATHER: bool, const N: usize, const S: usize, const ADVICE: bool>(
+    v: Avx2<GATHER>,
     layout: &Layout,
     chunks: [&mut Chunk<L>; N],
 ) -> bool {
-    step::run_block::<Avx2, L, N, S, ADVICE, { step::shape::ANY }>(v, layout, chunks)
+    step::run_block::<Avx2<GATHER>, L, N, S, ADVICE, { step::shape::ANY }>(v, layout, chunks)
 }

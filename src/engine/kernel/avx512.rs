@@ -1,6 +1,8 @@
 //! The AVX-512 backend: 16 lanes in 512-bit registers, masks in mask registers. Rows are read
-//! with 8 × 64-bit gathers (two slots per element) split into slots by permutes, updates are
-//! scattered, records compressed; the random streams advance 8 per register in 64-bit lanes.
+//! either with 8 × 64-bit gathers (two slots per element) split into slots by permutes, or with
+//! one load per lane and a transpose (`GATHER`: which one is faster depends on the processor);
+//! updates are scattered, records compressed; the random streams advance 8 per register in
+//! 64-bit lanes.
 
 use super::layout::{Layout, StateTable};
 use super::simd::Simd;
@@ -9,12 +11,12 @@ use crate::engine::batch::{Chunk, Row};
 use std::arch::x86_64::*;
 
 /// AVX-512 F, BW, DQ, VL (with AVX2, POPCNT, BMI1, BMI2): a value proves the processor has
-/// them.
+/// them. `GATHER`: rows are read by gathers, else by loads and a transpose.
 #[derive(Debug, Clone, Copy)]
-pub struct Avx512(());
+pub struct Avx512<const GATHER: bool>(());
 
-impl Avx512 {
-    pub fn detect() -> Option<Avx512> {
+impl<const GATHER: bool> Avx512<GATHER> {
+    pub fn detect() -> Option<Avx512<GATHER>> {
         let has = std::arch::is_x86_feature_detected!("avx2")
             && std::arch::is_x86_feature_detected!("avx512f")
             && std::arch::is_x86_feature_detected!("avx512bw")
@@ -84,7 +86,111 @@ fn store_streams(words: &mut [[u64; L]; 4], s: [[__m512i; 4]; 2]) {
     }
 }
 
-impl Simd<L> for Avx512 {
+/// `Simd::gather_row` by gathers: slot pairs j, j + 1 as one 64-bit element (rows start at
+/// even floats of an 8-byte aligned table), split into slots by permutes.
+///
+/// # Safety
+/// As `Simd::gather_row`, and the processor has AVX-512 F.
+#[inline(always)]
+unsafe fn gather_pairs<const S: usize>(base: *const f32, idx: __m512i) -> [__m512; S] {
+    // SAFETY: the caller's guarantee.
+    unsafe {
+        // Pairs of slots as 64-bit elements, an odd last slot with the padding after it:
+        // a gather costs about the same whatever its width or mask here, and two 64-bit
+        // gathers of 8 beat one 32-bit gather of 16.
+        let mut out = [_mm512_setzero_ps(); S];
+        let (even, odd) = halves();
+        let lo = _mm512_castsi512_si256(idx);
+        let hi = _mm512_extracti64x4_epi64::<1>(idx);
+        for pair in 0..S.div_ceil(2) {
+            let at = base.add(2 * pair);
+            let a = _mm512_castsi512_ps(_mm512_i32gather_epi64::<4>(lo, at.cast()));
+            let b = _mm512_castsi512_ps(_mm512_i32gather_epi64::<4>(hi, at.cast()));
+            out[2 * pair] = _mm512_permutex2var_ps(a, even, b);
+            if 2 * pair + 1 < S {
+                out[2 * pair + 1] = _mm512_permutex2var_ps(a, odd, b);
+            }
+        }
+        out
+    }
+}
+
+/// `Simd::gather_row` by loads: each lane's row of 4 or 8 floats in a quarter or a half of a
+/// register, then the usual rounds of unpacks and shuffles (and, for rows of 8, a permute of
+/// 128-bit blocks) to slot vectors.
+///
+/// # Safety
+/// As `Simd::gather_row`, and the processor has AVX-512 F.
+#[inline(always)]
+unsafe fn load_rows<const S: usize>(base: *const f32, idx: __m512i) -> [__m512; S] {
+    // SAFETY: the caller's guarantee: each lane's row of S slots rounded up to 4 or 8.
+    unsafe {
+        let mut at = [0u32; L];
+        _mm512_storeu_si512(at.as_mut_ptr().cast(), idx);
+        let row = |k: usize| base.add(at[k] as usize);
+        let mut out = [_mm512_setzero_ps(); S];
+        if S > 4 {
+            // Lane k's row in the low half, lane k + 8's in the high half.
+            let r: [__m512; 8] = std::array::from_fn(|k| {
+                _mm512_insertf32x8::<1>(
+                    _mm512_castps256_ps512(_mm256_loadu_ps(row(k))),
+                    _mm256_loadu_ps(row(k + 8)),
+                )
+            });
+            let t: [__m512; 8] = [
+                _mm512_unpacklo_ps(r[0], r[1]),
+                _mm512_unpackhi_ps(r[0], r[1]),
+                _mm512_unpacklo_ps(r[2], r[3]),
+                _mm512_unpackhi_ps(r[2], r[3]),
+                _mm512_unpacklo_ps(r[4], r[5]),
+                _mm512_unpackhi_ps(r[4], r[5]),
+                _mm512_unpacklo_ps(r[6], r[7]),
+                _mm512_unpackhi_ps(r[6], r[7]),
+            ];
+            let u: [__m512; 8] = [
+                _mm512_shuffle_ps::<0x44>(t[0], t[2]),
+                _mm512_shuffle_ps::<0xee>(t[0], t[2]),
+                _mm512_shuffle_ps::<0x44>(t[1], t[3]),
+                _mm512_shuffle_ps::<0xee>(t[1], t[3]),
+                _mm512_shuffle_ps::<0x44>(t[4], t[6]),
+                _mm512_shuffle_ps::<0xee>(t[4], t[6]),
+                _mm512_shuffle_ps::<0x44>(t[5], t[7]),
+                _mm512_shuffle_ps::<0xee>(t[5], t[7]),
+            ];
+            let low = _mm512_setr_epi32(0, 1, 2, 3, 16, 17, 18, 19, 8, 9, 10, 11, 24, 25, 26, 27);
+            let high =
+                _mm512_setr_epi32(4, 5, 6, 7, 20, 21, 22, 23, 12, 13, 14, 15, 28, 29, 30, 31);
+            for j in 0..S.min(8) {
+                let which = if j < 4 { low } else { high };
+                out[j] = _mm512_permutex2var_ps(u[j % 4], which, u[j % 4 + 4]);
+            }
+        } else {
+            // Lanes k, k + 4, k + 8, k + 12 in the four quarters of r[k].
+            let r: [__m512; 4] = std::array::from_fn(|k| {
+                let a = _mm512_castps128_ps512(_mm_loadu_ps(row(k)));
+                let a = _mm512_insertf32x4::<1>(a, _mm_loadu_ps(row(k + 4)));
+                let a = _mm512_insertf32x4::<2>(a, _mm_loadu_ps(row(k + 8)));
+                _mm512_insertf32x4::<3>(a, _mm_loadu_ps(row(k + 12)))
+            });
+            let t = [
+                _mm512_unpacklo_ps(r[0], r[1]),
+                _mm512_unpackhi_ps(r[0], r[1]),
+                _mm512_unpacklo_ps(r[2], r[3]),
+                _mm512_unpackhi_ps(r[2], r[3]),
+            ];
+            let slots = [
+                _mm512_shuffle_ps::<0x44>(t[0], t[2]),
+                _mm512_shuffle_ps::<0xee>(t[0], t[2]),
+                _mm512_shuffle_ps::<0x44>(t[1], t[3]),
+                _mm512_shuffle_ps::<0xee>(t[1], t[3]),
+            ];
+            out.copy_from_slice(&slots[..S]);
+        }
+        out
+    }
+}
+
+impl<const GATHER: bool> Simd<L> for Avx512<GATHER> {
     type U = __m512i;
     type F = __m512;
     type M = __mmask16;
@@ -328,26 +434,12 @@ impl Simd<L> for Avx512 {
 
     #[inline(always)]
     unsafe fn gather_row<const S: usize>(self, base: *const f32, idx: __m512i) -> [__m512; S] {
-        // SAFETY: see `halves`; the caller guarantees the indices. Slot pairs j, j + 1 are one
-        // 64-bit element (rows start at even floats of an 8-byte aligned table).
-        unsafe {
-            // Pairs of slots as 64-bit elements, an odd last slot with the padding after it:
-            // a gather costs about the same whatever its width or mask here, and two 64-bit
-            // gathers of 8 beat one 32-bit gather of 16.
-            let mut out = [_mm512_setzero_ps(); S];
-            let (even, odd) = halves();
-            let lo = _mm512_castsi512_si256(idx);
-            let hi = _mm512_extracti64x4_epi64::<1>(idx);
-            for pair in 0..S.div_ceil(2) {
-                let at = base.add(2 * pair);
-                let a = _mm512_castsi512_ps(_mm512_i32gather_epi64::<4>(lo, at.cast()));
-                let b = _mm512_castsi512_ps(_mm512_i32gather_epi64::<4>(hi, at.cast()));
-                out[2 * pair] = _mm512_permutex2var_ps(a, even, b);
-                if 2 * pair + 1 < S {
-                    out[2 * pair + 1] = _mm512_permutex2var_ps(a, odd, b);
-                }
-            }
-            out
+        if GATHER {
+            // SAFETY: the caller's guarantee.
+            unsafe { gather_pairs(base, idx) }
+        } else {
+            // SAFETY: the caller's guarantee.
+            unsafe { load_rows(base, idx) }
         }
     }
 
@@ -397,19 +489,28 @@ impl Simd<L> for Avx512 {
         store_streams(words, s);
     }
 
+    fn time_row_reads(self) -> std::time::Duration {
+        #[target_feature(enable = "avx2,avx512f,avx512bw,avx512dq,avx512vl,popcnt,bmi1,bmi2")]
+        unsafe fn time<const GATHER: bool>(v: Avx512<GATHER>) -> std::time::Duration {
+            super::row_reads(v)
+        }
+        // SAFETY: a value of `Avx512` exists only where the processor has its instructions.
+        unsafe { time(self) }
+    }
+
     fn block<const N: usize, const S: usize, const ADVICE: bool>(
         self,
         layout: &Layout,
         chunks: [&mut Chunk<L>; N],
     ) -> bool {
         // SAFETY: a value of `Avx512` exists only where the processor has its instructions.
-        unsafe { block::<N, S, ADVICE>(self, layout, chunks) }
+        unsafe { block::<GATHER, N, S, ADVICE>(self, layout, chunks) }
     }
 }
 
 #[target_feature(enable = "avx2,avx512f,avx512bw,avx512dq,avx512vl,popcnt,bmi1,bmi2")]
-unsafe fn block<const N: usize, const S: usize, const ADVICE: bool>(
-    v: Avx512,
+unsafe fn block<const GATHER: bool, const N: usize, const S: usize, const ADVICE: bool>(
+    v: Avx512<GATHER>,
     layout: &Layout,
     chunks: [&mut Chunk<L>; N],
 ) -> bool {
@@ -417,17 +518,17 @@ unsafe fn block<const N: usize, const S: usize, const ADVICE: bool>(
     use step::shape;
     match shape::of(layout) {
         shape::PLAIN => {
-            step::run_block::<Avx512, L, N, S, ADVICE, { shape::PLAIN }>(v, layout, chunks)
+            step::run_block::<Avx512<GATHER>, L, N, S, ADVICE, { shape::PLAIN }>(v, layout, chunks)
         }
-        shape::EGREEDY => {
-            step::run_block::<Avx512, L, N, S, ADVICE, { shape::EGREEDY }>(v, layout, chunks)
-        }
-        shape::SOFTMAX => {
-            step::run_block::<Avx512, L, N, S, ADVICE, { shape::SOFTMAX }>(v, layout, chunks)
-        }
+        shape::EGREEDY => step::run_block::<Avx512<GATHER>, L, N, S, ADVICE, { shape::EGREEDY }>(
+            v, layout, chunks,
+        ),
+        shape::SOFTMAX => step::run_block::<Avx512<GATHER>, L, N, S, ADVICE, { shape::SOFTMAX }>(
+            v, layout, chunks,
+        ),
         shape::VDBE => {
-            step::run_block::<Avx512, L, N, S, ADVICE, { shape::VDBE }>(v, layout, chunks)
+            step::run_block::<Avx512<GATHER>, L, N, S, ADVICE, { shape::VDBE }>(v, layout, chunks)
         }
-        _ => step::run_block::<Avx512, L, N, S, ADVICE, { shape::ANY }>(v, layout, chunks),
+        _ => step::run_block::<Avx512<GATHER>, L, N, S, ADVICE, { shape::ANY }>(v, layout, chunks),
     }
 }

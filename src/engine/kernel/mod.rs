@@ -80,6 +80,13 @@
 //! that each steps without the branches and live values of the others; the other backends
 //! compile one block for all. `v1` is the previous AVX-512 kernel with its own batch engine, kept for one
 //! release as `avx512-v1` so that the gain is measured side by side.
+//!
+//! The AVX-512 and AVX2 backends read a step's rows (`Simd::gather_row`) in one of two ways,
+//! fixed by their `GATHER` parameter: by gathers of slot pairs, or by one load per lane and a
+//! transpose. The layout was designed on a processor where a gather costs about one load per
+//! lane; on others (microcode that makes gathers safe makes them slow) it costs several, and the
+//! loads step `rl` twice as fast. `Kernel::detect` times both once per process
+//! (`gathers_are_faster`) and takes the faster; the bits are the same either way.
 
 pub mod layout;
 pub mod simd;
@@ -97,16 +104,25 @@ pub mod v1;
 #[cfg(target_arch = "x86_64")]
 pub use {avx2::Avx2, avx512::Avx512};
 
+use crate::engine::batch::Row;
+use simd::Simd;
+use std::time::{Duration, Instant};
+
 /// Lanes of the widest chunk (AVX-512): the fewest runs that fill one.
 pub const LANES: usize = 16;
 
 /// The kernels, best first.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kernel {
-    /// AVX-512 (F, BW, DQ, VL): chunks of 16 lanes, compact rows.
+    /// AVX-512 (F, BW, DQ, VL): chunks of 16 lanes, compact rows read by a load per lane and a
+    /// transpose.
     Avx512,
-    /// AVX2: chunks of 8 lanes, compact rows.
+    /// The same, rows read by gathers.
+    Avx512Gather,
+    /// AVX2: chunks of 8 lanes, compact rows read by a load per lane and a transpose.
     Avx2,
+    /// The same, rows of up to 4 slots read by gathers.
+    Avx2Gather,
     /// Plain Rust: chunks of 8 lanes, compact rows.
     Portable,
     /// The previous AVX-512 kernel (rows of 8, row loads and transposes), for comparison.
@@ -114,9 +130,11 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 4] = [
+    pub const ALL: [Kernel; 6] = [
         Kernel::Avx512,
+        Kernel::Avx512Gather,
         Kernel::Avx2,
+        Kernel::Avx2Gather,
         Kernel::Portable,
         Kernel::Avx512V1,
     ];
@@ -124,7 +142,9 @@ impl Kernel {
     pub const fn name(self) -> &'static str {
         match self {
             Kernel::Avx512 => "avx512",
+            Kernel::Avx512Gather => "avx512-gather",
             Kernel::Avx2 => "avx2",
+            Kernel::Avx2Gather => "avx2-gather",
             Kernel::Portable => "portable",
             Kernel::Avx512V1 => "avx512-v1",
         }
@@ -134,24 +154,68 @@ impl Kernel {
         match self {
             Kernel::Portable => true,
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2 => Avx2::detect().is_some(),
+            Kernel::Avx2 | Kernel::Avx2Gather => Avx2::<false>::detect().is_some(),
             #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512 | Kernel::Avx512V1 => Avx512::detect().is_some(),
+            Kernel::Avx512 | Kernel::Avx512Gather | Kernel::Avx512V1 => {
+                Avx512::<false>::detect().is_some()
+            }
             #[cfg(not(target_arch = "x86_64"))]
             _ => false,
         }
     }
 
     /// The kernel to step with: the one `IRLAB_KERNEL` names (for comparisons), else the best
-    /// this processor can run (never `avx512-v1`). The command line checks `IRLAB_KERNEL` first
-    /// (`requested`), so a bad value never gets this far.
+    /// this processor can run (never `avx512-v1`), reading rows the way that is faster here
+    /// (`faster_rows`). The command line checks `IRLAB_KERNEL` first (`requested`), so a bad
+    /// value never gets this far.
     pub fn detect() -> Kernel {
         Kernel::requested().ok().flatten().unwrap_or_else(|| {
-            Kernel::ALL
+            let widest = [Kernel::Avx512, Kernel::Avx2]
                 .into_iter()
-                .find(|k| *k != Kernel::Avx512V1 && k.is_available())
-                .unwrap_or(Kernel::Portable)
+                .find(|k| k.is_available())
+                .unwrap_or(Kernel::Portable);
+            widest.faster_rows()
         })
+    }
+
+    /// This kernel, or its twin that reads rows by gathers if that is faster on this
+    /// processor. Gathers cost from about one load per lane (the processor this kernel was
+    /// designed on) to several times that (where microcode makes them slow), so it is
+    /// measured, once per process (`gathers_are_faster`). Either way the results are the
+    /// same bits.
+    pub fn faster_rows(self) -> Kernel {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use std::sync::OnceLock;
+            static AVX512: OnceLock<bool> = OnceLock::new();
+            static AVX2: OnceLock<bool> = OnceLock::new();
+            match self {
+                Kernel::Avx512 => {
+                    let gather = *AVX512.get_or_init(|| {
+                        match (Avx512::<true>::detect(), Avx512::<false>::detect()) {
+                            (Some(g), Some(l)) => gathers_are_faster::<_, _, 16>(g, l),
+                            _ => false,
+                        }
+                    });
+                    if gather {
+                        return Kernel::Avx512Gather;
+                    }
+                }
+                Kernel::Avx2 => {
+                    let gather = *AVX2.get_or_init(|| {
+                        match (Avx2::<true>::detect(), Avx2::<false>::detect()) {
+                            (Some(g), Some(l)) => gathers_are_faster::<_, _, 8>(g, l),
+                            _ => false,
+                        }
+                    });
+                    if gather {
+                        return Kernel::Avx2Gather;
+                    }
+                }
+                _ => {}
+            }
+        }
+        self
     }
 
     /// The kernel `IRLAB_KERNEL` names, checked; `None` when it is not set.
@@ -189,6 +253,52 @@ impl Kernel {
             .filter(|k| k.is_available())
             .collect()
     }
+}
+
+/// Whether `gather` (a backend reading rows by gathers) reads rows faster than `load` (the same
+/// backend reading them by loads): the best of 7 interleaved rounds of each, every round a
+/// chain of 256 row reads of 4 and of 8 slots, each row picked by the row read before, as a
+/// step's row is picked by the step before.
+#[cfg(target_arch = "x86_64")]
+fn gathers_are_faster<G: Simd<L>, R: Simd<L>, const L: usize>(gather: G, load: R) -> bool {
+    let (mut by_gathers, mut by_loads) = (Duration::MAX, Duration::MAX);
+    for _ in 0..7 {
+        by_gathers = by_gathers.min(gather.time_row_reads());
+        by_loads = by_loads.min(load.time_row_reads());
+    }
+    by_gathers < by_loads
+}
+
+/// The time of the chains of row reads of `gathers_are_faster` with backend `v`
+/// (`Simd::time_row_reads` compiles it with the backend's instructions).
+#[inline(always)]
+fn row_reads<V: Simd<L>, const L: usize>(v: V) -> Duration {
+    const ROWS: u32 = 32;
+    // A table of 8-float rows per lane whose floats' low bits name the next row.
+    let cells = L * ROWS as usize * 8;
+    let mut table = vec![0f32; cells];
+    let mut x = 0x9e37_79b9u32;
+    for cell in &mut table {
+        x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+        *cell = f32::from_bits(0x3f80_0000 | (x >> 27));
+    }
+    let lanes = Row(std::array::from_fn(|k| (k * ROWS as usize * 8) as u32));
+    let base = v.load_u(&lanes);
+    let start = Instant::now();
+    let mut sum = v.splat_f(0.0);
+    let mut rows = v.splat_u(0);
+    for _ in 0..256 {
+        // SAFETY: every lane's row starts at `lanes[k] + 8 · row`, row < ROWS: 8 floats of the
+        // table, at a multiple of 8.
+        let four = unsafe { v.gather_row::<4>(table.as_ptr(), v.add_u(base, v.shl_u(rows, 3))) };
+        rows = v.and_u(v.f_bits(four[3]), v.splat_u(ROWS - 1));
+        // SAFETY: as above.
+        let eight = unsafe { v.gather_row::<8>(table.as_ptr(), v.add_u(base, v.shl_u(rows, 3))) };
+        rows = v.and_u(v.f_bits(eight[7]), v.splat_u(ROWS - 1));
+        sum = v.add_f(sum, v.add_f(four[0], eight[0]));
+    }
+    std::hint::black_box(sum);
+    start.elapsed()
 }
 
 #[cfg(test)]
@@ -397,13 +507,38 @@ mod tests {
         agrees_with_portable::<Portable, 8>(Portable);
         #[cfg(target_arch = "x86_64")]
         {
-            if let Some(v) = Avx2::detect() {
-                agrees_with_portable::<Avx2, 8>(v);
+            if let Some(v) = Avx2::<true>::detect() {
+                agrees_with_portable::<Avx2<true>, 8>(v);
             }
-            if let Some(v) = Avx512::detect() {
-                agrees_with_portable::<Avx512, 16>(v);
+            if let Some(v) = Avx2::<false>::detect() {
+                agrees_with_portable::<Avx2<false>, 8>(v);
+            }
+            if let Some(v) = Avx512::<true>::detect() {
+                agrees_with_portable::<Avx512<true>, 16>(v);
+            }
+            if let Some(v) = Avx512::<false>::detect() {
+                agrees_with_portable::<Avx512<false>, 16>(v);
             }
         }
+    }
+
+    #[test]
+    fn a_kernel_reads_rows_the_same_way_all_process_long() {
+        for (kernel, twin) in [
+            (Kernel::Avx512, Kernel::Avx512Gather),
+            (Kernel::Avx2, Kernel::Avx2Gather),
+        ] {
+            if kernel.is_available() {
+                let chosen = kernel.faster_rows();
+                assert!(
+                    chosen == kernel || chosen == twin,
+                    "{kernel:?} became {chosen:?}"
+                );
+                assert_eq!(kernel.faster_rows(), chosen);
+            }
+        }
+        assert_eq!(Kernel::Portable.faster_rows(), Kernel::Portable);
+        assert_eq!(Kernel::Avx512V1.faster_rows(), Kernel::Avx512V1);
     }
 
     #[test]

@@ -281,6 +281,10 @@ impl<const L: usize> Simd<L> for Portable {
         }
     }
 
+    fn time_row_reads(self) -> std::time::Duration {
+        super::row_reads::<Portable, L>(self)
+    }
+
     fn block<const N: usize, const S: usize, const ADVICE: bool>(
         self,
         layout: &Layout,

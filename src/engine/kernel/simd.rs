@@ -95,10 +95,11 @@ pub trait Simd<const L: usize>: Copy {
     /// Every `base + idx` must be readable.
     unsafe fn gather_u(self, base: *const u32, idx: Self::U) -> Self::U;
     /// `base[idx + j]` for the slots `j < S` of a row, one vector per slot. `base` is 8-byte
-    /// aligned and every `idx` even.
+    /// aligned and every `idx` even. A backend may read the whole row: 4 floats for `S ≤ 4`,
+    /// else 8.
     ///
     /// # Safety
-    /// Every `base + idx + j` (`j < S`, rounded up to even) must be readable.
+    /// Every `base + idx + j` (`j < 4` for `S ≤ 4`, else `j < 8`) must be readable.
     unsafe fn gather_row<const S: usize>(self, base: *const f32, idx: Self::U) -> [Self::F; S];
     /// `base[idx] = v` lane by lane, lanes in order (all indices are distinct here).
     ///
@@ -121,6 +122,10 @@ pub trait Simd<const L: usize>: Copy {
     fn draw_block(self, words: &mut [[u64; L]; 4], out: &mut [Row<u32, L>], draws: usize);
     /// Advances the streams by `draws` draws without keeping them.
     fn advance(self, words: &mut [[u64; L]; 4], draws: usize);
+
+    /// The time of the row reads that choose between a backend's ways of reading rows
+    /// (`Kernel::faster_rows`), compiled with the backend's instructions.
+    fn time_row_reads(self) -> std::time::Duration;
 
     /// Steps the chunks of a group through one block (`step::run_block`), compiled with the
     /// backend's instructions; true if a lane needs the slow path (see `step`).

@@ -491,8 +491,9 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
         let props = v.table_u(&layout.props, l.next);
         let stop = v.test_u(props, v.splat_u(prop::KIND));
         let row_rel = v.and_u(v.shr_u(props, prop::ROW_SHIFT), v.splat_u(prop::ROW_BITS));
-        // SAFETY: a row start is at most 44 · stride, S ≤ stride, and each lane's table has
-        // ROWS · stride floats from its base; row starts are multiples of 4.
+        // SAFETY: a row start is at most 44 · stride, S ≤ stride (4, or 8 when S > 4), and
+        // each lane's table has ROWS · stride floats from its base; row starts are multiples
+        // of 4.
         let row = unsafe { v.gather_row::<S>(self.q[n], v.add_u(row_rel, self.c.base)) };
         let mut nexts = [v.table_u(&layout.next[0], l.next), v.splat_u(0)];
         if S > 4 {
