@@ -638,10 +638,16 @@ fn bench_measures_every_kernel_on_the_same_work() {
         assert_eq!(m["repetitions"], 1);
         assert_eq!(m["threads"], 1);
     }
-    // The previous AVX-512 kernel is measured beside the new one for one release.
+    // The previous AVX-512 kernel is measured beside the new one for one release, and each
+    // way of reading rows beside the other.
     if engines.iter().any(|m| m["impl"] == "avx512") {
+        for twin in ["avx512-v1", "avx512-gather"] {
+            assert!(engines.iter().any(|m| m["impl"] == twin), "{lines:?}");
+        }
+    }
+    if engines.iter().any(|m| m["impl"] == "avx2") {
         assert!(
-            engines.iter().any(|m| m["impl"] == "avx512-v1"),
+            engines.iter().any(|m| m["impl"] == "avx2-gather"),
             "{lines:?}"
         );
     }
