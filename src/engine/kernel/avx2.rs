@@ -456,8 +456,11 @@ impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
                 let mut at = [0u32; L];
                 _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
                 let row = |k: usize| base.add(at[k] as usize);
-                let r: [__m256; 4] =
-                    std::array::from_fn(|k| _mm256_loadu2_m128(row(k + 4), row(k)));
+                // A loop, not a closure: see `avx512::load_rows`.
+                let mut r = [_mm256_setzero_ps(); 4];
+                for (k, r) in r.iter_mut().enumerate() {
+                    *r = _mm256_loadu2_m128(row(k + 4), row(k));
+                }
                 let t = [
                     _mm256_unpacklo_ps(r[0], r[1]),
                     _mm256_unpackhi_ps(r[0], r[1]),

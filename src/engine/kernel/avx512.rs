@@ -131,12 +131,13 @@ unsafe fn load_rows<const S: usize>(base: *const f32, idx: __m512i) -> [__m512; 
         let mut out = [_mm512_setzero_ps(); S];
         if S > 4 {
             // Lane k's row in the low half, lane k + 8's in the high half.
-            let r: [__m512; 8] = std::array::from_fn(|k| {
-                _mm512_insertf32x8::<1>(
-                    _mm512_castps256_ps512(_mm256_loadu_ps(row(k))),
-                    _mm256_loadu_ps(row(k + 8)),
-                )
-            });
+            // Loops, not closures: a closure would not have the caller's target features, and
+            // its intrinsics would be calls.
+            let mut r = [_mm512_setzero_ps(); 8];
+            for (k, r) in r.iter_mut().enumerate() {
+                let low = _mm512_castps256_ps512(_mm256_loadu_ps(row(k)));
+                *r = _mm512_insertf32x8::<1>(low, _mm256_loadu_ps(row(k + 8)));
+            }
             let t: [__m512; 8] = [
                 _mm512_unpacklo_ps(r[0], r[1]),
                 _mm512_unpackhi_ps(r[0], r[1]),
@@ -166,12 +167,13 @@ unsafe fn load_rows<const S: usize>(base: *const f32, idx: __m512i) -> [__m512; 
             }
         } else {
             // Lanes k, k + 4, k + 8, k + 12 in the four quarters of r[k].
-            let r: [__m512; 4] = std::array::from_fn(|k| {
+            let mut r = [_mm512_setzero_ps(); 4];
+            for (k, r) in r.iter_mut().enumerate() {
                 let a = _mm512_castps128_ps512(_mm_loadu_ps(row(k)));
                 let a = _mm512_insertf32x4::<1>(a, _mm_loadu_ps(row(k + 4)));
                 let a = _mm512_insertf32x4::<2>(a, _mm_loadu_ps(row(k + 8)));
-                _mm512_insertf32x4::<3>(a, _mm_loadu_ps(row(k + 12)))
-            });
+                *r = _mm512_insertf32x4::<3>(a, _mm_loadu_ps(row(k + 12)));
+            }
             let t = [
                 _mm512_unpacklo_ps(r[0], r[1]),
                 _mm512_unpackhi_ps(r[0], r[1]),
