@@ -730,11 +730,6 @@ pub fn write_sweep(
     points: &[PointTallies],
     streamed: Option<SweepEpisodes>,
 ) -> anyhow::Result<()> {
-    let with_point = |columns: &[&'static str]| {
-        let mut header = vec!["point"];
-        header.extend(columns);
-        header
-    };
     match streamed {
         Some(episodes) => episodes.finish(points.len() as u32)?,
         None => {
@@ -748,7 +743,7 @@ pub fn write_sweep(
                 &dir.join(EPISODES_CSV),
                 &with_point(&EPISODE_COLUMNS),
                 &rows,
-                |cells, &(id, episode, tally)| episode_cells(cells.int(id), &tally.row(episode)),
+                |cells, &(id, episode, tally)| point_episode_cells(cells, id, episode, tally),
             )?;
         }
     }
@@ -775,6 +770,18 @@ pub fn write_sweep(
     Ok(())
 }
 
+/// The header of a sweep's file of points: `point`, then `columns`.
+fn with_point(columns: &[&'static str]) -> Vec<&'static str> {
+    let mut header = vec!["point"];
+    header.extend(columns);
+    header
+}
+
+/// The row of a sweep's `episodes.csv` for episode `episode` of point `id`.
+fn point_episode_cells(cells: &mut Cells, id: u32, episode: u32, tally: &EpisodeTally) {
+    episode_cells(cells.int(id), &tally.row(episode));
+}
+
 /// A sweep's `episodes.csv` written while the sweep runs, with the bytes `write_sweep` gives it:
 /// a thread of its own formats a point's rows once the point is complete and every point before
 /// it is written, so that little of the file is left when the last result comes in. Dropped
@@ -790,9 +797,7 @@ impl SweepEpisodes {
     pub fn start(dir: &Path) -> Result<SweepEpisodes, OutputError> {
         let path = dir.join(EPISODES_CSV);
         let mut file = AtomicFile::create(&path)?;
-        let mut header = vec!["point"];
-        header.extend(EPISODE_COLUMNS);
-        file.write_all(header_line(&header).as_bytes())
+        file.write_all(header_line(&with_point(&EPISODE_COLUMNS)).as_bytes())
             .map_err(|e| OutputError::io(&path, e))?;
         let (points, complete) = std::sync::mpsc::channel::<(u32, Tallies)>();
         let at = path.clone();
@@ -805,7 +810,7 @@ impl SweepEpisodes {
                 while let Some(tallies) = waiting.remove(&next) {
                     text.clear();
                     for (episode, tally) in (1..).zip(&tallies.episodes) {
-                        episode_cells(Cells::new(&mut text).int(next), &tally.row(episode));
+                        point_episode_cells(&mut Cells::new(&mut text), next, episode, tally);
                         text.push('\n');
                     }
                     file.write_all(text.as_bytes())
