@@ -96,8 +96,9 @@ unsafe fn gather_pairs<const S: usize>(base: *const f32, idx: __m512i) -> [__m51
     // SAFETY: the caller's guarantee.
     unsafe {
         // Pairs of slots as 64-bit elements, an odd last slot with the padding after it:
-        // a gather costs about the same whatever its width or mask here, and two 64-bit
-        // gathers of 8 beat one 32-bit gather of 16.
+        // where gathers are fast (the processor the layout was designed on), a gather costs
+        // about the same whatever its width or mask, and two 64-bit gathers of 8 beat one
+        // 32-bit gather of 16.
         let mut out = [_mm512_setzero_ps(); S];
         let (even, odd) = halves();
         let lo = _mm512_castsi512_si256(idx);
@@ -120,7 +121,7 @@ unsafe fn gather_pairs<const S: usize>(base: *const f32, idx: __m512i) -> [__m51
 /// 128-bit blocks) to slot vectors.
 ///
 /// # Safety
-/// As `Simd::gather_row`, and the processor has AVX-512 F.
+/// As `Simd::gather_row`, and the processor has AVX-512 F and DQ.
 #[inline(always)]
 unsafe fn load_rows<const S: usize>(base: *const f32, idx: __m512i) -> [__m512; S] {
     // SAFETY: the caller's guarantee: each lane's row of S slots rounded up to 4 or 8.
