@@ -84,8 +84,8 @@
 //! The AVX-512 and AVX2 backends read a step's rows (`Simd::gather_row`) in one of two ways,
 //! fixed by their `GATHER` parameter: by gathers of slot pairs, or by one load per lane and a
 //! transpose. The layout was designed on a processor where a gather costs about one load per
-//! lane; on others (microcode that makes gathers safe makes them slow) it costs several, and the
-//! loads step `rl` twice as fast. `Kernel::detect` times both once per process
+//! lane; on others (microcode that makes gathers safe makes them slow) it costs several, and
+//! there the loads step `rl` 1.4–1.75× as fast (BENCHMARKS.md). `Kernel::detect` times both once per process
 //! (`gathers_are_faster`) and takes the faster; the bits are the same either way.
 
 pub mod layout;
