@@ -189,30 +189,19 @@ impl Kernel {
             use std::sync::OnceLock;
             static AVX512: OnceLock<bool> = OnceLock::new();
             static AVX2: OnceLock<bool> = OnceLock::new();
-            match self {
-                Kernel::Avx512 => {
-                    let gather = *AVX512.get_or_init(|| {
-                        match (Avx512::<true>::detect(), Avx512::<false>::detect()) {
-                            (Some(g), Some(l)) => gathers_are_faster::<_, _, 16>(g, l),
-                            _ => false,
-                        }
-                    });
-                    if gather {
-                        return Kernel::Avx512Gather;
-                    }
-                }
-                Kernel::Avx2 => {
-                    let gather = *AVX2.get_or_init(|| {
-                        match (Avx2::<true>::detect(), Avx2::<false>::detect()) {
-                            (Some(g), Some(l)) => gathers_are_faster::<_, _, 8>(g, l),
-                            _ => false,
-                        }
-                    });
-                    if gather {
-                        return Kernel::Avx2Gather;
-                    }
-                }
-                _ => {}
+            let (gathers_faster, twin, measure): (_, _, fn() -> bool) = match self {
+                Kernel::Avx512 => (&AVX512, Kernel::Avx512Gather, || {
+                    (Avx512::<true>::detect().zip(Avx512::<false>::detect()))
+                        .is_some_and(|(g, l)| gathers_are_faster::<_, _, 16>(g, l))
+                }),
+                Kernel::Avx2 => (&AVX2, Kernel::Avx2Gather, || {
+                    (Avx2::<true>::detect().zip(Avx2::<false>::detect()))
+                        .is_some_and(|(g, l)| gathers_are_faster::<_, _, 8>(g, l))
+                }),
+                _ => return self,
+            };
+            if *gathers_faster.get_or_init(measure) {
+                return twin;
             }
         }
         self
