@@ -197,27 +197,80 @@ fn run_once_counting(exp: &Experiment, runs: u64, kernel: Kernel, batch_size: us
     (count.0, start.elapsed().as_secs_f64())
 }
 
+/// The core's clock right after some work, in GHz, or `None` off x86-64.
+///
+/// Processors without cycle counters in a virtual machine still run a chain of dependent
+/// integer additions at one per cycle (on every x86-64 core), so timing such a chain gives the
+/// clock. Timed just after the work, it reads the clock the work left the core at: AVX-512
+/// arithmetic lowers the clock on some processors, and the lower clock holds for milliseconds
+/// after it. Best of 5 rounds of 200 000 cycles (0.1 ms at 2 GHz): an interruption only makes a
+/// round slower.
+pub fn clock_ghz() -> Option<f64> {
+    const ROUNDS: usize = 5;
+    const LOOPS: u64 = 25_000;
+    const ADDS_PER_LOOP: u64 = 8;
+    #[cfg(target_arch = "x86_64")]
+    {
+        let mut best = f64::INFINITY;
+        for _ in 0..ROUNDS {
+            let (mut sum, mut loops) = (0u64, LOOPS);
+            let start = Instant::now();
+            // SAFETY: registers only; the loop ends when `loops` reaches 0 (it starts above 0).
+            unsafe {
+                std::arch::asm!(
+                    "2:",
+                    "add {sum}, 1", "add {sum}, 1", "add {sum}, 1", "add {sum}, 1",
+                    "add {sum}, 1", "add {sum}, 1", "add {sum}, 1", "add {sum}, 1",
+                    "dec {loops}",
+                    "jnz 2b",
+                    sum = inout(reg) sum,
+                    loops = inout(reg) loops,
+                    options(nomem, nostack),
+                );
+            }
+            let seconds = start.elapsed().as_secs_f64();
+            debug_assert_eq!((sum, loops), (LOOPS * ADDS_PER_LOOP, 0));
+            best = best.min(seconds);
+        }
+        Some((LOOPS * ADDS_PER_LOOP) as f64 / best / 1e9)
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (ROUNDS, LOOPS, ADDS_PER_LOOP);
+        None
+    }
+}
+
 /// The engine workloads: every implementation on the same work, repetitions interleaved.
 pub fn engines(names: &[&'static str], repetitions: usize) -> anyhow::Result<Vec<Measurement>> {
     let mut out = Vec::new();
     for w in standard_workloads(names)? {
         let implementations = Implementation::all();
         let mut times = vec![Vec::new(); implementations.len()];
+        let mut clocks = vec![Vec::new(); implementations.len()];
         let mut steps = vec![0; implementations.len()];
         for _ in 0..repetitions.max(1) {
             for (i, &imp) in implementations.iter().enumerate() {
                 let (s, t) = run_once(&w.experiment, w.runs, imp, batch_default());
+                clocks[i].extend(clock_ghz());
                 steps[i] = s;
                 times[i].push(t);
             }
         }
-        for ((imp, t), s) in implementations.iter().zip(times).zip(steps) {
+        for (((imp, t), s), mut ghz) in implementations.iter().zip(times).zip(steps).zip(clocks) {
             let mut m = summarize(w.name, &imp.name(), s, t);
             m.threads = Some(1);
-            out.push(
-                m.with("runs", w.runs)
-                    .with("episodes", w.experiment.episodes),
-            );
+            m = m
+                .with("runs", w.runs)
+                .with("episodes", w.experiment.episodes);
+            if !ghz.is_empty() {
+                ghz.sort_by(f64::total_cmp);
+                let ghz = ghz[ghz.len() / 2];
+                // Cycles of the median repetition at the median clock after the repetitions.
+                let cycles = ghz * 1e3 / m.msteps_per_s;
+                m = m.with("ghz", ghz).with("cycles_per_step", cycles);
+            }
+            out.push(m);
         }
     }
     Ok(out)

@@ -637,6 +637,14 @@ fn bench_measures_every_kernel_on_the_same_work() {
         assert!(m["seconds"].as_f64().unwrap() > 0.0, "{m}");
         assert_eq!(m["repetitions"], 1);
         assert_eq!(m["threads"], 1);
+        // The clock after the work, and the cycles per env-step it gives.
+        if cfg!(target_arch = "x86_64") {
+            let ghz = m["ghz"].as_f64().unwrap();
+            assert!((0.1..20.0).contains(&ghz), "{m}");
+            let cycles = m["cycles_per_step"].as_f64().unwrap();
+            let rate = m["msteps_per_s"].as_f64().unwrap();
+            assert!((cycles * rate / (ghz * 1e3) - 1.0).abs() < 1e-9, "{m}");
+        }
     }
     // The previous AVX-512 kernel is measured beside the new one for one release, and each
     // way of reading rows beside the other.
