@@ -418,8 +418,8 @@ pub fn header_line(header: &[&str]) -> String {
 }
 
 /// Appends the cells of CSV rows: numbers with the shortest text that reads back as the same
-/// value (Ryū; `{}` gives the same digits at ten times the cost, which shows in sweeps with
-/// tens of thousands of rows), empty for "not defined", commas between; text is quoted only
+/// value (zmij, in Ryū's notation; `{}` gives the same digits at many times the cost, which
+/// shows in sweeps with hundreds of thousands of rows), empty for "not defined", commas between; text is quoted only
 /// when it holds a comma, a quote or a line break.
 pub struct Cells<'a> {
     line: &'a mut String,
@@ -440,7 +440,18 @@ impl<'a> Cells<'a> {
 
     pub fn float(&mut self, v: f64) -> &mut Self {
         self.comma();
-        self.line.push_str(ryu::Buffer::new().format(v));
+        let mut buffer = zmij::Buffer::new();
+        let text = buffer.format(v);
+        // The text Ryū gives, which the files have always had: zmij writes a sign in positive
+        // exponents (1e+16), Ryū does not (1e16). Their digits are the same.
+        match text.split_once("e+") {
+            Some((mantissa, exponent)) => {
+                self.line.push_str(mantissa);
+                self.line.push('e');
+                self.line.push_str(exponent);
+            }
+            None => self.line.push_str(text),
+        }
         self
     }
 
@@ -499,6 +510,39 @@ pub fn write_toml(path: &std::path::Path, value: &impl serde::Serialize) -> anyh
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn floats_have_ryus_text() {
+        use rand_xoshiro::rand_core::{Rng, SeedableRng};
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(18);
+        let special = [
+            0.0,
+            -0.0,
+            1.0,
+            0.1,
+            -4.611,
+            1e15,
+            1e16,
+            123456789012345680.0,
+            -1e300,
+            1e-7,
+            5e-324,
+            f64::MAX,
+            f64::MIN_POSITIVE,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        // Every bit pattern at random, and the kind of values the files hold: rates, means.
+        let random = (0..200_000).map(|_| f64::from_bits(rng.next_u64()));
+        let ratios = (0..200_000).map(|i| (i % 1013) as f64 / (i % 997 + 1) as f64);
+        let mut line = String::new();
+        for v in special.into_iter().chain(random).chain(ratios) {
+            line.clear();
+            Cells::new(&mut line).float(v);
+            assert_eq!(line, ryu::Buffer::new().format(v), "{v:e}");
+        }
+    }
 
     #[test]
     fn a_directory_with_results_is_refused_unless_forced() {
