@@ -201,7 +201,7 @@ fn journal_records_are_checked_against_the_plan_and_damage_is_located() {
     let mut beyond = entries[0].clone();
     (beyond.run_start, beyond.run_end) = (100_000, 100_010);
     let mut journal = Journal::resume(&path, &intact).unwrap();
-    journal.write(&beyond).unwrap();
+    journal.write(&beyond.as_ref()).unwrap();
     drop(journal);
     let written = fs::read(&path).unwrap();
     refused(
@@ -225,7 +225,7 @@ fn journal_records_are_checked_against_the_plan_and_damage_is_located() {
     wrong.episodes[3].successes += 1;
     fs::write(&path, &pristine).unwrap();
     let mut journal = Journal::resume(&path, &intact).unwrap();
-    journal.write(&wrong).unwrap();
+    journal.write(&wrong.as_ref()).unwrap();
     drop(journal);
     refused(
         &file,

@@ -82,6 +82,32 @@ pub struct JournalEntry {
     pub episodes: Vec<crate::ipc::EpisodeSums>,
 }
 
+/// A `JournalEntry` whose episodes are borrowed (from a worker's message in shared memory):
+/// the same fields in the same order, so it encodes to the same bytes, without a copy of the
+/// few hundred kilobytes a job's sums take.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct JournalEntryRef<'a> {
+    pub point: u32,
+    pub run_start: u64,
+    pub run_end: u64,
+    pub env_steps: u64,
+    pub engine_seconds: f64,
+    pub episodes: &'a [crate::ipc::EpisodeSums],
+}
+
+impl JournalEntry {
+    pub fn as_ref(&self) -> JournalEntryRef<'_> {
+        JournalEntryRef {
+            point: self.point,
+            run_start: self.run_start,
+            run_end: self.run_end,
+            env_steps: self.env_steps,
+            engine_seconds: self.engine_seconds,
+            episodes: &self.episodes,
+        }
+    }
+}
+
 /// Magic bytes of an affordance-model file.
 pub const MODEL_MAGIC: [u8; 8] = *b"IRLMODEL";
 /// Current format version of affordance-model files.

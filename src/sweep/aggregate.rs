@@ -6,7 +6,7 @@
 use super::JobKey;
 use super::plan::SweepPlan;
 use crate::results::{EpisodeTally, PointTallies, Tallies};
-use irlab_schemas::files::JournalEntry;
+use irlab_schemas::files::JournalEntryRef;
 use std::collections::HashSet;
 use std::ops::Range;
 
@@ -82,7 +82,7 @@ impl Results {
     /// the plan: the point exists, the runs are the plan's (and the share's) and none recorded
     /// yet, every episode is there and its sums are what that many runs can give. The error
     /// says what is wrong.
-    pub fn add(&mut self, entry: &JournalEntry) -> Result<(), String> {
+    pub fn add(&mut self, entry: &JournalEntryRef) -> Result<(), String> {
         let point = entry.point as usize;
         let key = JobKey {
             point: entry.point,
@@ -142,7 +142,7 @@ impl Results {
                 "results for {key} overlap results already recorded"
             ));
         }
-        for (mine, sums) in self.tallies[point].episodes.iter_mut().zip(&entry.episodes) {
+        for (mine, sums) in self.tallies[point].episodes.iter_mut().zip(entry.episodes) {
             mine.merge(&EpisodeTally::from_sums(sums));
         }
         self.done[point].push(key.runs.clone());

@@ -231,7 +231,7 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
         let max_body = super::journal::max_body(longest.unwrap_or(0));
         Some(
             Journal::read(&journal_path, plan_hash, max_body, |entry| {
-                results.add(&entry)
+                results.add(&entry.as_ref())
             })
             .map_err(input_error)?,
         )

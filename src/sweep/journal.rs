@@ -16,7 +16,7 @@
 //! record that fails its checksum with records after it — is refused with its position: cutting
 //! there would throw away the good records behind it.
 
-use irlab_schemas::files::JournalEntry;
+use irlab_schemas::files::{JournalEntry, JournalEntryRef};
 use std::fs::{File, OpenOptions};
 use std::io::{BufReader, Read, Seek, SeekFrom, Write};
 use std::path::Path;
@@ -98,6 +98,8 @@ pub struct Journal {
     /// Records written since the last sync.
     unsynced: bool,
     last_sync: Instant,
+    /// The record being written, kept between records so that writing one allocates nothing.
+    record: Vec<u8>,
 }
 
 fn config() -> impl bincode::config::Config {
@@ -291,21 +293,29 @@ impl Journal {
             path,
             unsynced: false,
             last_sync: Instant::now(),
+            record: Vec::new(),
         }
     }
 
     /// Appends one entry without waiting for the disk; `sync` makes it durable.
-    pub fn write(&mut self, entry: &JournalEntry) -> Result<(), JournalError> {
-        let body = bincode::serde::encode_to_vec(entry, config()).expect("plain data encodes");
-        let mut record = Vec::with_capacity(RECORD_HEAD + body.len());
-        record.extend_from_slice(&(body.len() as u32).to_le_bytes());
-        record.extend_from_slice(&crc32fast::hash(&body).to_le_bytes());
-        record.extend_from_slice(&body);
+    pub fn write(&mut self, entry: &JournalEntryRef) -> Result<(), JournalError> {
+        // The body after room for its head (length, CRC-32), then the head.
+        let record = &mut self.record;
+        record.clear();
+        record.resize(RECORD_HEAD, 0);
+        bincode::serde::encode_into_std_write(entry, record, config())
+            .expect("plain data encodes into memory");
+        let body = &record[RECORD_HEAD..];
+        let head = [
+            (body.len() as u32).to_le_bytes(),
+            crc32fast::hash(body).to_le_bytes(),
+        ];
+        record[..RECORD_HEAD].copy_from_slice(head.as_flattened());
         let io = |source| JournalError::Io {
             path: self.path.clone(),
             source,
         };
-        self.file.write_all(&record).map_err(io)?;
+        self.file.write_all(&self.record).map_err(io)?;
         self.unsynced = true;
         Ok(())
     }
@@ -384,7 +394,7 @@ mod tests {
         let mut j = Journal::create(path, 42).unwrap();
         let mut ends = vec![std::fs::metadata(path).unwrap().len()];
         for e in entries {
-            j.write(e).unwrap();
+            j.write(&e.as_ref()).unwrap();
             j.sync().unwrap();
             ends.push(std::fs::metadata(path).unwrap().len());
         }
@@ -407,7 +417,7 @@ mod tests {
         assert_eq!(std::fs::metadata(&path).unwrap().len(), ends[2] + 7);
         let mut j = Journal::resume(&path, &intact).unwrap();
         assert_eq!(std::fs::metadata(&path).unwrap().len(), ends[2]);
-        j.write(&entry(2)).unwrap();
+        j.write(&entry(2).as_ref()).unwrap();
         let (entries, _) = all(&path, 42).unwrap();
         assert_eq!(entries.len(), 3);
         assert!(matches!(

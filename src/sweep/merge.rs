@@ -109,7 +109,7 @@ fn read_shard(
                 entry.point, entry.run_start, entry.run_end
             ));
         }
-        results.add(&entry)?;
+        results.add(&entry.as_ref())?;
         done += entry.run_end - entry.run_start;
         Ok(())
     })

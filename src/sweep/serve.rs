@@ -21,7 +21,7 @@ use iceoryx2::active_request::ActiveRequest;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
-use irlab_schemas::files::JournalEntry;
+use irlab_schemas::files::JournalEntryRef;
 use irlab_schemas::ipc::{
     ASSIGN_JOB, ASSIGN_STOP, Assignment, EpisodeSums, REPORT_DONE, REPORT_FAILED, REPORT_READY,
     WorkerReport,
@@ -343,13 +343,13 @@ impl<'a> Coordinator<'a> {
             };
             self.setup.queue.remove(pos);
         }
-        let entry = JournalEntry {
+        let entry = JournalEntryRef {
             point: report.point,
             run_start: report.run_start,
             run_end: report.run_end,
             env_steps: report.env_steps,
             engine_seconds: report.engine_seconds,
-            episodes: sums.to_vec(),
+            episodes: sums,
         };
         self.setup
             .results
