@@ -313,6 +313,7 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
     let workers_of = [1usize, 2];
     let cells = splits.len() * workers_of.len();
     let mut engine_times = Vec::new();
+    let mut engine_2_times = Vec::new();
     let mut sweep_times = vec![Vec::new(); cells];
     let mut cpu = vec![Vec::new(); cells];
     let mut coordinator_cpu = vec![Vec::new(); cells];
@@ -329,6 +330,7 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
             steps += run_once(exp, runs, Implementation::Batch(kernel), batch_default()).0;
         }
         engine_times.push(start.elapsed().as_secs_f64());
+        engine_2_times.push(engine_on_threads(&experiments, runs, kernel, 2));
         for (s, (_, job_runs)) in splits.iter().enumerate() {
             for (w, &workers) in workers_of.iter().enumerate() {
                 let i = s * workers_of.len() + w;
@@ -372,6 +374,14 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
         steps,
         engine_times,
     );
+    // Two threads taking whole points in turn: what two cores of this machine step without
+    // processes, messages or files.
+    let engine_2 = summarize(
+        "sweep",
+        &format!("engine alone ({})", kernel.name()),
+        steps,
+        engine_2_times,
+    );
     let mut out = vec![
         Measurement {
             threads: Some(1),
@@ -379,6 +389,16 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
         }
         .with("points", points)
         .with("runs", runs),
+        Measurement {
+            threads: Some(2),
+            ..engine_2.clone()
+        }
+        .with("points", points)
+        .with("runs", runs)
+        .with(
+            "speedup_vs_1_thread",
+            engine_2.msteps_per_s / engine.msteps_per_s,
+        ),
     ];
     for (s, (name, _)) in splits.iter().enumerate() {
         let mut rate_1 = 0.0;
@@ -390,7 +410,9 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
                 rate_1 = m.msteps_per_s;
             }
             let speedup = m.msteps_per_s / rate_1;
-            let overhead = m.seconds / engine.seconds * workers as f64 - 1.0;
+            // Against the engine alone on as many threads as there are workers.
+            let alone = if workers == 1 { &engine } else { &engine_2 };
+            let overhead = m.seconds / alone.seconds - 1.0;
             let vs_engine = m.msteps_per_s / (engine.msteps_per_s * workers as f64);
             m = m
                 .with("points", points)
@@ -413,6 +435,25 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
         }
     }
     Ok(out)
+}
+
+/// Seconds to step `runs` runs of every experiment on `threads` threads, each taking the next
+/// whole experiment in turn, as workers take whole points.
+fn engine_on_threads(experiments: &[Experiment], runs: u64, kernel: Kernel, threads: usize) -> f64 {
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let start = Instant::now();
+    std::thread::scope(|scope| {
+        for _ in 0..threads {
+            scope.spawn(|| {
+                while let Some(exp) =
+                    experiments.get(next.fetch_add(1, std::sync::atomic::Ordering::Relaxed))
+                {
+                    run_once(exp, runs, Implementation::Batch(kernel), batch_default());
+                }
+            });
+        }
+    });
+    start.elapsed().as_secs_f64()
 }
 
 /// Runs of the `advice` workload (`irl`, L = 0.5, C = 1, 100 episodes each).

@@ -676,9 +676,14 @@ fn bench_runs_the_sweep_path_with_one_and_two_workers() {
         "100",
     ]);
     let sweep: Vec<_> = lines.iter().filter(|m| m["workload"] == "sweep").collect();
-    // The engine alone, then the default split and whole points, each with 1 and 2 workers.
-    assert_eq!(sweep.len(), 5, "{lines:?}");
-    let cells: Vec<_> = sweep[1..]
+    // The engine alone on 1 and 2 threads, then the default split and whole points, each with
+    // 1 and 2 workers.
+    assert_eq!(sweep.len(), 6, "{lines:?}");
+    assert_eq!(
+        (&sweep[0]["threads"], &sweep[1]["threads"]),
+        (&1.into(), &2.into())
+    );
+    let cells: Vec<_> = sweep[2..]
         .iter()
         .map(|m| (m["impl"].as_str().unwrap(), m["workers"].as_u64().unwrap()))
         .collect();
@@ -696,10 +701,10 @@ fn bench_runs_the_sweep_path_with_one_and_two_workers() {
         assert_eq!(m["runs"], 100, "{m}");
     }
     // Whole points: one job per point; the default cuts the points finer for two workers.
-    assert_eq!(sweep[3]["jobs"], 2);
     assert_eq!(sweep[4]["jobs"], 2);
-    assert!(sweep[2]["jobs"].as_u64().unwrap() > 2, "{:?}", sweep[2]);
-    assert!(sweep[2]["cpu_percent"].as_f64().unwrap() > 0.0);
+    assert_eq!(sweep[5]["jobs"], 2);
+    assert!(sweep[3]["jobs"].as_u64().unwrap() > 2, "{:?}", sweep[3]);
+    assert!(sweep[3]["cpu_percent"].as_f64().unwrap() > 0.0);
     assert_bad_input(&["bench", "--repeat", "0"], &["--repeat"]);
     assert_bad_input(&["bench", "--sweep-runs", "0"], &["--sweep-runs"]);
 }
