@@ -443,12 +443,12 @@ impl<'a> Cells<'a> {
         let mut buffer = zmij::Buffer::new();
         let text = buffer.format(v);
         // The text Ryū gives, which the files have always had: zmij writes a sign in positive
-        // exponents (1e+16), Ryū does not (1e16). Their digits are the same.
-        match text.split_once("e+") {
-            Some((mantissa, exponent)) => {
-                self.line.push_str(mantissa);
-                self.line.push('e');
-                self.line.push_str(exponent);
+        // exponents (1e+16), Ryū does not (1e16). Their digits are the same. (A search for one
+        // byte: a search for "e+" set up a substring searcher for every number.)
+        match text.find('+') {
+            Some(sign) => {
+                self.line.push_str(&text[..sign]);
+                self.line.push_str(&text[sign + 1..]);
             }
             None => self.line.push_str(text),
         }
