@@ -419,8 +419,8 @@ pub fn header_line(header: &[&str]) -> String {
 
 /// Appends the cells of CSV rows: numbers with the shortest text that reads back as the same
 /// value (zmij, in Ryū's notation; `{}` gives the same digits at many times the cost, which
-/// shows in sweeps with hundreds of thousands of rows), empty for "not defined", commas between; text is quoted only
-/// when it holds a comma, a quote or a line break.
+/// shows in sweeps with hundreds of thousands of rows), empty for "not defined", commas
+/// between; text is quoted only when it holds a comma, a quote or a line break.
 pub struct Cells<'a> {
     line: &'a mut String,
     first: bool,

@@ -402,6 +402,14 @@ mod tests {
     }
 
     #[test]
+    fn a_borrowed_entry_encodes_to_the_bytes_of_the_entry() {
+        let e = entry(3);
+        let owned = bincode::serde::encode_to_vec(&e, config()).unwrap();
+        let borrowed = bincode::serde::encode_to_vec(e.as_ref(), config()).unwrap();
+        assert_eq!(owned, borrowed);
+    }
+
+    #[test]
     fn entries_survive_and_a_torn_tail_is_cut_off_on_resume() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("journal.bin");
