@@ -70,34 +70,26 @@ pub struct TrainerTrainingV1 {
 }
 
 /// One record of a sweep's journal (`journal.bin`): a completed job, runs `run_start..run_end`
-/// of point `point`, summed per episode.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct JournalEntry {
+/// of point `point`, summed per episode. `E` holds the episodes: a `Vec` as read back, or a
+/// slice borrowed from a worker's message in shared memory (`JournalEntryRef`), which encodes
+/// to the same bytes without a copy of the few hundred kilobytes a job's sums take.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct JournalEntry<E = Vec<crate::ipc::EpisodeSums>> {
     pub point: u32,
     pub run_start: u64,
     pub run_end: u64,
     pub env_steps: u64,
     pub engine_seconds: f64,
     /// One element per episode, in order.
-    pub episodes: Vec<crate::ipc::EpisodeSums>,
+    pub episodes: E,
 }
 
-/// A `JournalEntry` whose episodes are borrowed (from a worker's message in shared memory):
-/// the same fields in the same order, so it encodes to the same bytes, without a copy of the
-/// few hundred kilobytes a job's sums take.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct JournalEntryRef<'a> {
-    pub point: u32,
-    pub run_start: u64,
-    pub run_end: u64,
-    pub env_steps: u64,
-    pub engine_seconds: f64,
-    pub episodes: &'a [crate::ipc::EpisodeSums],
-}
+/// A journal entry whose episodes are borrowed.
+pub type JournalEntryRef<'a> = JournalEntry<&'a [crate::ipc::EpisodeSums]>;
 
 impl JournalEntry {
     pub fn as_ref(&self) -> JournalEntryRef<'_> {
-        JournalEntryRef {
+        JournalEntry {
             point: self.point,
             run_start: self.run_start,
             run_end: self.run_end,

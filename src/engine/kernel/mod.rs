@@ -85,8 +85,9 @@
 //! fixed by their `GATHER` parameter: by gathers of slot pairs, or by one load per lane and a
 //! transpose. The layout was designed on a processor where a gather costs about one load per
 //! lane; on others (microcode that makes gathers safe makes them slow) it costs several, and
-//! there the loads step `rl` 1.4–1.75× as fast (BENCHMARKS.md). `Kernel::detect` times both once per process
-//! (`gathers_are_faster`) and takes the faster; the bits are the same either way.
+//! there the loads step `rl` 1.4–1.75× as fast (BENCHMARKS.md). `Kernel::detect` times both
+//! once per process (`gathers_are_faster`) and takes the faster; the bits are the same either
+//! way.
 
 pub mod layout;
 pub mod simd;
