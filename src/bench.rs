@@ -171,7 +171,7 @@ pub fn run_once(
         ),
     }
     let seconds = start.elapsed().as_secs_f64();
-    (tallies.episodes.iter().map(|t| t.steps).sum(), seconds)
+    (tallies.total().steps, seconds)
 }
 
 /// A sink that only adds up the steps: what the engine costs without the per-episode tallies.
@@ -609,8 +609,8 @@ fn advised_run(
         let tallies = &parts[0];
         Ok(AdvisedRun {
             seconds,
-            steps: tallies.episodes.iter().map(|t| t.steps).sum(),
-            questions: tallies.episodes.iter().map(|t| t.asked).sum(),
+            steps: tallies.total().steps,
+            questions: tallies.total().asked,
             traffic,
             advisor_cpu,
         })

@@ -64,8 +64,7 @@ fn pilot(exp: &Experiment) -> (f64, f64) {
     );
     let seconds = start.elapsed().as_secs_f64().max(1e-9);
     let per_episode: Vec<f64> = tallies
-        .episodes
-        .iter()
+        .episodes()
         .map(|t| t.steps as f64 / PILOT_RUNS as f64)
         .collect();
     let steps: f64 = per_episode.iter().sum();

@@ -2,7 +2,7 @@
 //! terminal, log lines otherwise. The time left is only shown once some work has finished in
 //! this process (before that there is nothing to extrapolate from).
 
-use crate::engine::{EpisodeRecord, Sink};
+use crate::engine::{EpisodeRecord, PlainEpisode, Sink};
 use std::io::IsTerminal;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
@@ -151,6 +151,15 @@ impl<S: Sink> Sink for Counting<'_, S> {
         self.inner.episode(run, episode, record);
         self.episodes += 1;
         self.steps += record.steps as u64;
+        if self.episodes >= 256 {
+            self.publish();
+        }
+    }
+
+    fn plain_episode(&mut self, run: u64, episode: u32, plain: PlainEpisode) {
+        self.inner.plain_episode(run, episode, plain);
+        self.episodes += 1;
+        self.steps += plain.steps as u64;
         if self.episodes >= 256 {
             self.publish();
         }

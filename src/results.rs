@@ -6,7 +6,7 @@
 //! however runs were split over threads, batches, jobs or workers.
 
 use crate::engine::external::AdviceTraffic;
-use crate::engine::{AdviceCounts, EpisodeRecord, Outcome, Sink, TeachingCounts};
+use crate::engine::{AdviceCounts, EpisodeRecord, Outcome, PlainEpisode, Sink, TeachingCounts};
 use crate::output::{AtomicFile, Cells, OutputError, header_line, write_csv, write_csv_parallel};
 use irlab_schemas::ipc::EpisodeSums;
 use irlab_schemas::manifest::AdviceSummary;
@@ -144,6 +144,29 @@ impl EpisodeTally {
             self.timed_out += a.timed_out as u64;
             self.rejected += a.rejected as u64;
         }
+    }
+
+    /// `add(&plain.record())`: the fields a plain episode changes.
+    #[inline]
+    pub fn add_plain(&mut self, plain: PlainEpisode) {
+        let steps = plain.steps as u64;
+        let reward = plain.outcome.reward_centi(plain.steps);
+        let success = (plain.outcome == Outcome::Success) as u64;
+        self.runs += 1;
+        self.successes += success;
+        self.failures += (plain.outcome == Outcome::Failure) as u64;
+        self.truncations += (plain.outcome == Outcome::Truncated) as u64;
+        self.success_steps += success * steps;
+        self.steps += steps;
+        self.steps_sq += (steps as u128).pow(2);
+        self.reward_centi += reward;
+        self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
+        let advised = plain.advised as u64;
+        self.advised += advised;
+        self.given += advised;
+        self.attention += advised;
+        self.asked += advised;
+        self.answered += advised;
     }
 
     /// Whether these sums are what `runs` runs of at most `max_steps` actions can give: the
@@ -284,6 +307,76 @@ impl EpisodeTally {
     }
 }
 
+/// The sums of one episode's plain episodes (`PlainEpisode`) over runs, from which every field
+/// of their `EpisodeTally` follows exactly (`add_to`): the reward is 101 · successes − 99 ·
+/// failures − actions, and the square of an outcome's reward c − s sums to n c² − 2 c Σs + Σs².
+/// In one cache line, where an `EpisodeTally` takes six: adding a plain episode to one cost
+/// the fastest kernel a fifth of its time, most of it waiting for the lines of a tally.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+#[repr(C, align(64))]
+struct PlainTally {
+    /// Episodes per outcome (`Outcome as usize`), and in all (the last).
+    count: [u32; 4],
+    /// Σ actions per outcome.
+    steps: [u64; 3],
+    steps_sq: u64,
+    advised: u64,
+}
+
+impl PlainTally {
+    /// Episodes it takes before its sums are added to an `EpisodeTally`: with at most
+    /// fewer than `STEPS` actions each, Σ actions² stays below 2⁶².
+    const EPISODES: u32 = 1 << 20;
+    /// Actions an episode may have to be added here.
+    const STEPS: u32 = 1 << 21;
+
+    /// Adds `plain`, or says it cannot (it is full, or `plain` too long) and changes nothing.
+    #[inline]
+    fn add(&mut self, plain: PlainEpisode) -> bool {
+        if self.count[3] == Self::EPISODES || plain.steps >= Self::STEPS {
+            return false;
+        }
+        let steps = plain.steps as u64;
+        self.count[plain.outcome as usize] += 1;
+        self.count[3] += 1;
+        self.steps[plain.outcome as usize] += steps;
+        self.steps_sq += steps * steps;
+        self.advised += plain.advised as u64;
+        true
+    }
+
+    /// Adds its sums to `tally`, as `EpisodeTally::add_plain` of each of its episodes would.
+    fn add_to(&self, tally: &mut EpisodeTally) {
+        let [successes, failures, truncations, runs] = self.count.map(u64::from);
+        let [success_steps, failure_steps, truncation_steps] = self.steps;
+        let steps = success_steps + failure_steps + truncation_steps;
+        let reward = 101 * successes as i64 - 99 * failures as i64 - steps as i64;
+        let wide = |v: u64| v as i128;
+        let reward_sq = 101 * 101 * wide(successes) + 99 * 99 * wide(failures)
+            - 2 * 101 * wide(success_steps)
+            + 2 * 99 * wide(failure_steps)
+            + wide(self.steps_sq);
+        let plain = EpisodeTally {
+            runs,
+            successes,
+            failures,
+            truncations,
+            steps,
+            steps_sq: self.steps_sq as u128,
+            success_steps,
+            reward_centi: reward,
+            reward_centi_sq: reward_sq as u128,
+            advised: self.advised,
+            given: self.advised,
+            attention: self.advised,
+            asked: self.advised,
+            answered: self.advised,
+            ..EpisodeTally::default()
+        };
+        tally.merge(&plain);
+    }
+}
+
 /// Mean, sample standard deviation and 95 % confidence half-width from exact integer sums of
 /// values scaled by `scale`.
 struct Moments {
@@ -337,51 +430,82 @@ fn t_quantile_975(dof: u64) -> f64 {
 }
 
 /// Per-episode tallies of one experiment (or one part of it).
-#[derive(Debug, Clone, PartialEq, Eq)]
+///
+/// The plain episodes (`Sink::plain_episode`), nearly all of them, are added to a compact
+/// `PlainTally` per episode, the rest to the episode's `EpisodeTally`; an episode's tally
+/// (`episodes`) is the two together.
+#[derive(Debug, Clone)]
 pub struct Tallies {
-    pub episodes: Vec<EpisodeTally>,
+    others: Vec<EpisodeTally>,
+    /// Empty until the first plain episode (tallies read from results have none).
+    plain: Vec<PlainTally>,
 }
 
 impl Tallies {
     pub fn new(episodes: u32) -> Tallies {
+        Tallies::from_episodes(vec![EpisodeTally::default(); episodes as usize])
+    }
+
+    pub fn from_episodes(episodes: Vec<EpisodeTally>) -> Tallies {
         Tallies {
-            episodes: vec![EpisodeTally::default(); episodes as usize],
+            others: episodes,
+            plain: Vec::new(),
         }
     }
 
+    /// The tally of every episode, in order.
+    pub fn episodes(&self) -> impl ExactSizeIterator<Item = EpisodeTally> + '_ {
+        self.others.iter().enumerate().map(|(e, others)| {
+            let mut tally = *others;
+            if let Some(plain) = self.plain.get(e) {
+                plain.add_to(&mut tally);
+            }
+            tally
+        })
+    }
+
+    /// Every episode in one tally.
+    pub fn total(&self) -> EpisodeTally {
+        let mut total = EpisodeTally::default();
+        for tally in self.episodes() {
+            total.merge(&tally);
+        }
+        total
+    }
+
+    /// Adds `tally` to episode `episode` (0-based).
+    pub fn merge_episode(&mut self, episode: usize, tally: &EpisodeTally) {
+        self.others[episode].merge(tally);
+    }
+
     pub fn merge(&mut self, other: &Tallies) {
-        for (mine, theirs) in self.episodes.iter_mut().zip(&other.episodes) {
-            mine.merge(theirs);
+        for (mine, theirs) in self.others.iter_mut().zip(other.episodes()) {
+            mine.merge(&theirs);
         }
     }
 
     pub fn rows(&self) -> impl Iterator<Item = EpisodeRow> + '_ {
-        self.episodes
-            .iter()
+        self.episodes()
             .enumerate()
             .map(|(e, tally)| tally.row(e as u32 + 1))
     }
 
     /// The rows of `evals.csv`: the episodes after which runs were evaluated.
     pub fn eval_rows(&self) -> impl Iterator<Item = EvalRow> + '_ {
-        self.episodes
-            .iter()
+        self.episodes()
             .enumerate()
             .filter_map(|(e, tally)| tally.eval_row(e as u32 + 1))
     }
 
     /// Whether any run was evaluated (the experiment writes `evals.csv`).
     pub fn has_evaluations(&self) -> bool {
-        self.episodes.iter().any(|t| t.eval_runs > 0)
+        self.episodes().any(|t| t.eval_runs > 0)
     }
 
     /// The experiment in a few numbers (`summary.csv`); `threshold_steps` is the level of
     /// `episode_to_threshold`.
     pub fn summary(&self, threshold_steps: f64) -> SummaryRow {
-        let mut total = EpisodeTally::default();
-        for t in &self.episodes {
-            total.merge(t);
-        }
+        let total = self.total();
         let runs = total.run_ends;
         let per_run = |sum: u64| {
             if runs == 0 {
@@ -417,9 +541,9 @@ impl Tallies {
             asks: per_run(total.asks),
             attention: per_run(total.attention),
             budget_spent_by_episode: {
-                let out: u64 = self.episodes.iter().map(|t| t.budget_out).sum();
+                let out: u64 = self.episodes().map(|t| t.budget_out).sum();
                 let weighted: u64 = (1..)
-                    .zip(&self.episodes)
+                    .zip(self.episodes())
                     .map(|(e, t)| e * t.budget_out)
                     .sum();
                 (out > 0).then(|| weighted as f64 / out as f64)
@@ -430,8 +554,7 @@ impl Tallies {
             eval_auc_reward: evaluated.then(|| {
                 // Each evaluation point's reward is a run's mean over its evaluation episodes.
                 let per_point = self
-                    .episodes
-                    .iter()
+                    .episodes()
                     .find(|t| t.eval_runs > 0)
                     .map_or(1, |t| t.eval_episodes / t.eval_runs);
                 total.run_eval_reward_centi as f64 / (runs.max(1) * per_point) as f64 / 100.0
@@ -460,9 +583,32 @@ pub fn episode_to_threshold(steps: &[f64], level: f64) -> Option<u32> {
     first
 }
 
+impl PartialEq for Tallies {
+    /// Equal when every episode's tally is, however it was added up.
+    fn eq(&self, other: &Tallies) -> bool {
+        self.episodes().eq(other.episodes())
+    }
+}
+
+impl Eq for Tallies {}
+
 impl Sink for Tallies {
     fn episode(&mut self, _run: u64, episode: u32, record: EpisodeRecord) {
-        self.episodes[episode as usize].add(&record);
+        self.others[episode as usize].add(&record);
+    }
+
+    #[inline]
+    fn plain_episode(&mut self, _run: u64, episode: u32, plain: PlainEpisode) {
+        if self.plain.is_empty() {
+            self.plain = vec![PlainTally::default(); self.others.len()];
+        }
+        let e = episode as usize;
+        if !self.plain[e].add(plain) {
+            // Its sums are as large as `PlainTally` holds.
+            self.plain[e].add_to(&mut self.others[e]);
+            self.plain[e] = PlainTally::default();
+            self.others[e].add_plain(plain);
+        }
     }
 }
 
@@ -509,6 +655,10 @@ impl<A: Sink, B: Sink> Sink for (A, B) {
         self.0.episode(run, episode, record);
         self.1.episode(run, episode, record);
     }
+    fn plain_episode(&mut self, run: u64, episode: u32, plain: PlainEpisode) {
+        self.0.plain_episode(run, episode, plain);
+        self.1.plain_episode(run, episode, plain);
+    }
     fn run_finished(&mut self, run: u64, q: &[f32]) {
         self.0.run_finished(run, q);
         self.1.run_finished(run, q);
@@ -520,6 +670,11 @@ impl<S: Sink> Sink for Option<S> {
     fn episode(&mut self, run: u64, episode: u32, record: EpisodeRecord) {
         if let Some(sink) = self {
             sink.episode(run, episode, record);
+        }
+    }
+    fn plain_episode(&mut self, run: u64, episode: u32, plain: PlainEpisode) {
+        if let Some(sink) = self {
+            sink.plain_episode(run, episode, plain);
         }
     }
     fn run_finished(&mut self, run: u64, q: &[f32]) {
@@ -733,17 +888,17 @@ pub fn write_sweep(
     match streamed {
         Some(episodes) => episodes.finish(points.len() as u32)?,
         None => {
-            let rows: Vec<(u32, u32, &EpisodeTally)> = points
+            let rows: Vec<(u32, u32, EpisodeTally)> = points
                 .iter()
                 .flat_map(|&(id, tallies, _)| {
-                    (1..).zip(&tallies.episodes).map(move |(e, t)| (id, e, t))
+                    (1..).zip(tallies.episodes()).map(move |(e, t)| (id, e, t))
                 })
                 .collect();
             write_csv_parallel(
                 &dir.join(EPISODES_CSV),
                 &with_point(&EPISODE_COLUMNS),
                 &rows,
-                |cells, &(id, episode, tally)| point_episode_cells(cells, id, episode, tally),
+                |cells, &(id, episode, tally)| point_episode_cells(cells, id, episode, &tally),
             )?;
         }
     }
@@ -809,8 +964,8 @@ impl SweepEpisodes {
                 waiting.insert(id, tallies);
                 while let Some(tallies) = waiting.remove(&next) {
                     text.clear();
-                    for (episode, tally) in (1..).zip(&tallies.episodes) {
-                        point_episode_cells(&mut Cells::new(&mut text), next, episode, tally);
+                    for (episode, tally) in (1..).zip(tallies.episodes()) {
+                        point_episode_cells(&mut Cells::new(&mut text), next, episode, &tally);
                         text.push('\n');
                     }
                     file.write_all(text.as_bytes())
@@ -865,13 +1020,12 @@ impl Drop for SweepEpisodes {
     }
 }
 
-/// Totals of the advice of an experiment for its manifest.
+/// Totals of the advice of an experiment for its manifest, from the tally of all its episodes.
 pub fn advice_summary(
-    tallies: &Tallies,
+    total: &EpisodeTally,
     traffic: Option<&AdviceTraffic>,
     timeout_ms: Option<u64>,
 ) -> AdviceSummary {
-    let sum = |f: fn(&EpisodeTally) -> u64| tallies.episodes.iter().map(f).sum();
     AdviceSummary {
         advisor: if traffic.is_some() {
             "external"
@@ -880,10 +1034,10 @@ pub fn advice_summary(
         }
         .into(),
         timeout_ms,
-        asked: sum(|t| t.asked),
-        answered: sum(|t| t.answered),
-        timed_out: sum(|t| t.timed_out),
-        rejected: sum(|t| t.rejected),
+        asked: total.asked,
+        answered: total.answered,
+        timed_out: total.timed_out,
+        rejected: total.rejected,
         late_or_duplicate: traffic.map_or(0, |t| t.late_or_duplicate),
         latency_p50_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.5)),
         latency_p99_ms: traffic.and_then(|t| t.latencies.quantile_ms(0.99)),
@@ -900,10 +1054,10 @@ mod tests {
         (0..points)
             .map(|p| {
                 let mut t = Tallies::new(episodes);
-                for (e, tally) in t.episodes.iter_mut().enumerate() {
-                    let steps = 3 + (p * 7 + e as u32 * 5) % 40;
-                    tally.add(&record(steps, Outcome::Success));
-                    tally.add(&record(steps + 1, Outcome::Failure));
+                for e in 0..episodes {
+                    let steps = 3 + (p * 7 + e * 5) % 40;
+                    t.episode(0, e, record(steps, Outcome::Success));
+                    t.episode(1, e, record(steps + 1, Outcome::Failure));
                 }
                 t
             })
@@ -1025,6 +1179,66 @@ mod tests {
             start.add(&r);
             proptest::prop_assert_eq!(start, merged);
         }
+
+        /// Plain episodes add up in their compact tallies to what their records add up to,
+        /// mixed with other records in the same episodes.
+        #[test]
+        fn plain_episodes_tally_as_their_records(
+            episodes in proptest::collection::vec(
+                (0u32..4, 1u32..20_000, 0usize..3, 0u32..100, proptest::bool::ANY),
+                1..200,
+            ),
+        ) {
+            let (mut fast, mut records) = (Tallies::new(4), Tallies::new(4));
+            for (run, (episode, steps, outcome, advised, plain)) in episodes.into_iter().enumerate() {
+                let outcome = [Outcome::Success, Outcome::Failure, Outcome::Truncated][outcome];
+                let p = PlainEpisode { steps, outcome, advised: advised.min(steps) };
+                let r = if plain {
+                    fast.plain_episode(run as u64, episode, p);
+                    p.record()
+                } else {
+                    let r = EpisodeRecord {
+                        run_total: Some(crate::engine::RunTotal::default()),
+                        ..p.record()
+                    };
+                    fast.episode(run as u64, episode, r);
+                    r
+                };
+                records.others[episode as usize].merge(&EpisodeTally::of(&r));
+            }
+            proptest::prop_assert_eq!(&fast, &records);
+            proptest::prop_assert_eq!(fast.total(), records.total());
+        }
+    }
+
+    /// A compact tally that is full, or an episode too long for one, goes to the episode's
+    /// `EpisodeTally`, and the sums stay exact.
+    #[test]
+    fn plain_tallies_overflow_into_the_episode_tally() {
+        let (mut fast, mut records) = (Tallies::new(2), Tallies::new(2));
+        let episodes = PlainTally::EPISODES as u64 * 2 + 3;
+        for run in 0..episodes {
+            let steps = PlainTally::STEPS - 1 - (run % 7) as u32;
+            let outcome =
+                [Outcome::Success, Outcome::Failure, Outcome::Truncated][run as usize % 3];
+            let p = PlainEpisode {
+                steps,
+                outcome,
+                advised: run as u32 % 5,
+            };
+            fast.plain_episode(run, 1, p);
+            records.others[1].add(&p.record());
+        }
+        assert!(fast.plain[1].count[3] < PlainTally::EPISODES);
+        let long = PlainEpisode {
+            steps: PlainTally::STEPS,
+            outcome: Outcome::Truncated,
+            advised: 0,
+        };
+        fast.plain_episode(0, 0, long);
+        records.others[0].add(&long.record());
+        assert_eq!(fast, records);
+        assert_eq!(fast.total().runs, episodes + 1);
     }
 
     #[test]

@@ -236,7 +236,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             records.records.extend(r.records);
         }
     }
-    let env_steps: u64 = tallies.episodes.iter().map(|t| t.steps).sum();
+    let env_steps = tallies.total().steps;
 
     results::write_experiment(
         &args.out,
@@ -261,7 +261,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         trainer: trainer.map(|t| t.provenance),
         advice: (spec.method == Method::Irl).then(|| {
             advice_summary(
-                &tallies,
+                &tallies.total(),
                 traffic.as_ref(),
                 external.then_some(args.advice_timeout_ms),
             )

@@ -16,8 +16,8 @@ use super::kernel::layout::{FULL, Layout, ROWS, Recorded, record};
 use super::kernel::simd::Simd;
 use super::kernel::{Kernel, layout::BLOCK};
 use super::{
-    AdviceCounts, EpisodeRecord, EvalResult, Evaluation, Experiment, Outcome, RunTotal, Sink,
-    Tables, TeachingCounts,
+    AdviceCounts, EpisodeRecord, EvalResult, Evaluation, Experiment, Outcome, PlainEpisode,
+    RunTotal, Sink, Tables, TeachingCounts,
 };
 use crate::rng::{self, xoshiro_next};
 
@@ -271,7 +271,18 @@ fn report<const L: usize, const ADVICE: bool>(
     let episode = chunk.episode.0[k];
     let last = episode + 1 == layout.episodes;
     let eval = evaluator.and_then(|e| e.after(chunk, k, layout, episode + 1));
-    let teaching = match layout.advice.as_ref().and_then(|a| a.teaching) {
+    let teacher = layout.advice.as_ref().and_then(|a| a.teaching);
+    if !last && eval.is_none() && (!ADVICE || teacher.is_none()) {
+        let plain = PlainEpisode {
+            steps,
+            outcome,
+            advised: counts.advised,
+        };
+        sink.plain_episode(chunk.run[k], episode, plain);
+        chunk.episode.0[k] += 1;
+        return;
+    }
+    let teaching = match teacher {
         _ if !ADVICE => TeachingCounts::NONE,
         None => TeachingCounts::random(counts.advised),
         Some(t) => {

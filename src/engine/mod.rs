@@ -125,17 +125,35 @@ pub struct EpisodeRecord {
 impl EpisodeRecord {
     /// The record of an episode without teaching, evaluation or external advice.
     pub const fn plain(steps: u32, outcome: Outcome) -> EpisodeRecord {
-        EpisodeRecord {
+        PlainEpisode {
             steps,
             outcome,
             advised: 0,
-            teaching: TeachingCounts::NONE,
-            advice: AdviceCounts {
-                asked: 0,
-                answered: 0,
-                timed_out: 0,
-                rejected: 0,
-            },
+        }
+        .record()
+    }
+}
+
+/// An episode as the paper's experiments have nearly all of them: no evaluation after it, not
+/// its run's last, and no teacher or the paper's (`TeachingCounts::random`) with the built-in
+/// advisor (`AdviceCounts::builtin`), so that its length, outcome and advised actions say
+/// everything (`record`). Sinks that aggregate add it faster than its record
+/// (`Sink::plain_episode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct PlainEpisode {
+    pub steps: u32,
+    pub outcome: Outcome,
+    pub advised: u32,
+}
+
+impl PlainEpisode {
+    pub const fn record(self) -> EpisodeRecord {
+        EpisodeRecord {
+            steps: self.steps,
+            outcome: self.outcome,
+            advised: self.advised,
+            teaching: TeachingCounts::random(self.advised),
+            advice: AdviceCounts::builtin(self.advised),
             eval: None,
             run_total: None,
         }
@@ -271,6 +289,10 @@ impl AdviceCounts {
 /// Receives results as engines produce them, in no particular order of runs.
 pub trait Sink {
     fn episode(&mut self, run: u64, episode: u32, record: EpisodeRecord);
+    /// `episode` with `plain.record()`, to which it must be equal in effect.
+    fn plain_episode(&mut self, run: u64, episode: u32, plain: PlainEpisode) {
+        self.episode(run, episode, plain.record());
+    }
     /// A run finished all its episodes; `q` is its final table, `REGULAR_STATES × ACTIONS`.
     fn run_finished(&mut self, _run: u64, _q: &[f32]) {}
 }

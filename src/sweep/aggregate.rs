@@ -142,8 +142,8 @@ impl Results {
                 "results for {key} overlap results already recorded"
             ));
         }
-        for (mine, sums) in self.tallies[point].episodes.iter_mut().zip(entry.episodes) {
-            mine.merge(&EpisodeTally::from_sums(sums));
+        for (e, sums) in entry.episodes.iter().enumerate() {
+            self.tallies[point].merge_episode(e, &EpisodeTally::from_sums(sums));
         }
         self.done[point].push(key.runs.clone());
         self.runs_done += runs;
@@ -154,16 +154,12 @@ impl Results {
     }
 
     /// Every point's every episode in one tally (for the totals of the manifest).
-    pub fn total(&self) -> Tallies {
+    pub fn total(&self) -> EpisodeTally {
         let mut total = EpisodeTally::default();
         for tallies in &self.tallies {
-            for tally in &tallies.episodes {
-                total.merge(tally);
-            }
+            total.merge(&tallies.total());
         }
-        Tallies {
-            episodes: vec![total],
-        }
+        total
     }
 
     /// The points' tallies as the result files take them.

@@ -84,7 +84,7 @@ pub fn write_results(
         runs_per_point: plan.runs,
         points: plan.points.len(),
         runs: plan.runs * plan.points.len() as u64,
-        env_steps: total.episodes.iter().map(|t| t.steps).sum(),
+        env_steps: total.steps,
         trainers,
         affordances,
         advice: plan.points.iter().any(|p| p.advisor.is_some()).then(|| {

@@ -245,16 +245,13 @@ fn run_one(
     match outcome {
         Ok(Some((tallies, traffic))) => {
             report.kind = REPORT_DONE;
-            report.env_steps = tallies.episodes.iter().map(|t| t.steps).sum();
+            report.env_steps = tallies.total().steps;
             report.engine_seconds = start.elapsed().as_secs_f64();
             report.late_or_duplicate = traffic.late_or_duplicate;
             for (out, &n) in report.latency.iter_mut().zip(&traffic.latencies.buckets) {
                 *out = n.min(u32::MAX as u64) as u32;
             }
-            Some((
-                report,
-                tallies.episodes.iter().map(|t| t.to_sums()).collect(),
-            ))
+            Some((report, tallies.episodes().map(|t| t.to_sums()).collect()))
         }
         Ok(None) => None,
         Err(message) => {
