@@ -310,8 +310,8 @@ impl EpisodeTally {
 /// The sums of one episode's plain episodes (`PlainEpisode`) over runs, from which every field
 /// of their `EpisodeTally` follows exactly (`add_to`): the reward is 101 · successes − 99 ·
 /// failures − actions, and the square of an outcome's reward c − s sums to n c² − 2 c Σs + Σs².
-/// In one cache line, where an `EpisodeTally` takes six: adding a plain episode to one cost
-/// the fastest kernel a fifth of its time, most of it waiting for the lines of a tally.
+/// In one cache line, where an `EpisodeTally` spans more than five: adding a plain episode to
+/// one cost the fastest kernel a fifth of its time, most of it waiting for a tally's lines.
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
 #[repr(C, align(64))]
 struct PlainTally {
@@ -324,10 +324,10 @@ struct PlainTally {
 }
 
 impl PlainTally {
-    /// Episodes it takes before its sums are added to an `EpisodeTally`: with at most
-    /// fewer than `STEPS` actions each, Σ actions² stays below 2⁶².
+    /// Episodes it takes before its sums are added to an `EpisodeTally`: with fewer than
+    /// `STEPS` actions each, Σ actions² stays below 2⁶².
     const EPISODES: u32 = 1 << 20;
-    /// Actions an episode may have to be added here.
+    /// An episode is added here only with fewer actions than this.
     const STEPS: u32 = 1 << 21;
 
     /// Adds `plain`, or says it cannot (it is full, or `plain` too long) and changes nothing.
@@ -604,7 +604,8 @@ impl Sink for Tallies {
         }
         let e = episode as usize;
         if !self.plain[e].add(plain) {
-            // Its sums are as large as `PlainTally` holds.
+            // Full, or the episode too long for it: its sums and the episode go to the
+            // episode's `EpisodeTally`.
             self.plain[e].add_to(&mut self.others[e]);
             self.plain[e] = PlainTally::default();
             self.others[e].add_plain(plain);
