@@ -136,6 +136,15 @@ impl<'c, S> Counting<'c, S> {
         }
     }
 
+    /// Counts an episode of `steps` actions, published every 256 episodes.
+    fn count(&mut self, steps: u32) {
+        self.episodes += 1;
+        self.steps += steps as u64;
+        if self.episodes >= 256 {
+            self.publish();
+        }
+    }
+
     fn publish(&mut self) {
         self.counter
             .episodes
@@ -149,20 +158,12 @@ impl<'c, S> Counting<'c, S> {
 impl<S: Sink> Sink for Counting<'_, S> {
     fn episode(&mut self, run: u64, episode: u32, record: EpisodeRecord) {
         self.inner.episode(run, episode, record);
-        self.episodes += 1;
-        self.steps += record.steps as u64;
-        if self.episodes >= 256 {
-            self.publish();
-        }
+        self.count(record.steps);
     }
 
     fn plain_episode(&mut self, run: u64, episode: u32, plain: PlainEpisode) {
         self.inner.plain_episode(run, episode, plain);
-        self.episodes += 1;
-        self.steps += plain.steps as u64;
-        if self.episodes >= 256 {
-            self.publish();
-        }
+        self.count(plain.steps);
     }
 
     fn run_finished(&mut self, run: u64, q: &[f32]) {

@@ -109,20 +109,7 @@ impl EpisodeTally {
             self.merge(&EpisodeTally::of(record));
             return;
         }
-        let steps = record.steps as u64;
-        let reward = record.outcome.reward_centi(record.steps);
-        // Without branches: the outcomes follow no pattern a predictor could learn.
-        let success = (record.outcome == Outcome::Success) as u64;
-        self.runs += 1;
-        self.successes += success;
-        self.failures += (record.outcome == Outcome::Failure) as u64;
-        self.truncations += (record.outcome == Outcome::Truncated) as u64;
-        self.success_steps += success * steps;
-        self.steps += steps;
-        self.steps_sq += (steps as u128).pow(2);
-        self.reward_centi += reward;
-        self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
-        self.advised += record.advised as u64;
+        self.add_outcome(record.steps, record.outcome, record.advised);
         // No teacher, or the paper's (attention where advice is given, answered at once): the
         // two sums they have; anything else, every count.
         let t = &record.teaching;
@@ -146,23 +133,31 @@ impl EpisodeTally {
         }
     }
 
-    /// `add(&plain.record())`: the fields a plain episode changes.
+    /// The sums every episode without evaluation or run end changes: one run, its outcome,
+    /// actions, reward and advised actions.
     #[inline]
-    pub fn add_plain(&mut self, plain: PlainEpisode) {
-        let steps = plain.steps as u64;
-        let reward = plain.outcome.reward_centi(plain.steps);
-        let success = (plain.outcome == Outcome::Success) as u64;
+    fn add_outcome(&mut self, steps: u32, outcome: Outcome, advised: u32) {
+        let reward = outcome.reward_centi(steps);
+        let steps = steps as u64;
+        // Without branches: the outcomes follow no pattern a predictor could learn.
+        let success = (outcome == Outcome::Success) as u64;
         self.runs += 1;
         self.successes += success;
-        self.failures += (plain.outcome == Outcome::Failure) as u64;
-        self.truncations += (plain.outcome == Outcome::Truncated) as u64;
+        self.failures += (outcome == Outcome::Failure) as u64;
+        self.truncations += (outcome == Outcome::Truncated) as u64;
         self.success_steps += success * steps;
         self.steps += steps;
         self.steps_sq += (steps as u128).pow(2);
         self.reward_centi += reward;
         self.reward_centi_sq += (reward.unsigned_abs() as u128).pow(2);
+        self.advised += advised as u64;
+    }
+
+    /// `add(&plain.record())`: the fields a plain episode changes.
+    #[inline]
+    pub fn add_plain(&mut self, plain: PlainEpisode) {
+        self.add_outcome(plain.steps, plain.outcome, plain.advised);
         let advised = plain.advised as u64;
-        self.advised += advised;
         self.given += advised;
         self.attention += advised;
         self.asked += advised;
