@@ -606,11 +606,11 @@ fn advised_run(
         // SAFETY: sysconf has no preconditions.
         let ticks = unsafe { libc::sysconf(libc::_SC_CLK_TCK) }.max(1) as f64;
         let advisor_cpu = (cpu() - before) as f64 / ticks;
-        let tallies = &parts[0];
+        let total = parts[0].total();
         Ok(AdvisedRun {
             seconds,
-            steps: tallies.total().steps,
-            questions: tallies.total().asked,
+            steps: total.steps,
+            questions: total.asked,
             traffic,
             advisor_cpu,
         })

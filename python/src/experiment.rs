@@ -607,12 +607,12 @@ fn run<'py>(
     result.set_item("config", config)?;
 
     let summary = PyDict::new(py);
-    let env_steps = tallies.total().steps;
-    summary.set_item("env_steps", env_steps)?;
+    let total = tallies.total();
+    summary.set_item("env_steps", total.steps)?;
     summary.set_item("wall_seconds", wall_seconds)?;
     if point.spec.method == Method::Irl {
         let advice = irlab::cli::advice_summary(
-            &tallies.total(),
+            &total,
             external.map(|_| &traffic),
             match point.advisor {
                 Some(Advisor::External { timeout_ms }) => Some(timeout_ms),

@@ -236,7 +236,8 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             records.records.extend(r.records);
         }
     }
-    let env_steps = tallies.total().steps;
+    let total = tallies.total();
+    let env_steps = total.steps;
 
     results::write_experiment(
         &args.out,
@@ -261,7 +262,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         trainer: trainer.map(|t| t.provenance),
         advice: (spec.method == Method::Irl).then(|| {
             advice_summary(
-                &tallies.total(),
+                &total,
                 traffic.as_ref(),
                 external.then_some(args.advice_timeout_ms),
             )
