@@ -14,6 +14,7 @@ use irlab_schemas::rows::{EpisodeRow, EvalRow, RunRow, SummaryRow};
 use statrs::distribution::{ContinuousCDF, StudentsT};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 macro_rules! define_tally {
     ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
@@ -938,7 +939,7 @@ fn point_episode_cells(cells: &mut Cells, id: u32, episode: u32, tally: &Episode
 /// it is written, so that little of the file is left when the last result comes in. Dropped
 /// without `finish`, it leaves no file.
 pub struct SweepEpisodes {
-    points: Option<std::sync::mpsc::Sender<(u32, Tallies)>>,
+    points: Option<std::sync::mpsc::Sender<(u32, Arc<Tallies>)>>,
     writer: Option<std::thread::JoinHandle<Result<(AtomicFile, u32), OutputError>>>,
     path: PathBuf,
 }
@@ -950,7 +951,7 @@ impl SweepEpisodes {
         let mut file = AtomicFile::create(&path)?;
         file.write_all(header_line(&with_point(&EPISODE_COLUMNS)).as_bytes())
             .map_err(|e| OutputError::io(&path, e))?;
-        let (points, complete) = std::sync::mpsc::channel::<(u32, Tallies)>();
+        let (points, complete) = std::sync::mpsc::channel::<(u32, Arc<Tallies>)>();
         let at = path.clone();
         let writer = std::thread::spawn(move || {
             // Points arrive in any order; each is written once all before it are.
@@ -979,10 +980,10 @@ impl SweepEpisodes {
     }
 
     /// Point `id` (its index in the plan) is complete: these are its final tallies.
-    pub fn complete(&self, id: u32, tallies: &Tallies) {
+    pub fn complete(&self, id: u32, tallies: &Arc<Tallies>) {
         if let Some(points) = &self.points {
             // A writer that failed has left; `finish` reports why.
-            let _ = points.send((id, tallies.clone()));
+            let _ = points.send((id, Arc::clone(tallies)));
         }
     }
 
@@ -1046,7 +1047,7 @@ mod tests {
     use approx::assert_relative_eq;
 
     /// Tallies of `points` points, different in each point and episode.
-    fn sweep_tallies(points: u32, episodes: u32) -> Vec<Tallies> {
+    fn sweep_tallies(points: u32, episodes: u32) -> Vec<Arc<Tallies>> {
         (0..points)
             .map(|p| {
                 let mut t = Tallies::new(episodes);
@@ -1055,7 +1056,7 @@ mod tests {
                     t.episode(0, e, record(steps, Outcome::Success));
                     t.episode(1, e, record(steps + 1, Outcome::Failure));
                 }
-                t
+                Arc::new(t)
             })
             .collect()
     }
@@ -1063,7 +1064,7 @@ mod tests {
     #[test]
     fn episodes_written_as_points_complete_are_the_bytes_of_the_whole_sweep() {
         let tallies = sweep_tallies(5, 30);
-        let points: Vec<PointTallies> = (0..5).map(|p| (p, &tallies[p as usize], 10.0)).collect();
+        let points: Vec<PointTallies> = (0..5).map(|p| (p, &*tallies[p as usize], 10.0)).collect();
         let whole = tempfile::tempdir().unwrap();
         write_sweep(whole.path(), &points, None).unwrap();
         let streamed = tempfile::tempdir().unwrap();

@@ -9,10 +9,14 @@ use crate::results::{EpisodeTally, PointTallies, Tallies};
 use irlab_schemas::files::JournalEntryRef;
 use std::collections::HashSet;
 use std::ops::Range;
+use std::sync::Arc;
 
 /// Aggregated results so far.
 pub struct Results {
-    pub tallies: Vec<Tallies>,
+    /// Per point. Shared, not copied, with the writer of `episodes.csv` once the point is
+    /// complete (`SweepEpisodes::complete`): a copy of a point's tallies cost the coordinator
+    /// a page fault per 4 KB, a tenth of its time.
+    pub tallies: Vec<Arc<Tallies>>,
     /// Run ranges recorded per point (disjoint).
     pub done: Vec<Vec<Range<u64>>>,
     pub done_keys: HashSet<JobKey>,
@@ -36,7 +40,7 @@ impl Results {
             tallies: plan
                 .points
                 .iter()
-                .map(|p| Tallies::new(p.spec.episodes))
+                .map(|p| Arc::new(Tallies::new(p.spec.episodes)))
                 .collect(),
             done: vec![Vec::new(); plan.points.len()],
             done_keys: HashSet::new(),
@@ -142,8 +146,10 @@ impl Results {
                 "results for {key} overlap results already recorded"
             ));
         }
+        // (A complete point gets no more results, so no copy is made here.)
+        let tallies = Arc::make_mut(&mut self.tallies[point]);
         for (e, sums) in entry.episodes.iter().enumerate() {
-            self.tallies[point].merge_episode(e, &EpisodeTally::from_sums(sums));
+            tallies.merge_episode(e, &EpisodeTally::from_sums(sums));
         }
         self.done[point].push(key.runs.clone());
         self.runs_done += runs;
@@ -169,7 +175,7 @@ impl Results {
             .map(|point| {
                 (
                     point.id,
-                    &self.tallies[point.id as usize],
+                    &*self.tallies[point.id as usize],
                     point
                         .spec
                         .threshold_steps

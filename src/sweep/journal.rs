@@ -299,12 +299,18 @@ impl Journal {
 
     /// Appends one entry without waiting for the disk; `sync` makes it durable.
     pub fn write(&mut self, entry: &JournalEntryRef) -> Result<(), JournalError> {
-        // The body after room for its head (length, CRC-32), then the head.
-        let record = &mut self.record;
-        record.clear();
-        record.resize(RECORD_HEAD, 0);
-        bincode::serde::encode_into_std_write(entry, record, config())
-            .expect("plain data encodes into memory");
+        // The body after room for its head (length, CRC-32), then the head. Into a slice as
+        // long as the longest body (`max_body`), not a growing vector: encoding went through
+        // the vector's capacity check for every byte-sized piece of every varint, a fifth of
+        // the coordinator's time.
+        let most = RECORD_HEAD + max_body(entry.episodes.len() as u32) as usize;
+        if self.record.len() < most {
+            self.record.resize(most, 0);
+        }
+        let len =
+            bincode::serde::encode_into_slice(entry, &mut self.record[RECORD_HEAD..most], config())
+                .expect("a record's body fits in max_body");
+        let record = &mut self.record[..RECORD_HEAD + len];
         let body = &record[RECORD_HEAD..];
         let head = [
             (body.len() as u32).to_le_bytes(),
@@ -315,7 +321,7 @@ impl Journal {
             path: self.path.clone(),
             source,
         };
-        self.file.write_all(&self.record).map_err(io)?;
+        self.file.write_all(record).map_err(io)?;
         self.unsynced = true;
         Ok(())
     }
@@ -407,6 +413,51 @@ mod tests {
         let owned = bincode::serde::encode_to_vec(&e, config()).unwrap();
         let borrowed = bincode::serde::encode_to_vec(e.as_ref(), config()).unwrap();
         assert_eq!(owned, borrowed);
+    }
+
+    #[test]
+    fn a_record_is_its_head_and_the_bincode_of_its_entry_even_at_the_widest() {
+        // Every sum at its widest varint (9 bytes; 2 × 9 for a wide one).
+        trait Widest {
+            fn widest() -> Self;
+        }
+        impl Widest for u64 {
+            fn widest() -> u64 {
+                u64::MAX
+            }
+        }
+        impl Widest for i64 {
+            fn widest() -> i64 {
+                i64::MIN
+            }
+        }
+        impl Widest for Wide {
+            fn widest() -> Wide {
+                Wide::from(u128::MAX)
+            }
+        }
+        macro_rules! widest {
+            ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
+                EpisodeSums { $($name: <$wire as Widest>::widest(),)* }
+            };
+        }
+        let mut wide = entry(7);
+        wide.run_start = u64::MAX - 1;
+        wide.run_end = u64::MAX;
+        wide.episodes = vec![irlab_schemas::episode_sum_fields!(widest); 50];
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("journal.bin");
+        // A short entry after a long one: the buffer is longer than the record.
+        let ends = written(&path, &[wide.clone(), entry(1)]);
+        let bytes = std::fs::read(&path).unwrap();
+        for (e, at) in [wide, entry(1)].iter().zip(ends.windows(2)) {
+            let body = bincode::serde::encode_to_vec(e, config()).unwrap();
+            assert!(body.len() as u64 <= max_body(e.episodes.len() as u32));
+            let record = &bytes[at[0] as usize..at[1] as usize];
+            assert_eq!(record[..4], (body.len() as u32).to_le_bytes());
+            assert_eq!(record[4..8], crc32fast::hash(&body).to_le_bytes());
+            assert_eq!(record[8..], body[..]);
+        }
     }
 
     #[test]
