@@ -353,22 +353,23 @@ pub fn write_csv<T>(
     file.commit()
 }
 
-/// `write_csv` for many rows, with the same bytes: the rows are cut into parts that every core
-/// formats, taking the next part as it finishes one, while this thread writes the finished
-/// parts in order. (A sweep's episodes.csv has a row per point and episode; formatting and
-/// writing them one after the other was most of the time between its last result and its end.)
+/// `write_csv` for many rows, with the same bytes: the rows are cut into parts of `part_rows`
+/// (at least 1) that every core formats, taking the next part as it finishes one, while this
+/// thread writes the finished parts in order. (A sweep's episodes.csv has a row per point and
+/// episode; formatting and writing them one after the other was most of the time between its
+/// last result and its end.)
 pub fn write_csv_parallel<T: Sync>(
     path: &Path,
     header: &[&str],
     rows: &[T],
+    part_rows: usize,
     fill: impl Fn(&mut Cells, &T) + Sync,
 ) -> Result<(), OutputError> {
     use std::sync::atomic::{AtomicUsize, Ordering};
-    const PART_ROWS: usize = 4096;
     let mut file = AtomicFile::create(path)?;
     let io = |e| OutputError::io(path, e);
     file.write_all(header_line(header).as_bytes()).map_err(io)?;
-    let parts: Vec<&[T]> = rows.chunks(PART_ROWS).collect();
+    let parts: Vec<&[T]> = rows.chunks(part_rows.max(1)).collect();
     let next = AtomicUsize::new(0);
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let (done, finished) = std::sync::mpsc::channel::<(usize, String)>();
@@ -443,9 +444,10 @@ impl<'a> Cells<'a> {
         let mut buffer = zmij::Buffer::new();
         let text = buffer.format(v);
         // The text Ryū gives, which the files have always had: zmij writes a sign in positive
-        // exponents (1e+16), Ryū does not (1e16). Their digits are the same. (A search for one
-        // byte: a search for "e+" set up a substring searcher for every number.)
-        match text.find('+') {
+        // exponents (1e+16), Ryū does not (1e16). Their digits are the same. (A plain loop
+        // over the few bytes: `find` set up a searcher for every number, a sixth of the
+        // writer's time.)
+        match text.bytes().position(|b| b == b'+') {
             Some(sign) => {
                 self.line.push_str(&text[..sign]);
                 self.line.push_str(&text[sign + 1..]);
@@ -658,9 +660,11 @@ mod tests {
         };
         let (one, many) = (dir.path().join("one.csv"), dir.path().join("many.csv"));
         write_csv(&one, &["i", "x"], &rows, fill).unwrap();
-        write_csv_parallel(&many, &["i", "x"], &rows, fill).unwrap();
-        assert_eq!(fs::read(&one).unwrap(), fs::read(&many).unwrap());
-        write_csv_parallel(&many, &["i", "x"], &rows[..0], fill).unwrap();
+        for part_rows in [4096, 3, 1] {
+            write_csv_parallel(&many, &["i", "x"], &rows, part_rows, fill).unwrap();
+            assert_eq!(fs::read(&one).unwrap(), fs::read(&many).unwrap());
+        }
+        write_csv_parallel(&many, &["i", "x"], &rows[..0], 4096, fill).unwrap();
         assert_eq!(fs::read_to_string(&many).unwrap(), "i,x\n");
     }
 }

@@ -895,14 +895,18 @@ pub fn write_sweep(
                 &dir.join(EPISODES_CSV),
                 &with_point(&EPISODE_COLUMNS),
                 &rows,
+                4096,
                 |cells, &(id, episode, tally)| point_episode_cells(cells, id, episode, &tally),
             )?;
         }
     }
-    write_csv(
+    // A row of a point's whole curve: a third of a millisecond each, the largest item of the
+    // end of a sweep after its last result, so on every core as well.
+    write_csv_parallel(
         &dir.join(SUMMARY_CSV),
         &with_point(&SUMMARY_COLUMNS),
-        points.iter(),
+        points,
+        8,
         |cells, &(id, tallies, threshold)| {
             summary_cells(cells.int(id), &tallies.summary(threshold), threshold)
         },
