@@ -98,7 +98,8 @@ pub struct Journal {
     /// Records written since the last sync.
     unsynced: bool,
     last_sync: Instant,
-    /// The record being written, kept between records so that writing one allocates nothing.
+    /// The record being written, kept between records so that writing one allocates nothing:
+    /// as long as the head and `max_body` of the most episodes a record has had.
     record: Vec<u8>,
 }
 
