@@ -441,12 +441,25 @@ impl<'a> Cells<'a> {
 
     pub fn float(&mut self, v: f64) -> &mut Self {
         self.comma();
+        // Rates of none and of all, without the formatter: with advice rates of runs without
+        // a trainer, a third of the floats of an `aff` sweep's `episodes.csv`.
+        if v.to_bits() == 0 {
+            self.line.push_str("0.0");
+            return self;
+        }
+        if v == 1.0 {
+            self.line.push_str("1.0");
+            return self;
+        }
         let mut buffer = zmij::Buffer::new();
         let text = buffer.format(v);
         // The text Ryū gives, which the files have always had: zmij writes a sign in positive
-        // exponents (1e+16), Ryū does not (1e16). Their digits are the same. (A plain loop
-        // over the few bytes: `find` set up a searcher for every number, a sixth of the
-        // writer's time.)
+        // exponents (1e+16), Ryū does not (1e16). Their digits are the same. Below 10¹⁶ both
+        // write no exponent, so only larger numbers (and NaN) are searched for the sign.
+        if v.abs() < 1e16 {
+            self.line.push_str(text);
+            return self;
+        }
         match text.bytes().position(|b| b == b'+') {
             Some(sign) => {
                 self.line.push_str(&text[..sign]);
@@ -467,14 +480,19 @@ impl<'a> Cells<'a> {
         }
     }
 
-    pub fn int(&mut self, v: impl itoa::Integer) -> &mut Self {
+    pub fn int<T: itoa::Integer + Default + PartialEq>(&mut self, v: T) -> &mut Self {
         self.comma();
-        self.line.push_str(itoa::Buffer::new().format(v));
+        // Most counts of most files are of nothing (advice in a run without a trainer).
+        if v == T::default() {
+            self.line.push('0');
+        } else {
+            self.line.push_str(itoa::Buffer::new().format(v));
+        }
         self
     }
 
     /// An integer, or empty for "not defined".
-    pub fn maybe_int(&mut self, v: Option<impl itoa::Integer>) -> &mut Self {
+    pub fn maybe_int<T: itoa::Integer + Default + PartialEq>(&mut self, v: Option<T>) -> &mut Self {
         match v {
             Some(v) => self.int(v),
             None => {
@@ -524,7 +542,9 @@ mod tests {
             0.1,
             -4.611,
             1e15,
+            9999999999999998.0,
             1e16,
+            -1e16,
             123456789012345680.0,
             -1e300,
             1e-7,
@@ -544,6 +564,25 @@ mod tests {
             Cells::new(&mut line).float(v);
             assert_eq!(line, ryu::Buffer::new().format(v), "{v:e}");
         }
+    }
+
+    #[test]
+    fn integers_have_their_decimal_text() {
+        let mut line = String::new();
+        let mut cells = Cells::new(&mut line);
+        cells
+            .int(0u32)
+            .int(7u32)
+            .int(0u64)
+            .int(u64::MAX)
+            .int(0i64)
+            .int(-5i64);
+        cells
+            .maybe_int(Some(0u64))
+            .maybe_int(None::<u64>)
+            .int(i128::MIN);
+        let expected = format!("0,7,0,{},0,-5,0,,{}", u64::MAX, i128::MIN);
+        assert_eq!(line, expected);
     }
 
     #[test]
