@@ -19,8 +19,9 @@ use std::sync::Arc;
 macro_rules! define_tally {
     ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
         /// Integer sums over the runs of one episode; its fields are those of
-        /// `irlab_schemas::episode_sum_fields!`.
-        #[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+        /// `irlab_schemas::episode_sum_fields!`. All zero is the empty tally (`Default`), so
+        /// a point's tallies come from zeroed memory (`Tallies::new`).
+        #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, bytemuck::Zeroable)]
         pub struct EpisodeTally {
             $($(#[doc = $doc])* pub $name: $aggregate,)*
         }
@@ -438,8 +439,11 @@ pub struct Tallies {
 }
 
 impl Tallies {
+    /// Empty tallies of `episodes` episodes, in memory the system hands out zeroed and maps on
+    /// first write: a sweep holds every point's tallies (84 MB for 250 points of a thousand
+    /// episodes), and filling them before its workers started cost a tenth of a second.
     pub fn new(episodes: u32) -> Tallies {
-        Tallies::from_episodes(vec![EpisodeTally::default(); episodes as usize])
+        Tallies::from_episodes(bytemuck::zeroed_vec(episodes as usize))
     }
 
     pub fn from_episodes(episodes: Vec<EpisodeTally>) -> Tallies {
@@ -472,6 +476,12 @@ impl Tallies {
     /// Adds `tally` to episode `episode` (0-based).
     pub fn merge_episode(&mut self, episode: usize, tally: &EpisodeTally) {
         self.others[episode].merge(tally);
+    }
+
+    /// Makes episode `episode` (0-based) `tally`: the first results of empty tallies are written,
+    /// not added, so that their zeroed pages are not read (and mapped twice) first.
+    pub fn set_episode(&mut self, episode: usize, tally: EpisodeTally) {
+        self.others[episode] = tally;
     }
 
     pub fn merge(&mut self, other: &Tallies) {

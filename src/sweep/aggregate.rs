@@ -148,8 +148,15 @@ impl Results {
         }
         // (A complete point gets no more results, so no copy is made here.)
         let tallies = Arc::make_mut(&mut self.tallies[point]);
+        // A point's first results are its tallies (`Results::new` made them empty).
+        let first = self.done[point].is_empty();
         for (e, sums) in entry.episodes.iter().enumerate() {
-            tallies.merge_episode(e, &EpisodeTally::from_sums(sums));
+            let tally = EpisodeTally::from_sums(sums);
+            if first {
+                tallies.set_episode(e, tally);
+            } else {
+                tallies.merge_episode(e, &tally);
+            }
         }
         self.done[point].push(key.runs.clone());
         self.runs_done += runs;
