@@ -117,6 +117,92 @@ fn header(plan_hash: u64) -> [u8; HEADER] {
     h
 }
 
+/// The bincode of `entry` (`config()`: little-endian, varints) written at the start of `out`,
+/// which is at least `max_body` of its episodes long; returns its length. The same bytes as
+/// `bincode::serde::encode_into_slice`, without serde's calls for every field: through them a
+/// record of a thousand episodes took a quarter of the coordinator's main thread.
+fn encode(entry: &JournalEntryRef, out: &mut [u8]) -> usize {
+    let mut at = entry.point.put(out, 0);
+    at = entry.run_start.put(out, at);
+    at = entry.run_end.put(out, at);
+    at = entry.env_steps.put(out, at);
+    out[at..at + 8].copy_from_slice(&entry.engine_seconds.to_le_bytes());
+    at = (entry.episodes.len() as u64).put(out, at + 8);
+    for sums in entry.episodes {
+        at = put_sums(sums, out, at);
+    }
+    at
+}
+
+/// A value written as bincode's varint encoding writes it.
+trait Varint {
+    /// Writes `self` at `out[at..]`, which has room for the widest (9 bytes); returns where
+    /// it ends.
+    fn put(self, out: &mut [u8], at: usize) -> usize;
+}
+
+impl Varint for u64 {
+    /// Below 251 one byte; then a marker (251, 252, 253) and 2, 4 or 8 bytes, little-endian.
+    #[inline]
+    fn put(self, out: &mut [u8], at: usize) -> usize {
+        let out = &mut out[at..at + 9];
+        if self < 251 {
+            out[0] = self as u8;
+            at + 1
+        } else if let Ok(v) = u16::try_from(self) {
+            out[0] = 251;
+            out[1..3].copy_from_slice(&v.to_le_bytes());
+            at + 3
+        } else if let Ok(v) = u32::try_from(self) {
+            out[0] = 252;
+            out[1..5].copy_from_slice(&v.to_le_bytes());
+            at + 5
+        } else {
+            out[0] = 253;
+            out[1..9].copy_from_slice(&self.to_le_bytes());
+            at + 9
+        }
+    }
+}
+
+impl Varint for u32 {
+    #[inline]
+    fn put(self, out: &mut [u8], at: usize) -> usize {
+        u64::from(self).put(out, at)
+    }
+}
+
+impl Varint for i64 {
+    /// Zigzag: 0, −1, 1, −2, … as 0, 1, 2, 3, …
+    #[inline]
+    fn put(self, out: &mut [u8], at: usize) -> usize {
+        (((self << 1) ^ (self >> 63)) as u64).put(out, at)
+    }
+}
+
+impl Varint for irlab_schemas::ipc::Wide {
+    /// A struct of its two halves.
+    #[inline]
+    fn put(self, out: &mut [u8], at: usize) -> usize {
+        let at = self.lo.put(out, at);
+        self.hi.put(out, at)
+    }
+}
+
+macro_rules! define_put_sums {
+    ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
+        /// Writes `sums` at `out[at..]`, its fields in order; returns where they end.
+        #[inline]
+        fn put_sums(sums: &irlab_schemas::ipc::EpisodeSums, out: &mut [u8], at: usize) -> usize {
+            let mut at = at;
+            $(at = sums.$name.put(out, at);)*
+            at
+        }
+    };
+}
+
+irlab_schemas::episode_sum_fields!(define_put_sums);
+
 /// The most bytes a record's body can have for jobs of at most `episodes` episodes: bincode
 /// writes each 8-byte sum in at most 9 bytes, and the rest of the record in under 64.
 pub fn max_body(episodes: u32) -> u64 {
@@ -301,16 +387,12 @@ impl Journal {
     /// Appends one entry without waiting for the disk; `sync` makes it durable.
     pub fn write(&mut self, entry: &JournalEntryRef) -> Result<(), JournalError> {
         // The body after room for its head (length, CRC-32), then the head. Into a slice as
-        // long as the longest body (`max_body`), not a growing vector: encoding went through
-        // the vector's capacity check for every byte-sized piece of every varint, a fifth of
-        // the coordinator's time.
+        // long as the longest body (`max_body`), not a growing vector.
         let most = RECORD_HEAD + max_body(entry.episodes.len() as u32) as usize;
         if self.record.len() < most {
             self.record.resize(most, 0);
         }
-        let len =
-            bincode::serde::encode_into_slice(entry, &mut self.record[RECORD_HEAD..most], config())
-                .expect("a record's body fits in max_body");
+        let len = encode(entry, &mut self.record[RECORD_HEAD..most]);
         let record = &mut self.record[..RECORD_HEAD + len];
         let body = &record[RECORD_HEAD..];
         let head = [
@@ -458,6 +540,77 @@ mod tests {
             assert_eq!(record[..4], (body.len() as u32).to_le_bytes());
             assert_eq!(record[4..8], crc32fast::hash(&body).to_le_bytes());
             assert_eq!(record[8..], body[..]);
+        }
+    }
+
+    #[test]
+    fn records_are_encoded_as_bincode_encodes_them() {
+        use rand_xoshiro::rand_core::{Rng, SeedableRng};
+        // Values at every varint width and its edges, and at random widths.
+        trait Pick {
+            fn pick(rng: &mut rand_xoshiro::Xoshiro256PlusPlus) -> Self;
+        }
+        impl Pick for u64 {
+            fn pick(rng: &mut rand_xoshiro::Xoshiro256PlusPlus) -> u64 {
+                const EDGES: [u64; 10] = [
+                    0,
+                    1,
+                    250,
+                    251,
+                    65_535,
+                    65_536,
+                    u32::MAX as u64,
+                    u32::MAX as u64 + 1,
+                    u64::MAX - 1,
+                    u64::MAX,
+                ];
+                let r = rng.next_u64();
+                match r % 3 {
+                    0 => EDGES[(r >> 8) as usize % EDGES.len()],
+                    _ => rng.next_u64() >> ((r >> 8) % 64),
+                }
+            }
+        }
+        impl Pick for i64 {
+            fn pick(rng: &mut rand_xoshiro::Xoshiro256PlusPlus) -> i64 {
+                u64::pick(rng) as i64
+            }
+        }
+        impl Pick for u32 {
+            fn pick(rng: &mut rand_xoshiro::Xoshiro256PlusPlus) -> u32 {
+                u64::pick(rng) as u32
+            }
+        }
+        impl Pick for Wide {
+            fn pick(rng: &mut rand_xoshiro::Xoshiro256PlusPlus) -> Wide {
+                Wide {
+                    lo: u64::pick(rng),
+                    hi: u64::pick(rng),
+                }
+            }
+        }
+        macro_rules! picked {
+            ($($(#[doc = $doc:literal])* $name:ident: $aggregate:ty => $wire:ty),* $(,)?) => {
+                |rng: &mut rand_xoshiro::Xoshiro256PlusPlus| EpisodeSums {
+                    $($name: <$wire as Pick>::pick(rng),)*
+                }
+            };
+        }
+        let sums = irlab_schemas::episode_sum_fields!(picked);
+        let mut rng = rand_xoshiro::Xoshiro256PlusPlus::seed_from_u64(251);
+        for episodes in [0, 1, 2, 300, 1000] {
+            let entry = JournalEntry {
+                point: u32::pick(&mut rng),
+                run_start: u64::pick(&mut rng),
+                run_end: u64::pick(&mut rng),
+                env_steps: u64::pick(&mut rng),
+                engine_seconds: f64::from_bits(rng.next_u64()),
+                episodes: (0..episodes).map(|_| sums(&mut rng)).collect(),
+            };
+            let expected = bincode::serde::encode_to_vec(&entry, config()).unwrap();
+            let mut out = vec![0; max_body(episodes) as usize];
+            let len = encode(&entry.as_ref(), &mut out);
+            assert_eq!(out[..len], expected[..], "{episodes} episodes");
         }
     }
 
