@@ -191,17 +191,22 @@ impl Scope {
         found
     }
 
-    /// Names of the live nodes of this scope.
+    /// Names of the live nodes of this scope; what dead ones left is removed on the way (one
+    /// listing for both: a listing takes the coordinator half a millisecond).
     pub fn live_nodes(&self) -> Vec<String> {
         let mut alive = Vec::new();
         let _ = Node::<Ipc>::list(&self.config, |state| {
-            if let NodeState::Alive(view) = state {
-                alive.push(
+            match state {
+                NodeState::Alive(view) => alive.push(
                     view.details()
                         .as_ref()
                         .map(|d| d.name().to_string())
                         .unwrap_or_default(),
-                );
+                ),
+                NodeState::Dead(view) => {
+                    let _ = view.try_remove_stale_resources();
+                }
+                _ => {}
             }
             CallbackProgression::Continue
         });

@@ -162,7 +162,6 @@ impl Coordinator<'_> {
         // Workers attached by hand are no children of ours: they are alive while their
         // iceoryx2 node is (a process id can be reused, or belong to an unreaped zombie).
         let children: HashSet<u64> = self.children.iter().map(|c| c.pid as u64).collect();
-        self.scope.clean_dead_nodes();
         let alive = self.live_workers();
         let mut attached: Vec<u64> = self
             .in_flight
@@ -202,7 +201,7 @@ impl Coordinator<'_> {
         Ok(())
     }
 
-    /// Process ids of the workers whose node is alive.
+    /// Process ids of the workers whose node is alive (dead nodes are cleaned up on the way).
     fn live_workers(&self) -> HashSet<u64> {
         (self.scope.live_nodes().iter())
             .filter_map(|n| n.strip_prefix(worker::NODE_PREFIX)?.parse().ok())
