@@ -437,11 +437,14 @@ mod tests {
                 done.send((timeout, start.elapsed())).unwrap();
             }
         });
+        // The socket's timeout counts whole kernel ticks from a tick that may be partly gone, so
+        // a real timeout can end up to one tick early: 10 ms at the coarsest tick rate (100 Hz).
+        let tick = Duration::from_millis(10);
         for _ in 0..3 {
             let (timeout, took) = slept
                 .recv_timeout(Duration::from_secs(20))
                 .expect("a sleep of at most 20 ms ended");
-            assert!(took >= timeout, "{timeout:?}: {took:?}");
+            assert!(took + tick >= timeout, "{timeout:?}: {took:?}");
         }
     }
 
