@@ -26,7 +26,7 @@ use irlab_schemas::ipc::{
     ASSIGN_JOB, ASSIGN_STOP, Assignment, EpisodeSums, REPORT_DONE, REPORT_FAILED, REPORT_READY,
     WorkerReport,
 };
-use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
 use std::time::{Duration, Instant};
 
 /// How often the coordinator wakes without an event to check on its workers.
@@ -81,10 +81,13 @@ pub(super) struct Coordinator<'a> {
     pub(super) cpu_seen: HashMap<u64, (u64, Instant)>,
     /// Whether a hung worker can be told from one that waits for an external advisor.
     pub(super) detect_stalls: bool,
-    held: Vec<(u64, Request)>,
+    pub(super) held: Vec<(u64, Request)>,
     pub(super) children: Vec<Spawned>,
     /// Workers seen alive at the last look (started and attached).
     pub(super) workers_alive: usize,
+    /// The workers whose node was alive when the scope's nodes were last listed, and when.
+    pub(super) live_workers: HashSet<u64>,
+    pub(super) nodes_listed: Option<Instant>,
     pub workers_started: usize,
     pub workers_replaced: usize,
     /// Jobs and env-steps per worker process, by pid.
@@ -171,6 +174,8 @@ impl<'a> Coordinator<'a> {
             held: Vec::new(),
             children: Vec::new(),
             workers_alive: 0,
+            live_workers: HashSet::new(),
+            nodes_listed: None,
             workers_started: 0,
             workers_replaced: 0,
             work_done: BTreeMap::new(),

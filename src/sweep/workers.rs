@@ -15,6 +15,11 @@ use std::time::{Duration, Instant};
 /// How long a worker this coordinator starts looks for it before giving up.
 const WORKER_FINDS_COORDINATOR: Duration = Duration::from_secs(30);
 
+/// How often the scope's nodes are listed while every worker with a job or a request out is one
+/// this coordinator started (whose exit `try_wait` sees at once). Listing opens every node's
+/// files: done on every tick, it was a tenth of the coordinator's time.
+const LIST_NODES_EVERY: Duration = Duration::from_secs(1);
+
 /// A worker process this coordinator started. Dropping it stops the process, so that no early
 /// return or panic of the coordinator leaves workers behind.
 pub(super) struct Spawned {
@@ -162,7 +167,18 @@ impl Coordinator<'_> {
         // Workers attached by hand are no children of ours: they are alive while their
         // iceoryx2 node is (a process id can be reused, or belong to an unreaped zombie).
         let children: HashSet<u64> = self.children.iter().map(|c| c.pid as u64).collect();
-        let alive = self.live_workers();
+        let attached_busy = (self.in_flight.values())
+            .chain(self.held.iter().map(|(w, _)| w))
+            .any(|w| !children.contains(w));
+        let due = self
+            .nodes_listed
+            .is_none_or(|at| at.elapsed() >= LIST_NODES_EVERY);
+        if attached_busy || due || children.is_empty() {
+            self.live_workers = self.list_live_workers();
+            self.nodes_listed = Some(Instant::now());
+        }
+        let alive = &self.live_workers;
+        let attached_alive = alive.difference(&children).count();
         let mut attached: Vec<u64> = self
             .in_flight
             .values()
@@ -193,16 +209,15 @@ impl Coordinator<'_> {
             self.workers_replaced += 1;
             self.spawn()?;
         }
-        let attached = alive.difference(&children).count();
-        self.workers_alive = self.children.len() + attached;
-        if work_left && self.children.is_empty() && attached == 0 {
+        self.workers_alive = self.children.len() + attached_alive;
+        if work_left && self.children.is_empty() && attached_alive == 0 {
             bail!("no worker is left to run the remaining jobs");
         }
         Ok(())
     }
 
     /// Process ids of the workers whose node is alive (dead nodes are cleaned up on the way).
-    fn live_workers(&self) -> HashSet<u64> {
+    fn list_live_workers(&self) -> HashSet<u64> {
         (self.scope.live_nodes().iter())
             .filter_map(|n| n.strip_prefix(worker::NODE_PREFIX)?.parse().ok())
             .collect()
