@@ -439,9 +439,8 @@ pub struct Tallies {
 }
 
 impl Tallies {
-    /// Empty tallies of `episodes` episodes, in memory the system hands out zeroed and maps on
-    /// first write: a sweep holds every point's tallies (84 MB for 250 points of a thousand
-    /// episodes), and filling them before its workers started cost a tenth of a second.
+    /// Empty tallies of `episodes` episodes, in memory the system hands out zeroed (and maps on
+    /// first write) rather than memory filled with zeros here.
     pub fn new(episodes: u32) -> Tallies {
         Tallies::from_episodes(bytemuck::zeroed_vec(episodes as usize))
     }
@@ -476,12 +475,6 @@ impl Tallies {
     /// Adds `tally` to episode `episode` (0-based).
     pub fn merge_episode(&mut self, episode: usize, tally: &EpisodeTally) {
         self.others[episode].merge(tally);
-    }
-
-    /// Makes episode `episode` (0-based) `tally`: the first results of empty tallies are written,
-    /// not added, so that their zeroed pages are not read (and mapped twice) first.
-    pub fn set_episode(&mut self, episode: usize, tally: EpisodeTally) {
-        self.others[episode] = tally;
     }
 
     pub fn merge(&mut self, other: &Tallies) {
@@ -884,17 +877,43 @@ pub fn write_experiment(dir: &Path, tallies: &Tallies, threshold_steps: f64) -> 
 /// One point of a sweep for its files: its id, its tallies, its `threshold_steps`.
 pub type PointTallies<'a> = (u32, &'a Tallies, f64);
 
+/// What a sweep's `summary.csv`, `evals.csv` and manifest need of a point whose `episodes.csv`
+/// rows are written: a few hundred bytes, where its tallies are 336 per episode.
+#[derive(Debug)]
+pub struct PointDigest {
+    pub id: u32,
+    pub threshold_steps: f64,
+    pub summary: SummaryRow,
+    pub evals: Vec<EvalRow>,
+    pub total: EpisodeTally,
+}
+
+impl PointDigest {
+    pub fn of(&(id, tallies, threshold_steps): &PointTallies) -> PointDigest {
+        PointDigest {
+            id,
+            threshold_steps,
+            summary: tallies.summary(threshold_steps),
+            evals: tallies.eval_rows().collect(),
+            total: tallies.total(),
+        }
+    }
+}
+
+/// A sweep's points for its files: their tallies, or the digests `SweepEpisodes` kept while it
+/// wrote their `episodes.csv` rows (and freed their tallies).
+pub enum SweepPoints<'a> {
+    Tallies(Vec<PointTallies<'a>>),
+    Streamed(SweepEpisodes),
+}
+
 /// Writes a sweep's `episodes.csv`, `summary.csv` and, when a point's runs were evaluated,
-/// `evals.csv` into `dir`: the experiment files with a leading `point` column. `episodes.csv`
-/// comes from `streamed` when it was written while the sweep ran.
-pub fn write_sweep(
-    dir: &Path,
-    points: &[PointTallies],
-    streamed: Option<SweepEpisodes>,
-) -> anyhow::Result<()> {
-    match streamed {
-        Some(episodes) => episodes.finish(points.len() as u32)?,
-        None => {
+/// `evals.csv` into `dir`: the experiment files with a leading `point` column. Returns the tally
+/// of every point's every episode (for the manifest's totals).
+pub fn write_sweep(dir: &Path, points: SweepPoints) -> anyhow::Result<EpisodeTally> {
+    let digests = match points {
+        SweepPoints::Streamed(episodes) => episodes.finish()?,
+        SweepPoints::Tallies(points) => {
             let rows: Vec<(u32, u32, EpisodeTally)> = points
                 .iter()
                 .flat_map(|&(id, tallies, _)| {
@@ -905,35 +924,57 @@ pub fn write_sweep(
                 &dir.join(EPISODES_CSV),
                 &with_point(&EPISODE_COLUMNS),
                 &rows,
-                4096,
+                EPISODE_ROWS_PER_PART,
                 |cells, &(id, episode, tally)| point_episode_cells(cells, id, episode, &tally),
             )?;
+            digests(&points)
         }
-    }
-    // A row of a point's whole curve: a third of a millisecond each, the largest item of the
-    // end of a sweep after its last result, so on every core as well.
-    write_csv_parallel(
+    };
+    write_csv(
         &dir.join(SUMMARY_CSV),
         &with_point(&SUMMARY_COLUMNS),
-        points,
-        8,
-        |cells, &(id, tallies, threshold)| {
-            summary_cells(cells.int(id), &tallies.summary(threshold), threshold)
-        },
+        &digests,
+        |cells, d| summary_cells(cells.int(d.id), &d.summary, d.threshold_steps),
     )?;
-    if points.iter().any(|(_, t, _)| t.has_evaluations()) {
-        let rows: Vec<(u32, EvalRow)> = points
-            .iter()
-            .flat_map(|&(id, tallies, _)| tallies.eval_rows().map(move |r| (id, r)))
-            .collect();
+    if digests.iter().any(|d| !d.evals.is_empty()) {
         write_csv(
             &dir.join(EVALS_CSV),
             &with_point(&EVAL_COLUMNS),
-            rows,
-            |cells, (id, r)| eval_cells(cells.int(id), &r),
+            digests
+                .iter()
+                .flat_map(|d| d.evals.iter().map(|r| (d.id, r))),
+            |cells, (id, r)| eval_cells(cells.int(id), r),
         )?;
     }
-    Ok(())
+    let mut total = EpisodeTally::default();
+    for d in &digests {
+        total.merge(&d.total);
+    }
+    Ok(total)
+}
+
+/// Rows of `episodes.csv` formatted together on one core: a few hundred kilobytes of text, so
+/// that the cores take turns often while each write is large.
+const EPISODE_ROWS_PER_PART: usize = 4096;
+
+/// The points' digests, on every core: a point's summary takes a third of a millisecond, the
+/// largest item of the end of a sweep after its last result.
+fn digests(points: &[PointTallies]) -> Vec<PointDigest> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let chunk = points.len().div_ceil(cores).max(1);
+    std::thread::scope(|scope| {
+        let parts: Vec<_> = points
+            .chunks(chunk)
+            .map(|part| scope.spawn(|| part.iter().map(PointDigest::of).collect::<Vec<_>>()))
+            .collect();
+        parts
+            .into_iter()
+            .flat_map(|part| {
+                part.join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+            })
+            .collect()
+    })
 }
 
 /// The header of a sweep's file of points: `point`, then `columns`.
@@ -948,31 +989,39 @@ fn point_episode_cells(cells: &mut Cells, id: u32, episode: u32, tally: &Episode
     episode_cells(cells.int(id), &tally.row(episode));
 }
 
+/// The writer of a sweep's points while it runs.
+type DigestWriter = std::thread::JoinHandle<Result<(AtomicFile, Vec<PointDigest>), OutputError>>;
+
 /// A sweep's `episodes.csv` written while the sweep runs, with the bytes `write_sweep` gives it:
 /// a thread of its own formats a point's rows once the point is complete and every point before
-/// it is written, so that little of the file is left when the last result comes in. Dropped
-/// without `finish`, it leaves no file.
+/// it is written, keeps the point's digest and drops its tallies, so that little of the file is
+/// left when the last result comes in and a sweep holds the tallies of the points it is running,
+/// not of all. Dropped without `finish`, it leaves no file.
 pub struct SweepEpisodes {
     points: Option<std::sync::mpsc::Sender<(u32, Arc<Tallies>)>>,
-    writer: Option<std::thread::JoinHandle<Result<(AtomicFile, u32), OutputError>>>,
+    writer: Option<DigestWriter>,
     path: PathBuf,
+    /// Points of the plan.
+    points_in_plan: usize,
 }
 
 impl SweepEpisodes {
-    /// Starts `dir`'s `episodes.csv` (under a temporary name until `finish`).
-    pub fn start(dir: &Path) -> Result<SweepEpisodes, OutputError> {
+    /// Starts `dir`'s `episodes.csv` (under a temporary name until `finish`) for points with
+    /// these `threshold_steps`, in plan order.
+    pub fn start(dir: &Path, thresholds: Vec<f64>) -> Result<SweepEpisodes, OutputError> {
         let path = dir.join(EPISODES_CSV);
         let mut file = AtomicFile::create(&path)?;
         file.write_all(header_line(&with_point(&EPISODE_COLUMNS)).as_bytes())
             .map_err(|e| OutputError::io(&path, e))?;
         let (points, complete) = std::sync::mpsc::channel::<(u32, Arc<Tallies>)>();
-        let at = path.clone();
+        let (at, count) = (path.clone(), thresholds.len());
         let writer = std::thread::spawn(move || {
             // Points arrive in any order; each is written once all before it are.
             let mut waiting = std::collections::BTreeMap::new();
-            let (mut next, mut text) = (0u32, String::new());
+            let (mut digests, mut text) = (Vec::with_capacity(thresholds.len()), String::new());
             for (id, tallies) in complete {
                 waiting.insert(id, tallies);
+                let mut next = digests.len() as u32;
                 while let Some(tallies) = waiting.remove(&next) {
                     text.clear();
                     for (episode, tally) in (1..).zip(tallies.episodes()) {
@@ -981,43 +1030,52 @@ impl SweepEpisodes {
                     }
                     file.write_all(text.as_bytes())
                         .map_err(|e| OutputError::io(&at, e))?;
+                    digests.push(PointDigest::of(&(
+                        next,
+                        &tallies,
+                        thresholds[next as usize],
+                    )));
                     next += 1;
                 }
             }
-            Ok((file, next))
+            Ok((file, digests))
         });
         Ok(SweepEpisodes {
             points: Some(points),
             writer: Some(writer),
             path,
+            points_in_plan: count,
         })
     }
 
     /// Point `id` (its index in the plan) is complete: these are its final tallies.
-    pub fn complete(&self, id: u32, tallies: &Arc<Tallies>) {
+    pub fn complete(&self, id: u32, tallies: Arc<Tallies>) {
         if let Some(points) = &self.points {
             // A writer that failed has left; `finish` reports why.
-            let _ = points.send((id, Arc::clone(tallies)));
+            let _ = points.send((id, tallies));
         }
     }
 
-    /// Waits for the rows of the `points` points of the plan, all of them complete, and puts
-    /// the file in place.
-    pub fn finish(mut self, points: u32) -> Result<(), OutputError> {
+    /// Waits for the rows of every point of the plan, all of them complete, puts the file in
+    /// place and returns the points' digests, in plan order.
+    pub fn finish(mut self) -> Result<Vec<PointDigest>, OutputError> {
         drop(self.points.take());
         let writer = self.writer.take().expect("finished once");
-        let (file, written) = writer
+        let (file, digests) = writer
             .join()
             .map_err(|_| OutputError::io(&self.path, std::io::Error::other("writer panicked")))??;
-        if written != points {
+        if digests.len() != self.points_in_plan {
             return Err(OutputError::io(
                 &self.path,
                 std::io::Error::other(format!(
-                    "the rows of {written} of {points} points were written: a point never completed"
+                    "the rows of {} of {} points were written: a point never completed",
+                    digests.len(),
+                    self.points_in_plan
                 )),
             ));
         }
-        file.commit()
+        file.commit()?;
+        Ok(digests)
     }
 }
 
@@ -1060,15 +1118,29 @@ mod tests {
     use super::*;
     use approx::assert_relative_eq;
 
-    /// Tallies of `points` points, different in each point and episode.
+    /// Tallies of `points` points, different in each point and episode; runs are evaluated
+    /// every tenth episode except at point 1.
     fn sweep_tallies(points: u32, episodes: u32) -> Vec<Arc<Tallies>> {
         (0..points)
             .map(|p| {
                 let mut t = Tallies::new(episodes);
                 for e in 0..episodes {
                     let steps = 3 + (p * 7 + e * 5) % 40;
-                    t.episode(0, e, record(steps, Outcome::Success));
-                    t.episode(1, e, record(steps + 1, Outcome::Failure));
+                    let eval = (p != 1 && e % 10 == 9).then_some(crate::engine::EvalResult {
+                        episodes: 3,
+                        successes: 2,
+                        failures: 1,
+                        steps: 3 * steps as u64,
+                        reward_centi: 100 * steps as i64 - 250,
+                        ..Default::default()
+                    });
+                    let (mut won, mut lost) = (
+                        record(steps, Outcome::Success),
+                        record(steps + 1, Outcome::Failure),
+                    );
+                    (won.eval, lost.eval) = (eval, eval);
+                    t.episode(0, e, won);
+                    t.episode(1, e, lost);
                 }
                 Arc::new(t)
             })
@@ -1080,14 +1152,20 @@ mod tests {
         let tallies = sweep_tallies(5, 30);
         let points: Vec<PointTallies> = (0..5).map(|p| (p, &*tallies[p as usize], 10.0)).collect();
         let whole = tempfile::tempdir().unwrap();
-        write_sweep(whole.path(), &points, None).unwrap();
+        let whole_total = write_sweep(whole.path(), SweepPoints::Tallies(points)).unwrap();
         let streamed = tempfile::tempdir().unwrap();
-        let episodes = SweepEpisodes::start(streamed.path()).unwrap();
+        let episodes = SweepEpisodes::start(streamed.path(), vec![10.0; 5]).unwrap();
         for p in [3, 0, 4, 1, 2] {
-            episodes.complete(p, &tallies[p as usize]);
+            episodes.complete(p, Arc::clone(&tallies[p as usize]));
         }
-        write_sweep(streamed.path(), &points, Some(episodes)).unwrap();
-        for name in [EPISODES_CSV, SUMMARY_CSV] {
+        let total = write_sweep(streamed.path(), SweepPoints::Streamed(episodes)).unwrap();
+        assert_eq!(total, whole_total);
+        let mut sum = EpisodeTally::default();
+        for t in &tallies {
+            sum.merge(&t.total());
+        }
+        assert_eq!(total, sum);
+        for name in [EPISODES_CSV, SUMMARY_CSV, EVALS_CSV] {
             assert_eq!(
                 std::fs::read(whole.path().join(name)).unwrap(),
                 std::fs::read(streamed.path().join(name)).unwrap(),
@@ -1098,13 +1176,13 @@ mod tests {
         // A point that never completes is an error, and leaves no file; so does a writer
         // dropped unfinished.
         let short = tempfile::tempdir().unwrap();
-        let episodes = SweepEpisodes::start(short.path()).unwrap();
-        episodes.complete(0, &tallies[0]);
-        episodes.complete(2, &tallies[2]);
-        let err = episodes.finish(3).unwrap_err();
+        let episodes = SweepEpisodes::start(short.path(), vec![10.0; 3]).unwrap();
+        episodes.complete(0, Arc::clone(&tallies[0]));
+        episodes.complete(2, Arc::clone(&tallies[2]));
+        let err = episodes.finish().unwrap_err();
         assert!(err.to_string().contains("1 of 3 points"), "{err}");
-        let dropped = SweepEpisodes::start(short.path()).unwrap();
-        dropped.complete(0, &tallies[0]);
+        let dropped = SweepEpisodes::start(short.path(), vec![10.0; 3]).unwrap();
+        dropped.complete(0, Arc::clone(&tallies[0]));
         drop(dropped);
         assert_eq!(std::fs::read_dir(short.path()).unwrap().count(), 0);
     }

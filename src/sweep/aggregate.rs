@@ -13,10 +13,12 @@ use std::sync::Arc;
 
 /// Aggregated results so far.
 pub struct Results {
-    /// Per point. Shared, not copied, with the writer of `episodes.csv` once the point is
-    /// complete (`SweepEpisodes::complete`): a copy of a point's tallies cost the coordinator
-    /// a page fault per 4 KB, a tenth of its time.
-    pub tallies: Vec<Arc<Tallies>>,
+    /// Per point: none until its first results, which become its tallies. Handed, not copied,
+    /// to the writer of `episodes.csv` once the point is complete (`Results::release`): a copy
+    /// of a point's tallies cost the coordinator a page fault per 4 KB, a tenth of its time.
+    tallies: Vec<Arc<Tallies>>,
+    /// Whether any point's tallies were released.
+    released: bool,
     /// Run ranges recorded per point (disjoint).
     pub done: Vec<Vec<Range<u64>>>,
     pub done_keys: HashSet<JobKey>,
@@ -37,11 +39,10 @@ impl Results {
     /// Empty results for the whole plan.
     pub fn new(plan: &SweepPlan) -> Results {
         Results {
-            tallies: plan
-                .points
-                .iter()
-                .map(|p| Arc::new(Tallies::new(p.spec.episodes)))
+            tallies: (plan.points.iter())
+                .map(|_| Arc::new(Tallies::new(0)))
                 .collect(),
+            released: false,
             done: vec![Vec::new(); plan.points.len()],
             done_keys: HashSet::new(),
             engine_seconds: 0.0,
@@ -146,16 +147,16 @@ impl Results {
                 "results for {key} overlap results already recorded"
             ));
         }
-        // (A complete point gets no more results, so no copy is made here.)
-        let tallies = Arc::make_mut(&mut self.tallies[point]);
-        // A point's first results are its tallies (`Results::new` made them empty).
-        let first = self.done[point].is_empty();
-        for (e, sums) in entry.episodes.iter().enumerate() {
-            let tally = EpisodeTally::from_sums(sums);
-            if first {
-                tallies.set_episode(e, tally);
-            } else {
-                tallies.merge_episode(e, &tally);
+        let tallies = entry.episodes.iter().map(EpisodeTally::from_sums);
+        if self.done[point].is_empty() {
+            // A point's first results are its tallies, written once into memory that a point
+            // released before may have used.
+            self.tallies[point] = Arc::new(Tallies::from_episodes(tallies.collect()));
+        } else {
+            // (A complete point gets no more results, so no copy is made here.)
+            let sum = Arc::make_mut(&mut self.tallies[point]);
+            for (e, tally) in tallies.enumerate() {
+                sum.merge_episode(e, &tally);
             }
         }
         self.done[point].push(key.runs.clone());
@@ -166,27 +167,28 @@ impl Results {
         Ok(())
     }
 
-    /// Every point's every episode in one tally (for the totals of the manifest).
-    pub fn total(&self) -> EpisodeTally {
-        let mut total = EpisodeTally::default();
-        for tallies in &self.tallies {
-            total.merge(&tallies.total());
-        }
-        total
+    /// The tallies of complete point `point`, for the writer of `episodes.csv`: `Results` keeps
+    /// none of it, so that a sweep holds the tallies of the points it is running, not of all.
+    pub fn release(&mut self, point: u32) -> Arc<Tallies> {
+        debug_assert!(self.point_complete(point));
+        self.released = true;
+        std::mem::replace(&mut self.tallies[point as usize], Arc::new(Tallies::new(0)))
     }
 
-    /// The points' tallies as the result files take them.
+    /// The points' tallies as the result files take them, all of them complete and none
+    /// released.
     pub fn points<'a>(&'a self, plan: &SweepPlan) -> Vec<PointTallies<'a>> {
+        assert!(
+            self.complete() && !self.released,
+            "the tallies of every point are here"
+        );
         plan.points
             .iter()
             .map(|point| {
                 (
                     point.id,
                     &*self.tallies[point.id as usize],
-                    point
-                        .spec
-                        .threshold_steps
-                        .unwrap_or(crate::params::defaults::THRESHOLD_STEPS),
+                    point.threshold_steps(),
                 )
             })
             .collect()

@@ -372,10 +372,11 @@ fn run_with(opts: &SweepOptions, shard: Option<Shard>) -> anyhow::Result<SweepSu
     let episodes = match shard {
         Some(_) => None,
         None => {
-            let episodes = SweepEpisodes::start(&out_dir)?;
+            let thresholds = plan.points.iter().map(|p| p.threshold_steps()).collect();
+            let episodes = SweepEpisodes::start(&out_dir, thresholds)?;
             for point in &plan.points {
                 if results.point_complete(point.id) {
-                    episodes.complete(point.id, &results.tallies[point.id as usize]);
+                    episodes.complete(point.id, results.release(point.id));
                 }
             }
             Some(episodes)

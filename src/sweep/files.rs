@@ -12,7 +12,7 @@ use super::inputs::Inputs;
 use super::plan::{self, SweepPlan};
 use crate::engine::external::AdviceTraffic;
 use crate::output::{self, names, write_csv};
-use crate::results::SweepEpisodes;
+use crate::results::{SweepEpisodes, SweepPoints};
 use anyhow::Context;
 use irlab_schemas::manifest::{AdviceSummary, Provenance, Versions};
 use serde::Serialize;
@@ -73,9 +73,12 @@ pub fn write_results(
     execution: &impl Serialize,
     episodes: Option<SweepEpisodes>,
 ) -> anyhow::Result<()> {
-    crate::results::write_sweep(dir, &results.points(plan), episodes)?;
+    let points = match episodes {
+        Some(streamed) => SweepPoints::Streamed(streamed),
+        None => SweepPoints::Tallies(results.points(plan)),
+    };
+    let total = crate::results::write_sweep(dir, points)?;
     output::write_toml(&dir.join(names::EXECUTION), execution)?;
-    let total = results.total();
     let (trainers, affordances) = inputs.provenance();
     let manifest = Manifest {
         name: &plan.name,

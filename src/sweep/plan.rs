@@ -662,6 +662,11 @@ impl SweepPlan {
 }
 
 impl Point {
+    /// The level of the point's `episode_to_threshold` (`summary.csv`).
+    pub fn threshold_steps(&self) -> f64 {
+        (self.spec.threshold_steps).unwrap_or(crate::params::defaults::THRESHOLD_STEPS)
+    }
+
     /// The point's parameters as (column, value) for `points.csv`: every experiment parameter
     /// given per point, then the inputs; empty where not applicable.
     pub fn columns(&self) -> Vec<(&'static str, String)> {

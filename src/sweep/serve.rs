@@ -360,11 +360,11 @@ impl<'a> Coordinator<'a> {
             .results
             .add(&entry)
             .map_err(|why| anyhow!("worker {}: {why}", report.worker))?;
-        let results = &self.setup.results;
+        let results = &mut self.setup.results;
         if let Some(episodes) = &self.setup.episodes
             && results.point_complete(report.point)
         {
-            episodes.complete(report.point, &results.tallies[report.point as usize]);
+            episodes.complete(report.point, results.release(report.point));
         }
         self.setup
             .journal
