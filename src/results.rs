@@ -504,6 +504,11 @@ impl Tallies {
     /// The experiment in a few numbers (`summary.csv`); `threshold_steps` is the level of
     /// `episode_to_threshold`.
     pub fn summary(&self, threshold_steps: f64) -> SummaryRow {
+        self.summary_of_rows(&self.rows().collect::<Vec<_>>(), threshold_steps)
+    }
+
+    /// `summary` of these tallies, whose `rows` are `rows`.
+    fn summary_of_rows(&self, rows: &[EpisodeRow], threshold_steps: f64) -> SummaryRow {
         let total = self.total();
         let runs = total.run_ends;
         let per_run = |sum: u64| {
@@ -519,7 +524,6 @@ impl Tallies {
             total.run_reward_centi_sq,
             100.0,
         );
-        let rows: Vec<EpisodeRow> = self.rows().collect();
         let mean_reward = |window: &[EpisodeRow]| {
             window.iter().map(|r| r.mean_reward).sum::<f64>() / window.len().max(1) as f64
         };
@@ -889,11 +893,16 @@ pub struct PointDigest {
 }
 
 impl PointDigest {
-    pub fn of(&(id, tallies, threshold_steps): &PointTallies) -> PointDigest {
+    pub fn of(point: &PointTallies) -> PointDigest {
+        PointDigest::of_rows(point, &point.1.rows().collect::<Vec<_>>())
+    }
+
+    /// The digest of `point`, whose `episodes.csv` rows are `rows`.
+    fn of_rows(&(id, tallies, threshold_steps): &PointTallies, rows: &[EpisodeRow]) -> PointDigest {
         PointDigest {
             id,
             threshold_steps,
-            summary: tallies.summary(threshold_steps),
+            summary: tallies.summary_of_rows(rows, threshold_steps),
             evals: tallies.eval_rows().collect(),
             total: tallies.total(),
         }
@@ -1018,23 +1027,23 @@ impl SweepEpisodes {
         let writer = std::thread::spawn(move || {
             // Points arrive in any order; each is written once all before it are.
             let mut waiting = std::collections::BTreeMap::new();
-            let (mut digests, mut text) = (Vec::with_capacity(thresholds.len()), String::new());
+            let mut digests = Vec::with_capacity(thresholds.len());
+            let (mut rows, mut text) = (Vec::new(), String::new());
             for (id, tallies) in complete {
                 waiting.insert(id, tallies);
                 let mut next = digests.len() as u32;
                 while let Some(tallies) = waiting.remove(&next) {
+                    rows.clear();
+                    rows.extend(tallies.rows());
                     text.clear();
-                    for (episode, tally) in (1..).zip(tallies.episodes()) {
-                        point_episode_cells(&mut Cells::new(&mut text), next, episode, &tally);
+                    for row in &rows {
+                        episode_cells(Cells::new(&mut text).int(next), row);
                         text.push('\n');
                     }
                     file.write_all(text.as_bytes())
                         .map_err(|e| OutputError::io(&at, e))?;
-                    digests.push(PointDigest::of(&(
-                        next,
-                        &tallies,
-                        thresholds[next as usize],
-                    )));
+                    let point = (next, &*tallies, thresholds[next as usize]);
+                    digests.push(PointDigest::of_rows(&point, &rows));
                     next += 1;
                 }
             }
