@@ -1004,8 +1004,8 @@ type DigestWriter = std::thread::JoinHandle<Result<(AtomicFile, Vec<PointDigest>
 /// A sweep's `episodes.csv` written while the sweep runs, with the bytes `write_sweep` gives it:
 /// a thread of its own formats a point's rows once the point is complete and every point before
 /// it is written, keeps the point's digest and drops its tallies, so that little of the file is
-/// left when the last result comes in and a sweep holds the tallies of the points it is running,
-/// not of all. Dropped without `finish`, it leaves no file.
+/// left when the last result comes in and a sweep holds the tallies of the points it is running
+/// (or that wait for an earlier one), not of all. Dropped without `finish`, it leaves no file.
 pub struct SweepEpisodes {
     points: Option<std::sync::mpsc::Sender<(u32, Arc<Tallies>)>>,
     writer: Option<DigestWriter>,
