@@ -600,15 +600,32 @@ impl Sink for Tallies {
         self.others[episode as usize].add(&record);
     }
 
+    /// Inlined into the batch engine's drain, where it runs once per episode; whatever else it
+    /// may have to do is out of line (`Tallies::add_plain_rarely`).
     #[inline]
     fn plain_episode(&mut self, _run: u64, episode: u32, plain: PlainEpisode) {
+        let added = self
+            .plain
+            .get_mut(episode as usize)
+            .is_some_and(|tally| tally.add(plain));
+        if !added {
+            self.add_plain_rarely(episode, plain);
+        }
+    }
+}
+
+impl Tallies {
+    /// `plain_episode` where the plain tallies are not allocated yet, or the episode's is full,
+    /// or the episode too long for it.
+    #[cold]
+    #[inline(never)]
+    fn add_plain_rarely(&mut self, episode: u32, plain: PlainEpisode) {
         if self.plain.is_empty() {
             self.plain = vec![PlainTally::default(); self.others.len()];
         }
         let e = episode as usize;
         if !self.plain[e].add(plain) {
-            // Full, or the episode too long for it: its sums and the episode go to the
-            // episode's `EpisodeTally`.
+            // Its sums and the episode go to the episode's `EpisodeTally`.
             self.plain[e].add_to(&mut self.others[e]);
             self.plain[e] = PlainTally::default();
             self.others[e].add_plain(plain);
@@ -651,6 +668,12 @@ impl Sink for RunRecords {
     fn episode(&mut self, run: u64, episode: u32, record: EpisodeRecord) {
         self.records.push((run, episode, record));
     }
+    /// Out of line: beside the tallies (`(Tallies, Option<RunRecords>)`), the push would make
+    /// the batch engine's drain loop keep a large frame for a sink that is most often absent.
+    #[inline(never)]
+    fn plain_episode(&mut self, run: u64, episode: u32, plain: PlainEpisode) {
+        self.episode(run, episode, plain.record());
+    }
 }
 
 /// Both aggregates at once.
@@ -659,6 +682,7 @@ impl<A: Sink, B: Sink> Sink for (A, B) {
         self.0.episode(run, episode, record);
         self.1.episode(run, episode, record);
     }
+    #[inline]
     fn plain_episode(&mut self, run: u64, episode: u32, plain: PlainEpisode) {
         self.0.plain_episode(run, episode, plain);
         self.1.plain_episode(run, episode, plain);
@@ -676,6 +700,7 @@ impl<S: Sink> Sink for Option<S> {
             sink.episode(run, episode, record);
         }
     }
+    #[inline]
     fn plain_episode(&mut self, run: u64, episode: u32, plain: PlainEpisode) {
         if let Some(sink) = self {
             sink.plain_episode(run, episode, plain);
