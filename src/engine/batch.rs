@@ -267,7 +267,6 @@ fn report<const L: usize, const ADVICE: bool>(
     counts: Counts,
     sink: &mut impl Sink,
 ) {
-    chunk.reward_total[k] += outcome.reward_centi(steps);
     let episode = chunk.episode.0[k];
     let last = episode + 1 == layout.episodes;
     let eval = evaluator.and_then(|e| e.after(chunk, k, layout, episode + 1));
@@ -278,10 +277,10 @@ fn report<const L: usize, const ADVICE: bool>(
             outcome,
             advised: counts.advised,
         };
-        sink.plain_episode(chunk.run[k], episode, plain);
-        chunk.episode.0[k] += 1;
+        report_plain(chunk, k, plain, sink);
         return;
     }
+    chunk.reward_total[k] += outcome.reward_centi(steps);
     let teaching = match teacher {
         _ if !ADVICE => TeachingCounts::NONE,
         None => TeachingCounts::random(counts.advised),
@@ -320,6 +319,33 @@ fn report<const L: usize, const ADVICE: bool>(
         },
     );
     chunk.episode.0[k] += 1;
+}
+
+/// `report` of an episode that is plain: not its run's last, no evaluation after it, and no
+/// teacher's counts beside it.
+#[inline(always)]
+fn report_plain<const L: usize>(
+    chunk: &mut Chunk<L>,
+    k: usize,
+    plain: PlainEpisode,
+    sink: &mut impl Sink,
+) {
+    chunk.reward_total[k] += plain.outcome.reward_centi(plain.steps);
+    let episode = chunk.episode.0[k];
+    sink.plain_episode(chunk.run[k], episode, plain);
+    chunk.episode.0[k] = episode + 1;
+}
+
+/// A record's outcome from its kind, by a table: a branch on the outcome would be mispredicted
+/// often.
+fn outcome_of(meta: u32) -> Outcome {
+    const OUTCOME: [Outcome; 4] = [
+        Outcome::Truncated,
+        Outcome::Success,
+        Outcome::Failure,
+        Outcome::Truncated,
+    ];
+    OUTCOME[(meta >> record::KIND_SHIFT) as usize & 3]
 }
 
 /// Evaluation episodes as the batch engine runs them: in plain code on a lane's compact table,
@@ -597,6 +623,9 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
 
     /// Hands the block's records of chunk `c` to the sink.
     fn drain(&mut self, c: usize, sink: &mut impl Sink) {
+        if self.chunks[c].records.packed && (!ADVICE || self.recorded.is_none()) {
+            return self.drain_plain(c, sink);
+        }
         let chunk = &mut *self.chunks[c];
         for i in 0..chunk.records.len {
             let r = &chunk.records;
@@ -641,14 +670,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                 }
             };
             let lane = (meta & record::LANE_BITS) as usize;
-            // By a table: a branch on the outcome would be mispredicted often.
-            const OUTCOME: [Outcome; 4] = [
-                Outcome::Truncated,
-                Outcome::Success,
-                Outcome::Failure,
-                Outcome::Truncated,
-            ];
-            let outcome = OUTCOME[(meta >> record::KIND_SHIFT) as usize & 3];
+            let outcome = outcome_of(meta);
             let evaluator = self.evaluator.as_ref();
             report::<L, ADVICE>(
                 chunk,
@@ -660,6 +682,26 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
                 counts,
                 sink,
             );
+        }
+        chunk.records.len = 0;
+    }
+
+    /// `drain` of a block whose records are packed (`needs_checks` found no lane within
+    /// `BLOCK` episodes of its run's end or of an evaluation) and count no teaching: every
+    /// episode in it is plain.
+    fn drain_plain(&mut self, c: usize, sink: &mut impl Sink) {
+        let chunk = &mut *self.chunks[c];
+        for i in 0..chunk.records.len {
+            let word = chunk.records.steps[i];
+            let meta = word >> record::META_SHIFT;
+            let plain = PlainEpisode {
+                steps: word & (record::PACKED_STEPS - 1),
+                outcome: outcome_of(meta),
+                advised: if ADVICE { chunk.records.advised[i] } else { 0 },
+            };
+            let lane = (meta & record::LANE_BITS) as usize;
+            debug_assert!(chunk.episode.0[lane] + 1 < chunk.until.0[lane]);
+            report_plain(chunk, lane, plain, sink);
         }
         chunk.records.len = 0;
     }
