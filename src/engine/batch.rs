@@ -630,10 +630,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         for i in 0..chunk.records.len {
             let r = &chunk.records;
             let (steps, meta) = if r.packed {
-                (
-                    r.steps[i] & (record::PACKED_STEPS - 1),
-                    r.steps[i] >> record::META_SHIFT,
-                )
+                record::unpack(r.steps[i])
             } else {
                 (r.steps[i], r.meta[i])
             };
@@ -692,10 +689,9 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
     fn drain_plain(&mut self, c: usize, sink: &mut impl Sink) {
         let chunk = &mut *self.chunks[c];
         for i in 0..chunk.records.len {
-            let word = chunk.records.steps[i];
-            let meta = word >> record::META_SHIFT;
+            let (steps, meta) = record::unpack(chunk.records.steps[i]);
             let plain = PlainEpisode {
-                steps: word & (record::PACKED_STEPS - 1),
+                steps,
                 outcome: outcome_of(meta),
                 advised: if ADVICE { chunk.records.advised[i] } else { 0 },
             };

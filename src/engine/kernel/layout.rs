@@ -62,6 +62,12 @@ pub mod record {
     pub const PACKED_STEPS: u32 = 1 << META_SHIFT;
     pub const LANE_BITS: u32 = 0b1111;
     pub const KIND_SHIFT: u32 = 4;
+
+    /// The steps and the meta bits of a packed record.
+    #[inline(always)]
+    pub fn unpack(word: u32) -> (u32, u32) {
+        (word & (PACKED_STEPS - 1), word >> META_SHIFT)
+    }
 }
 
 /// A probability as the kernels compare it: hits ⇔ `on && bits <= last` (32-bit unsigned), the
