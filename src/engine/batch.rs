@@ -20,6 +20,7 @@ use super::{
     RunTotal, Sink, Tables, TeachingCounts,
 };
 use crate::rng::{self, xoshiro_next};
+use crate::task::PAIRS;
 
 /// Where a batch gets its runs from.
 pub trait RunQueue {
@@ -564,6 +565,21 @@ struct Batch<'l, V, const L: usize, const S: usize, const ADVICE: bool> {
     evaluator: Option<Evaluator>,
     /// A finished run's table for the sink (allocated once).
     finished: Vec<f32>,
+    /// The next runs, with their first tables drawn.
+    starts: Starts<L>,
+}
+
+/// Runs taken from the queue `L` at a time, their first tables drawn side by side
+/// (`Simd::draw_tables`) before a lane takes them (`Batch::start_run`).
+struct Starts<const L: usize> {
+    runs: [u64; L],
+    /// Each run's stream after its table's draws, run k in lane k.
+    words: [[u64; L]; 4],
+    /// Each run's `PAIRS` initial values, one run after another.
+    values: Box<[f32]>,
+    /// Runs drawn, and the next to hand out.
+    len: usize,
+    next: usize,
 }
 
 impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
@@ -582,21 +598,55 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             dry: false,
             evaluator: Evaluator::new(exp),
             finished: vec![0.0; FULL],
+            starts: Starts {
+                runs: [0; L],
+                words: [[0; L]; 4],
+                values: vec![0.0; L * PAIRS].into_boxed_slice(),
+                len: 0,
+                next: 0,
+            },
         }
+    }
+
+    /// The next run from the queue, as its place in `starts`; draws the first tables of the
+    /// next `L` runs when those drawn are taken.
+    fn next_run(&mut self, queue: &impl RunQueue) -> Option<usize> {
+        let starts = &mut self.starts;
+        if starts.next == starts.len {
+            starts.len = 0;
+            starts.next = 0;
+            while starts.len < L {
+                let Some(run) = queue.next_run() else { break };
+                let words = rng::run_stream_words(self.layout.seed, run);
+                for (w, word) in words.into_iter().enumerate() {
+                    starts.words[w][starts.len] = word;
+                }
+                starts.runs[starts.len] = run;
+                starts.len += 1;
+            }
+            if starts.len == 0 {
+                return None;
+            }
+            let q_init_max = self.layout.q_init_max;
+            self.v
+                .draw_tables(q_init_max, &mut starts.words, &mut starts.values);
+        }
+        starts.next += 1;
+        Some(starts.next - 1)
     }
 
     fn run(mut self, batch: usize, queue: &impl RunQueue, sink: &mut impl Sink) {
         let capacity = batch.max(1);
         let mut len = 0;
         while len < capacity {
-            let Some(run) = queue.next_run() else {
+            let Some(next) = self.next_run(queue) else {
                 self.dry = true;
                 break;
             };
             if len % L == 0 {
                 self.chunks.push(Chunk::new(self.layout));
             }
-            self.start_run(len / L, len % L, run);
+            self.start_run(len / L, len % L, next);
             len += 1;
         }
         while !self.chunks.is_empty() {
@@ -769,13 +819,15 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         chunk.right.0[k] = 0;
     }
 
-    /// Puts run `run` into lane `k` of chunk `c`: fresh table, first episode, first action.
-    fn start_run(&mut self, c: usize, k: usize, run: u64) {
+    /// Puts the run of `starts` place `i` into lane `k` of chunk `c`: its first table, first
+    /// episode, first action.
+    fn start_run(&mut self, c: usize, k: usize, i: usize) {
         let layout = self.layout;
-        let mut words = rng::run_stream_words(layout.seed, run);
+        let starts = &self.starts;
+        let (run, mut words) = (starts.runs[i], std::array::from_fn(|w| starts.words[w][i]));
         let chunk = &mut *self.chunks[c];
         let (q, initial) = chunk.tables(k, layout.table_len());
-        layout.init_table(&mut words, initial, q);
+        layout.set_tables(&starts.values[i * PAIRS..(i + 1) * PAIRS], initial, q);
         chunk.run[k] = run;
         chunk.episode.0[k] = 0;
         chunk.until.0[k] = self
@@ -811,7 +863,7 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         let (q, initial) = chunk.tables(k, layout.table_len());
         layout.full_table(initial, q, &mut self.finished);
         sink.run_finished(run, &self.finished);
-        match queue.next_run() {
+        match self.next_run(queue) {
             Some(next) => self.start_run(c, k, next),
             None => {
                 self.dry = true;

@@ -560,6 +560,20 @@ impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
         store_streams(words, s);
     }
 
+    fn draw_tables(self, q_init_max: f32, words: &mut [[u64; L]; 4], out: &mut [f32]) {
+        #[target_feature(enable = "avx2,popcnt,bmi1,bmi2")]
+        unsafe fn draw<const GATHER: bool>(
+            v: Avx2<GATHER>,
+            q_init_max: f32,
+            words: &mut [[u64; L]; 4],
+            out: &mut [f32],
+        ) {
+            super::draw_tables(v, q_init_max, words, out)
+        }
+        // SAFETY: a value of `Avx2` exists only where the processor has its instructions.
+        unsafe { draw(self, q_init_max, words, out) }
+    }
+
     fn time_row_reads(self) -> std::time::Duration {
         #[target_feature(enable = "avx2,popcnt,bmi1,bmi2")]
         unsafe fn time<const GATHER: bool>(v: Avx2<GATHER>) -> std::time::Duration {

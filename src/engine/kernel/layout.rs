@@ -11,7 +11,7 @@
 use crate::engine::explore::{self, Exploration, Rule};
 use crate::engine::{Q_ROWS, Strategy, TABLE_STATES, Tables, Update, initial_q};
 use crate::rng::{Chance, high, low, pick_index, xoshiro_next};
-use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, REGULAR_STATES};
+use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, PAIRS, REGULAR_STATES};
 
 /// Rows of a lane's table: every state with a Q row.
 pub const ROWS: usize = Q_ROWS;
@@ -111,6 +111,9 @@ pub struct Layout {
     pub actions: [[u8; ACTIONS]; ROWS],
     /// The slot of each allowed action, `NO_SLOT` for the others.
     pub slot_of: [[u8; ACTIONS]; ROWS],
+    /// Where each slot of an acting state's compact row starts from (`set_tables`): its action,
+    /// or `ACTIONS` (−∞) for the slots after n(s).
+    pub start_from: [[u8; ACTIONS]; ACTING_STATES],
     pub dead_end: [bool; ROWS],
     /// The reward of entering s' by `props[s'] & REWARD_INDEX`.
     pub reward: [f32; 8],
@@ -229,11 +232,13 @@ impl Layout {
         let mut actions = [[0u8; ACTIONS]; ROWS];
         let mut slot_of = [[NO_SLOT; ACTIONS]; ROWS];
         let mut dead_end = [false; ROWS];
+        let mut start_from = [[ACTIONS as u8; ACTIONS]; ACTING_STATES];
         for s in 0..ACTING_STATES {
             count[s] = t.count[s] as u8;
             dead_end[s] = t.count[s] == 0;
             let n = (t.count[s] as usize).max(1);
             actions[s][..n].copy_from_slice(&t.actions[s][..n]);
+            start_from[s][..n].copy_from_slice(&t.actions[s][..n]);
             for (j, &a) in actions[s][..n].iter().enumerate() {
                 slot_of[s][a as usize] = j as u8;
             }
@@ -343,6 +348,7 @@ impl Layout {
             count,
             actions,
             slot_of,
+            start_from,
             dead_end,
             reward,
             explore: Coin::new(t.explore),
@@ -370,29 +376,36 @@ impl Layout {
 
     /// A new run's tables (the schedule's rule 1) from its stream `words`, which it advances by
     /// the 360 draws: `initial` as the reference keeps it (`FULL` values, dead-end rows 0),
-    /// `q` compact (the allowed actions' values in their slots, −∞ after them).
+    /// `q` compact (the allowed actions' values in their slots, −∞ after them). The plain
+    /// counterpart of `Simd::draw_tables` and `set_tables`.
     pub fn init_table(&self, words: &mut [u64; 4], initial: &mut [f32], q: &mut [f32]) {
+        let values: [f32; PAIRS] =
+            std::array::from_fn(|_| initial_q(xoshiro_next(words), self.q_init_max));
+        self.set_tables(&values, initial, q);
+    }
+
+    /// A new run's tables from the `PAIRS` values its draws gave (`initial_q`, in draw order):
+    /// `init_table` after the draws.
+    pub fn set_tables(&self, values: &[f32], initial: &mut [f32], q: &mut [f32]) {
         let w = self.stride;
-        initial[ACTING_STATES * ACTIONS..FULL].fill(0.0);
-        for (s, row) in initial
-            .chunks_exact_mut(ACTIONS)
-            .take(ACTING_STATES)
-            .enumerate()
-        {
-            for value in row.iter_mut() {
-                *value = initial_q(xoshiro_next(words), self.q_init_max);
-            }
+        let (values, initial, q) = (&values[..PAIRS], &mut initial[..FULL], &mut q[..ROWS * w]);
+        initial[PAIRS..].fill(0.0);
+        q[ACTING_STATES * w..].fill(0.0);
+        let rows = values
+            .chunks_exact(ACTIONS)
+            .zip(initial.chunks_exact_mut(ACTIONS));
+        for (s, ((drawn, full), compact)) in rows.zip(q.chunks_exact_mut(w)).enumerate() {
+            // The row, and −∞ after it for the compact row's unused slots.
+            let mut row = [f32::NEG_INFINITY; 2 * ACTIONS];
             if self.dead_end[s] {
-                row.fill(0.0);
+                row[..ACTIONS].fill(0.0);
+            } else {
+                row[..ACTIONS].copy_from_slice(drawn);
             }
-        }
-        q.fill(0.0);
-        for s in 0..ACTING_STATES {
-            let n = (self.count[s] as usize).max(1);
-            for j in 0..n {
-                q[s * w + j] = initial[s * ACTIONS + self.actions[s][j] as usize];
+            full.copy_from_slice(&row[..ACTIONS]);
+            for (slot, &a) in compact.iter_mut().zip(&self.start_from[s]) {
+                *slot = row[a as usize % (2 * ACTIONS)];
             }
-            q[s * w + n..(s + 1) * w].fill(f32::NEG_INFINITY);
         }
     }
 

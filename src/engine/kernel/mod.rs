@@ -106,6 +106,7 @@ pub mod v1;
 pub use {avx2::Avx2, avx512::Avx512};
 
 use crate::engine::batch::Row;
+use crate::task::{ACTING_STATES, ACTIONS, PAIRS};
 use simd::Simd;
 use std::time::{Duration, Instant};
 
@@ -257,6 +258,35 @@ fn gathers_are_faster<G: Simd<L>, R: Simd<L>, const L: usize>(gather: G, load: R
         by_loads = by_loads.min(load.time_row_reads());
     }
     by_gathers < by_loads
+}
+
+/// The initial values of `L` runs' tables at once (the schedule's rule 1, one run per lane):
+/// advances lane k's stream (`words[w][k]`) by its `PAIRS` draws and writes their
+/// `initial_q` values, in draw order, to `out[k · PAIRS..(k + 1) · PAIRS]`. The lanes'
+/// streams step side by side where one run's 360 draws would wait on each other.
+/// `Layout::init_table` is the plain counterpart; `Simd::draw_tables` compiles it.
+#[inline(always)]
+fn draw_tables<V: Simd<L>, const L: usize>(
+    v: V,
+    q_init_max: f32,
+    words: &mut [[u64; L]; 4],
+    out: &mut [f32],
+) {
+    assert!(out.len() >= L * PAIRS, "room for {L} tables");
+    let first = v.load_u(&Row(std::array::from_fn(|k| (k * PAIRS) as u32)));
+    let (unit, scale) = (v.splat_f(1.0 / (1u32 << 24) as f32), v.splat_f(q_init_max));
+    let mut draws = [Row([0u32; L]); 2 * ACTIONS];
+    for row in 0..ACTING_STATES {
+        v.draw_block(words, &mut draws, ACTIONS);
+        for a in 0..ACTIONS {
+            // `unit_f32`: the draw's top 24 bits, the top 24 of its high half.
+            let top = v.shr_u(v.load_u(&draws[2 * a]), 8);
+            let value = v.mul_f(v.mul_f(v.i_to_f(top), unit), scale);
+            let at = v.add_u(first, v.splat_u((row * ACTIONS + a) as u32));
+            // SAFETY: lane k writes `k · PAIRS + row · ACTIONS + a < L · PAIRS ≤ out.len()`.
+            unsafe { v.scatter_f(out.as_mut_ptr(), at, value) };
+        }
+    }
 }
 
 /// The time of the chains of row reads of `gathers_are_faster` with backend `v`
@@ -489,6 +519,17 @@ mod tests {
         v.draw_block(&mut words, &mut out, 1);
         for (k, g) in generators.iter_mut().enumerate() {
             assert_eq!(out[0].0[k], (crate::rng::draw(g) >> 32) as u32);
+        }
+        // First tables: each lane's values and stream as one run's plain draws leave them.
+        let mut tables = vec![0f32; L * PAIRS];
+        v.draw_tables(0.37, &mut words, &mut tables);
+        for (k, g) in generators.iter_mut().enumerate() {
+            for (d, &value) in tables[k * PAIRS..(k + 1) * PAIRS].iter().enumerate() {
+                let expected = crate::engine::initial_q(crate::rng::draw(g), 0.37);
+                assert_eq!(value.to_bits(), expected.to_bits(), "lane {k} draw {d}");
+            }
+            let next: [u64; 4] = std::array::from_fn(|w| words[w][k]);
+            assert_eq!(crate::rng::xoshiro_next(&mut { next }), crate::rng::draw(g));
         }
     }
 

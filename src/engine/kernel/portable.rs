@@ -281,6 +281,10 @@ impl<const L: usize> Simd<L> for Portable {
         }
     }
 
+    fn draw_tables(self, q_init_max: f32, words: &mut [[u64; L]; 4], out: &mut [f32]) {
+        super::draw_tables::<Portable, L>(self, q_init_max, words, out)
+    }
+
     fn time_row_reads(self) -> std::time::Duration {
         super::row_reads::<Portable, L>(self)
     }

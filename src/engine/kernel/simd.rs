@@ -123,6 +123,10 @@ pub trait Simd<const L: usize>: Copy {
     /// Advances the streams by `draws` draws without keeping them.
     fn advance(self, words: &mut [[u64; L]; 4], draws: usize);
 
+    /// The first tables of `L` runs at once (`kernel::draw_tables`), compiled with the
+    /// backend's instructions.
+    fn draw_tables(self, q_init_max: f32, words: &mut [[u64; L]; 4], out: &mut [f32]);
+
     /// The time of the row reads that choose between a backend's ways of reading rows
     /// (`Kernel::faster_rows`), compiled with the backend's instructions.
     fn time_row_reads(self) -> std::time::Duration;
