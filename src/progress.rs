@@ -170,6 +170,10 @@ impl<S: Sink> Sink for Counting<'_, S> {
         self.inner.run_finished(run, q);
         self.publish();
     }
+
+    fn wants_tables(&self) -> bool {
+        self.inner.wants_tables()
+    }
 }
 
 /// Runs `work`, showing the progress of `total` episodes that it counts in `counter` as a bar

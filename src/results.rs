@@ -691,6 +691,9 @@ impl<A: Sink, B: Sink> Sink for (A, B) {
         self.0.run_finished(run, q);
         self.1.run_finished(run, q);
     }
+    fn wants_tables(&self) -> bool {
+        self.0.wants_tables() || self.1.wants_tables()
+    }
 }
 
 /// An aggregate that may be switched off.
@@ -710,6 +713,9 @@ impl<S: Sink> Sink for Option<S> {
         if let Some(sink) = self {
             sink.run_finished(run, q);
         }
+    }
+    fn wants_tables(&self) -> bool {
+        self.as_ref().is_some_and(S::wants_tables)
     }
 }
 

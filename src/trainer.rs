@@ -74,6 +74,9 @@ impl Sink for FinalTable {
     fn run_finished(&mut self, _run: u64, q: &[f32]) {
         self.0 = q.to_vec();
     }
+    fn wants_tables(&self) -> bool {
+        true
+    }
 }
 
 impl Trainer {

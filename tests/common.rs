@@ -25,6 +25,9 @@ impl Sink for Everything {
     fn run_finished(&mut self, run: u64, q: &[f32]) {
         assert!(self.tables.insert(run, q.to_vec()).is_none());
     }
+    fn wants_tables(&self) -> bool {
+        true
+    }
 }
 
 impl Everything {

@@ -852,17 +852,22 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         self.chunks[c].set_stream(k, words);
     }
 
-    /// Lane `k` of chunk `c` finished its run: its table goes to the sink, and the lane takes
-    /// the next run, or goes idle (stepping on to no effect until `compact` removes it).
+    /// Lane `k` of chunk `c` finished its run: the sink hears of it (with its final table if it
+    /// `wants_tables`), and the lane takes the next run, or goes idle (stepping on to no effect
+    /// until `compact` removes it).
     #[cold]
     #[inline(never)]
     fn run_over(&mut self, c: usize, k: usize, queue: &impl RunQueue, sink: &mut impl Sink) {
         let layout = self.layout;
         let chunk = &mut *self.chunks[c];
         let run = chunk.run[k];
-        let (q, initial) = chunk.tables(k, layout.table_len());
-        layout.full_table(initial, q, &mut self.finished);
-        sink.run_finished(run, &self.finished);
+        if sink.wants_tables() {
+            let (q, initial) = chunk.tables(k, layout.table_len());
+            layout.full_table(initial, q, &mut self.finished);
+            sink.run_finished(run, &self.finished);
+        } else {
+            sink.run_finished(run, &[]);
+        }
         match self.next_run(queue) {
             Some(next) => self.start_run(c, k, next),
             None => {
@@ -938,6 +943,9 @@ mod tests {
         fn episode(&mut self, _: u64, _: u32, _: EpisodeRecord) {}
         fn run_finished(&mut self, _: u64, q: &[f32]) {
             self.0.push(q[..FULL].to_vec());
+        }
+        fn wants_tables(&self) -> bool {
+            true
         }
     }
 

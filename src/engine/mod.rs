@@ -293,8 +293,13 @@ pub trait Sink {
     fn plain_episode(&mut self, run: u64, episode: u32, plain: PlainEpisode) {
         self.episode(run, episode, plain.record());
     }
-    /// A run finished all its episodes; `q` is its final table, `REGULAR_STATES × ACTIONS`.
+    /// A run finished all its episodes; `q` is its final table, `REGULAR_STATES × ACTIONS`,
+    /// if the sink `wants_tables`, and may be empty otherwise.
     fn run_finished(&mut self, _run: u64, _q: &[f32]) {}
+    /// Whether `run_finished` reads the final table (the batch engine builds it only then).
+    fn wants_tables(&self) -> bool {
+        false
+    }
 }
 
 /// Learning rates of SARSA (eq. 5), the exploration rate and the rules a reading sets.
