@@ -9,8 +9,8 @@
 //! it in the initial state, where `ExperimentSpec::build` refuses a dead end anyway).
 
 use crate::engine::explore::{self, Exploration, Rule};
-use crate::engine::{Q_ROWS, Strategy, TABLE_STATES, Tables, Update, initial_q};
-use crate::rng::{Chance, high, low, pick_index, xoshiro_next};
+use crate::engine::{Q_ROWS, Strategy, TABLE_STATES, Tables, Update};
+use crate::rng::{Chance, high, low, pick_index};
 use crate::task::{self, ACTING_STATES, ACTIONS, FAILED, FINAL, INITIAL, PAIRS, REGULAR_STATES};
 
 /// Rows of a lane's table: every state with a Q row.
@@ -374,18 +374,10 @@ impl Layout {
         1 + self.advice.as_ref().map_or(0, |a| 1 + a.draws_z as usize)
     }
 
-    /// A new run's tables (the schedule's rule 1) from its stream `words`, which it advances by
-    /// the 360 draws: `initial` as the reference keeps it (`FULL` values, dead-end rows 0),
-    /// `q` compact (the allowed actions' values in their slots, −∞ after them). The plain
-    /// counterpart of `Simd::draw_tables` and `set_tables`.
-    pub fn init_table(&self, words: &mut [u64; 4], initial: &mut [f32], q: &mut [f32]) {
-        let values: [f32; PAIRS] =
-            std::array::from_fn(|_| initial_q(xoshiro_next(words), self.q_init_max));
-        self.set_tables(&values, initial, q);
-    }
-
-    /// A new run's tables from the `PAIRS` values its draws gave (`initial_q`, in draw order):
-    /// `init_table` after the draws.
+    /// A new run's tables (the schedule's rule 1) from the `PAIRS` values of its first draws
+    /// (`initial_q`, in draw order; `Simd::draw_tables`): `initial` as the reference keeps it
+    /// (`FULL` values, dead-end rows 0), `q` compact (the allowed actions' values in their
+    /// slots, −∞ after them).
     pub fn set_tables(&self, values: &[f32], initial: &mut [f32], q: &mut [f32]) {
         let w = self.stride;
         let (values, initial, q) = (&values[..PAIRS], &mut initial[..FULL], &mut q[..ROWS * w]);
@@ -490,8 +482,9 @@ mod tests {
     use super::*;
     use crate::affordances::Affordances;
     use crate::engine::Method;
+    use crate::engine::initial_q;
     use crate::params::ExperimentSpec;
-    use crate::rng::run_stream_words;
+    use crate::rng::{run_stream_words, xoshiro_next};
 
     fn layout(method: Method, masks: Affordances) -> Layout {
         let exp = ExperimentSpec {
@@ -566,7 +559,10 @@ mod tests {
         let mut words = run_stream_words(l.seed, 3);
         let mut q = vec![0f32; l.table_len()];
         let mut initial = vec![0f32; FULL];
-        l.init_table(&mut words, &mut initial, &mut q);
+        let values: Vec<f32> = (0..PAIRS)
+            .map(|_| initial_q(xoshiro_next(&mut words), l.q_init_max))
+            .collect();
+        l.set_tables(&values, &mut initial, &mut q);
         let mut out = vec![0f32; FULL];
         l.full_table(&initial, &q, &mut out);
         let mut words = run_stream_words(l.seed, 3);

@@ -264,7 +264,8 @@ fn gathers_are_faster<G: Simd<L>, R: Simd<L>, const L: usize>(gather: G, load: R
 /// advances lane k's stream (`words[w][k]`) by its `PAIRS` draws and writes their
 /// `initial_q` values, in draw order, to `out[k · PAIRS..(k + 1) · PAIRS]`. The lanes'
 /// streams step side by side where one run's 360 draws would wait on each other.
-/// `Layout::init_table` is the plain counterpart; `Simd::draw_tables` compiles it.
+/// One run's plain draws (`initial_q` of each) are the counterpart the tests compare with;
+/// `Simd::draw_tables` compiles it.
 #[inline(always)]
 fn draw_tables<V: Simd<L>, const L: usize>(
     v: V,
