@@ -139,7 +139,8 @@ impl<const GATHER: bool> Avx2<GATHER> {
     /// The 8 rows of 8 floats that start at `base + idx[k]`.
     ///
     /// # Safety
-    /// Every row must be readable and start 32-byte aligned.
+    /// Every row must be readable. Rows that start 32-byte aligned are read fastest; the loads
+    /// do not require it, so a misplaced row costs time, never a fault.
     #[inline(always)]
     unsafe fn rows(self, base: *const f32, idx: __m256i) -> [__m256; 8] {
         let mut at = [0u32; L];
@@ -148,7 +149,7 @@ impl<const GATHER: bool> Avx2<GATHER> {
             _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
             let mut rows = [_mm256_setzero_ps(); 8];
             for (row, &at) in rows.iter_mut().zip(&at) {
-                *row = _mm256_load_ps(base.add(at as usize));
+                *row = _mm256_loadu_ps(base.add(at as usize));
             }
             rows
         }
@@ -440,10 +441,10 @@ impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
     #[inline(always)]
     unsafe fn gather_row<const S: usize>(self, base: *const f32, idx: __m256i) -> [__m256; S] {
         if S == 8 {
-            // Rows of 8 are one aligned 256-bit load each: 8 loads and an 8 × 8 transpose cost
-            // less here than 8 gathers of 4.
-            // SAFETY: the caller guarantees every row; the rows of 8 start at multiples of 8
-            // floats of a 64-byte aligned table.
+            // Rows of 8 are one 256-bit load each (aligned in the engine's tables: rows of 8
+            // start at multiples of 8 floats of a 64-byte aligned table): 8 loads and an 8 × 8
+            // transpose cost less here than 8 gathers of 4.
+            // SAFETY: the caller guarantees every row.
             let rows = unsafe { transpose8(self.rows(base, idx)) };
             let mut out = [rows[0]; S];
             out.copy_from_slice(&rows[..S]);

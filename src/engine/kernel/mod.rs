@@ -295,14 +295,15 @@ fn draw_tables<V: Simd<L>, const L: usize>(
 #[inline(always)]
 fn row_reads<V: Simd<L>, const L: usize>(v: V) -> Duration {
     const ROWS: u32 = 32;
-    // A table of 8-float rows per lane whose floats' low bits name the next row.
-    let cells = L * ROWS as usize * 8;
-    let mut table = vec![0f32; cells];
+    // A table of 8-float rows per lane whose floats' low bits name the next row, aligned as
+    // the engine's tables are (`Chunk::q`).
+    let mut table = vec![Row([0f32; 16]); L * ROWS as usize / 2];
     let mut x = 0x9e37_79b9u32;
-    for cell in &mut table {
+    for cell in table.iter_mut().flat_map(|line| &mut line.0) {
         x = x.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
         *cell = f32::from_bits(0x3f80_0000 | (x >> 27));
     }
+    let table = table.as_ptr().cast::<f32>();
     let lanes = Row(std::array::from_fn(|k| (k * ROWS as usize * 8) as u32));
     let base = v.load_u(&lanes);
     let start = Instant::now();
@@ -311,10 +312,10 @@ fn row_reads<V: Simd<L>, const L: usize>(v: V) -> Duration {
     for _ in 0..256 {
         // SAFETY: every lane's row starts at `lanes[k] + 8 · row`, row < ROWS: 8 floats of the
         // table, at a multiple of 8.
-        let four = unsafe { v.gather_row::<4>(table.as_ptr(), v.add_u(base, v.shl_u(rows, 3))) };
+        let four = unsafe { v.gather_row::<4>(table, v.add_u(base, v.shl_u(rows, 3))) };
         rows = v.and_u(v.f_bits(four[3]), v.splat_u(ROWS - 1));
         // SAFETY: as above.
-        let eight = unsafe { v.gather_row::<8>(table.as_ptr(), v.add_u(base, v.shl_u(rows, 3))) };
+        let eight = unsafe { v.gather_row::<8>(table, v.add_u(base, v.shl_u(rows, 3))) };
         rows = v.and_u(v.f_bits(eight[7]), v.splat_u(ROWS - 1));
         sum = v.add_f(sum, v.add_f(four[0], eight[0]));
     }
@@ -449,9 +450,10 @@ mod tests {
                 .map(|_| Row(std::array::from_fn(|_| (draw() % 9) as f32 - 4.0)))
                 .collect();
             let base = floats.as_ptr().cast::<f32>();
-            let rows = p.and_u(a, [(512 - 8) & !3; L]);
             macro_rules! row_gather {
                 ($s:literal) => {
+                    // Rows of 8 start at multiples of 8 floats, as in the engine's tables.
+                    let rows = p.and_u(a, [(512 - 8) & if $s > 4 { !7 } else { !3 }; L]);
                     // SAFETY: rows start below 504, at multiples of 4: 8 floats readable.
                     unsafe {
                         let got = v.gather_row::<$s>(base, u_of(v, rows));
