@@ -199,6 +199,7 @@ impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
     type U = __m256i;
     type F = __m256;
     type M = __m256i;
+    const REGISTERS: usize = 16;
 
     #[inline(always)]
     fn splat_u(self, v: u32) -> __m256i {

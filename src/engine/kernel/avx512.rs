@@ -197,6 +197,7 @@ impl<const GATHER: bool> Simd<L> for Avx512<GATHER> {
     type U = __m512i;
     type F = __m512;
     type M = __mmask16;
+    const REGISTERS: usize = 32;
 
     #[inline(always)]
     fn splat_u(self, v: u32) -> __m512i {

@@ -31,6 +31,7 @@ impl<const L: usize> Simd<L> for Portable {
     type U = [u32; L];
     type F = [f32; L];
     type M = u32;
+    const REGISTERS: usize = 16;
 
     #[inline(always)]
     fn splat_u(self, v: u32) -> [u32; L] {

@@ -17,6 +17,10 @@ pub trait Simd<const L: usize>: Copy {
     type U: Copy;
     type F: Copy;
     type M: Copy;
+    /// The vector registers the backend's code has: 32 with AVX-512, 16 with AVX2 (and for
+    /// the portable backend, compiled for x86-64's baseline). `run_block` skews two chunks
+    /// only where both chunks' vectors fit.
+    const REGISTERS: usize;
 
     fn splat_u(self, v: u32) -> Self::U;
     fn splat_f(self, v: f32) -> Self::F;

@@ -970,7 +970,9 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
 ///
 /// Two chunks with rows of up to 4 slots step half a step apart: the reads of one are issued
 /// before the arithmetic of the other, so each chunk's row gather runs while the other
-/// computes. (With rows of 8 the skew keeps too many vectors live; they step in turn.)
+/// computes. That needs both chunks' vectors in registers: with rows of 8, or with AVX2's 16
+/// registers, the skew spills more than it hides (AVX2 on an AMD EPYC: `aff` 6 % and `irl` 3 %
+/// faster without it), and the chunks step in turn.
 #[inline(always)]
 pub fn run_block<
     V: Simd<L>,
@@ -1138,8 +1140,8 @@ pub fn run_block<
     }
 
     let (mut taken, mut rare) = (BLOCK, false);
-    // Rows of 8 slots keep too many vectors live for the skew to pay.
-    let skew = N == 2 && S <= 4;
+    // Rows of 8 slots keep too many vectors live for the skew to pay, and so do 16 registers.
+    let skew = N == 2 && S <= 4 && V::REGISTERS >= 32;
     if !skew {
         for i in 0..BLOCK {
             let mut found = 0;
