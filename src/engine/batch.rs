@@ -2,7 +2,8 @@
 //! lanes that a vector kernel steps together (`engine::kernel`).
 //!
 //! Each lane holds one run: its compact Q-table, random stream, pending pair, step count and
-//! episode. Chunks are stepped a block at a time, two chunks together (`kernel::step`); episode
+//! episode. Chunks are stepped a block at a time, two chunks together (`kernel::step`; one at a
+//! time where two chunks' vectors overflow the registers: advised runs on AVX2); episode
 //! ends stay inside the vector loop. After a block this module hands the compress-stored episode
 //! records to the sink and, when the block ended early, does in plain code what the vector loop
 //! leaves out: evaluation episodes (on the lane's table as the episode before them left it: the
@@ -649,21 +650,24 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
             self.start_run(len / L, len % L, next);
             len += 1;
         }
+        // Chunks step two at a time, each one's work filling the other's waits, where both
+        // chunks' lane vectors fit in registers: not an advised experiment's with AVX2's 16.
+        let group = if ADVICE && V::REGISTERS < 32 { 1 } else { 2 };
         while !self.chunks.is_empty() {
             let mut g = 0;
             while g < self.chunks.len() {
                 let rare = match &mut self.chunks[g..] {
-                    [a, b, ..] => self.v.block::<2, S, ADVICE>(self.layout, [a, b]),
-                    [a] => self.v.block::<1, S, ADVICE>(self.layout, [a]),
+                    [a, b, ..] if group == 2 => self.v.block::<2, S, ADVICE>(self.layout, [a, b]),
+                    [a, ..] => self.v.block::<1, S, ADVICE>(self.layout, [a]),
                     [] => unreachable!(),
                 };
-                for c in g..(g + 2).min(self.chunks.len()) {
+                for c in g..(g + group).min(self.chunks.len()) {
                     self.drain(c, sink);
                     if rare {
                         self.slow_path(c, queue, sink);
                     }
                 }
-                g += 2;
+                g += group;
             }
             if self.dry {
                 self.compact();
