@@ -504,12 +504,54 @@ impl Tallies {
     /// The experiment in a few numbers (`summary.csv`); `threshold_steps` is the level of
     /// `episode_to_threshold`.
     pub fn summary(&self, threshold_steps: f64) -> SummaryRow {
-        self.summary_of_rows(&self.rows().collect::<Vec<_>>(), threshold_steps)
+        self.scan().summary(threshold_steps)
     }
 
-    /// `summary` of these tallies, whose `rows` are `rows`.
-    fn summary_of_rows(&self, rows: &[EpisodeRow], threshold_steps: f64) -> SummaryRow {
-        let total = self.total();
+    /// What the files need of these tallies, in one pass over the episodes: each episode's
+    /// tally is put together from its two parts (336 bytes) once, not once per figure.
+    pub fn scan(&self) -> Scan {
+        let mut scan = Scan {
+            rows: Vec::with_capacity(self.others.len()),
+            evals: Vec::new(),
+            total: EpisodeTally::default(),
+            budget_out: 0,
+            budget_out_weighted: 0,
+            eval_episodes_per_run: None,
+        };
+        for (e, tally) in (1..).zip(self.episodes()) {
+            scan.rows.push(tally.row(e));
+            if let Some(row) = tally.eval_row(e) {
+                scan.evals.push(row);
+                scan.eval_episodes_per_run
+                    .get_or_insert(tally.eval_episodes / tally.eval_runs);
+            }
+            scan.budget_out += tally.budget_out;
+            scan.budget_out_weighted += u64::from(e) * tally.budget_out;
+            scan.total.merge(&tally);
+        }
+        scan
+    }
+}
+
+/// One pass over a point's episodes (`Tallies::scan`): its rows of `episodes.csv` and
+/// `evals.csv`, the tally of all its episodes, and the sums its summary needs besides.
+#[derive(Debug)]
+pub struct Scan {
+    pub rows: Vec<EpisodeRow>,
+    pub evals: Vec<EvalRow>,
+    pub total: EpisodeTally,
+    /// Σ budget_out over the episodes, and Σ episode · budget_out.
+    budget_out: u64,
+    budget_out_weighted: u64,
+    /// Evaluation episodes per run at an evaluation; `None` when no run was evaluated.
+    eval_episodes_per_run: Option<u64>,
+}
+
+impl Scan {
+    /// The experiment in a few numbers (`summary.csv`); `threshold_steps` is the level of
+    /// `episode_to_threshold`.
+    pub fn summary(&self, threshold_steps: f64) -> SummaryRow {
+        let (rows, total) = (&self.rows, &self.total);
         let runs = total.run_ends;
         let per_run = |sum: u64| {
             if runs == 0 {
@@ -530,7 +572,6 @@ impl Tallies {
         let episodes = rows.len();
         let last_tenth = episodes.div_ceil(10).max(1).min(episodes);
         let steps: Vec<f64> = rows.iter().map(|r| r.mean_steps).collect();
-        let evaluated = self.has_evaluations();
         SummaryRow {
             runs,
             episodes: episodes as u32,
@@ -543,23 +584,13 @@ impl Tallies {
             advice_followed: per_run(total.advised),
             asks: per_run(total.asks),
             attention: per_run(total.attention),
-            budget_spent_by_episode: {
-                let out: u64 = self.episodes().map(|t| t.budget_out).sum();
-                let weighted: u64 = (1..)
-                    .zip(self.episodes())
-                    .map(|(e, t)| e * t.budget_out)
-                    .sum();
-                (out > 0).then(|| weighted as f64 / out as f64)
-            },
+            budget_spent_by_episode: (self.budget_out > 0)
+                .then(|| self.budget_out_weighted as f64 / self.budget_out as f64),
             feedback_given: per_run(total.feedback_given),
             feedback_right: per_run(total.feedback_right),
             feedback_wrong: per_run(total.feedback_wrong),
-            eval_auc_reward: evaluated.then(|| {
-                // Each evaluation point's reward is a run's mean over its evaluation episodes.
-                let per_point = self
-                    .episodes()
-                    .find(|t| t.eval_runs > 0)
-                    .map_or(1, |t| t.eval_episodes / t.eval_runs);
+            // Each evaluation point's reward is a run's mean over its evaluation episodes.
+            eval_auc_reward: self.eval_episodes_per_run.map(|per_point| {
                 total.run_eval_reward_centi as f64 / (runs.max(1) * per_point) as f64 / 100.0
             }),
         }
@@ -886,25 +917,21 @@ pub use crate::output::names::{
 /// Writes one experiment's `episodes.csv`, `summary.csv` and, when runs were evaluated,
 /// `evals.csv` into `dir`.
 pub fn write_experiment(dir: &Path, tallies: &Tallies, threshold_steps: f64) -> anyhow::Result<()> {
+    let scan = tallies.scan();
     write_csv(
         &dir.join(EPISODES_CSV),
         &EPISODE_COLUMNS,
-        tallies.rows(),
-        |cells, r| episode_cells(cells, &r),
+        &scan.rows,
+        episode_cells,
     )?;
     write_csv(
         &dir.join(SUMMARY_CSV),
         &SUMMARY_COLUMNS,
-        [tallies.summary(threshold_steps)],
+        [scan.summary(threshold_steps)],
         |cells, r| summary_cells(cells, &r, threshold_steps),
     )?;
-    if tallies.has_evaluations() {
-        write_csv(
-            &dir.join(EVALS_CSV),
-            &EVAL_COLUMNS,
-            tallies.eval_rows(),
-            |cells, r| eval_cells(cells, &r),
-        )?;
+    if !scan.evals.is_empty() {
+        write_csv(&dir.join(EVALS_CSV), &EVAL_COLUMNS, &scan.evals, eval_cells)?;
     }
     Ok(())
 }
@@ -924,18 +951,18 @@ pub struct PointDigest {
 }
 
 impl PointDigest {
-    pub fn of(point: &PointTallies) -> PointDigest {
-        PointDigest::of_rows(point, &point.1.rows().collect::<Vec<_>>())
+    pub fn of(&(id, tallies, threshold_steps): &PointTallies) -> PointDigest {
+        PointDigest::of_scan(id, threshold_steps, tallies.scan())
     }
 
-    /// The digest of `point`, whose `episodes.csv` rows are `rows`.
-    fn of_rows(&(id, tallies, threshold_steps): &PointTallies, rows: &[EpisodeRow]) -> PointDigest {
+    /// The digest of point `id`, from the scan of its tallies.
+    fn of_scan(id: u32, threshold_steps: f64, scan: Scan) -> PointDigest {
         PointDigest {
             id,
             threshold_steps,
-            summary: tallies.summary_of_rows(rows, threshold_steps),
-            evals: tallies.eval_rows().collect(),
-            total: tallies.total(),
+            summary: scan.summary(threshold_steps),
+            evals: scan.evals,
+            total: scan.total,
         }
     }
 }
@@ -1059,22 +1086,20 @@ impl SweepEpisodes {
             // Points arrive in any order; each is written once all before it are.
             let mut waiting = std::collections::BTreeMap::new();
             let mut digests = Vec::with_capacity(thresholds.len());
-            let (mut rows, mut text) = (Vec::new(), String::new());
+            let mut text = String::new();
             for (id, tallies) in complete {
                 waiting.insert(id, tallies);
                 let mut next = digests.len() as u32;
                 while let Some(tallies) = waiting.remove(&next) {
-                    rows.clear();
-                    rows.extend(tallies.rows());
+                    let scan = tallies.scan();
                     text.clear();
-                    for row in &rows {
+                    for row in &scan.rows {
                         episode_cells(Cells::new(&mut text).int(next), row);
                         text.push('\n');
                     }
                     file.write_all(text.as_bytes())
                         .map_err(|e| OutputError::io(&at, e))?;
-                    let point = (next, &*tallies, thresholds[next as usize]);
-                    digests.push(PointDigest::of_rows(&point, &rows));
+                    digests.push(PointDigest::of_scan(next, thresholds[next as usize], scan));
                     next += 1;
                 }
             }

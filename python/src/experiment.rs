@@ -544,7 +544,8 @@ fn run<'py>(
     let wall_seconds = start.elapsed().as_secs_f64();
 
     let result = PyDict::new(py);
-    let episodes = csv_text(&results::EPISODE_COLUMNS, tallies.rows(), |cells, row| {
+    let scan = tallies.scan();
+    let episodes = csv_text(&results::EPISODE_COLUMNS, &scan.rows, |cells, row| {
         results::episode_cells(cells, row)
     });
     result.set_item("episodes", columns(py, &episodes, "episodes")?)?;
@@ -562,12 +563,12 @@ fn run<'py>(
         .unwrap_or(irlab::params::defaults::THRESHOLD_STEPS);
     let metrics = csv_text(
         &results::SUMMARY_COLUMNS,
-        [tallies.summary(threshold_steps)],
+        [scan.summary(threshold_steps)],
         |cells, row| results::summary_cells(cells, row, threshold_steps),
     );
     result.set_item("metrics", columns(py, &metrics, "summary")?)?;
-    if tallies.has_evaluations() {
-        let evals = csv_text(&results::EVAL_COLUMNS, tallies.eval_rows(), |cells, row| {
+    if !scan.evals.is_empty() {
+        let evals = csv_text(&results::EVAL_COLUMNS, &scan.evals, |cells, row| {
             results::eval_cells(cells, row)
         });
         result.set_item("evals", columns(py, &evals, "evals")?)?;
