@@ -136,6 +136,9 @@ pub struct Layout {
     pub q_init_max: f32,
     pub max_steps: u32,
     pub episodes: u32,
+    /// At most this many episodes of one lane end within a block of `BLOCK` steps: one, then
+    /// one per `shortest_episode` steps.
+    pub block_episodes: u32,
     pub seed: u64,
     pub advice: Option<AdviceLayout>,
 }
@@ -335,7 +338,7 @@ impl Layout {
             let (base, top) = explore::egreedy_base_top(rule.epsilon, n as usize);
             (advise_base.0[s], advise_top.0[s]) = (base.to_bits(), top.to_bits());
         }
-        Layout {
+        let mut layout = Layout {
             slots,
             stride,
             props,
@@ -359,9 +362,39 @@ impl Layout {
             q_init_max: t.q_init_max,
             max_steps: t.max_steps,
             episodes: t.episodes,
+            block_episodes: BLOCK as u32,
             seed: t.seed,
             advice,
+        };
+        layout.block_episodes = 1 + (BLOCK as u32 - 1) / layout.shortest_episode();
+        layout
+    }
+
+    /// The fewest steps an episode can take: from the initial state over allowed actions (a
+    /// lane may take any of them) to a stop state, or `max_steps` (the episode is truncated)
+    /// when that is fewer. At least 1.
+    pub fn shortest_episode(&self) -> u32 {
+        let mut seen = [false; ROWS];
+        seen[INITIAL as usize] = true;
+        let mut level = vec![INITIAL as usize];
+        let mut depth = 0;
+        while !level.is_empty() && depth < self.max_steps {
+            depth += 1;
+            let mut next = Vec::new();
+            for &s in &level {
+                for slot in 0..(self.count[s] as usize).max(1) {
+                    let to = self.next_of(s, slot) as usize;
+                    if self.props.0[to] & prop::KIND != 0 {
+                        return depth;
+                    }
+                    if to < ROWS && !std::mem::replace(&mut seen[to], true) {
+                        next.push(to);
+                    }
+                }
+            }
+            level = next;
         }
+        self.max_steps.max(1)
     }
 
     /// Floats of one lane's table.
@@ -421,7 +454,12 @@ impl Layout {
 
     /// The state slot `slot` of the initial state leads to.
     pub fn initial_next(&self, slot: usize) -> u32 {
-        self.next[slot / 4].0[INITIAL as usize] >> (8 * (slot % 4)) & 0xff
+        self.next_of(INITIAL as usize, slot)
+    }
+
+    /// The state slot `slot` of state `s` leads to.
+    fn next_of(&self, s: usize, slot: usize) -> u32 {
+        self.next[slot / 4].0[s] >> (8 * (slot % 4)) & 0xff
     }
 
     /// Advise's ln((1 − Ĉ) / Ĉ) when the teacher critiques (`Strategy::Advise`).
@@ -505,6 +543,45 @@ mod tests {
             for bits in [0, 1, t.saturating_sub(1), t, t.saturating_add(1), u32::MAX] {
                 assert_eq!(coin.hits(bits), chance.hits(bits), "p {p} bits {bits}");
             }
+        }
+    }
+
+    #[test]
+    fn the_shortest_episode_is_the_fewest_steps_to_a_stop_by_the_task() {
+        // Breadth first over the task's own transitions and the allowed actions.
+        let fewest = |allowed: &dyn Fn(u8) -> Vec<u8>, stops: &[u8]| {
+            let (mut level, mut seen) = (vec![INITIAL], vec![INITIAL]);
+            for depth in 1.. {
+                let mut next = Vec::new();
+                for &s in &level {
+                    for a in allowed(s) {
+                        let to = task::next_state(s, a);
+                        if task::is_terminal(to) || stops.contains(&to) {
+                            return depth;
+                        }
+                        if !seen.contains(&to) {
+                            seen.push(to);
+                            next.push(to);
+                        }
+                    }
+                }
+                level = next;
+            }
+            unreachable!()
+        };
+        let oracle = Affordances::oracle();
+        let afforded = |s: u8| oracle.actions(s).collect::<Vec<_>>();
+        let aff = fewest(&afforded, &oracle.dead_ends());
+        let rl = fewest(&|_| (0..ACTIONS as u8).collect(), &[]);
+        // The oracle's sets keep every episode from failing: it ends by cleaning the table.
+        assert!(
+            rl < aff && aff <= task::PAPER_EPISODE.len() as u32,
+            "{rl} {aff}"
+        );
+        for (method, want) in [(Method::Aff, aff), (Method::Rl, rl)] {
+            let layout = layout(method, Affordances::oracle());
+            assert_eq!(layout.shortest_episode(), want, "{method:?}");
+            assert_eq!(layout.block_episodes, 1 + (BLOCK as u32 - 1) / want);
         }
     }
 

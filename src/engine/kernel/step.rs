@@ -345,7 +345,8 @@ fn vdbe_softmax_weights<V: Simd<L>, const L: usize, const S: usize>(
 
 /// Whether some active lane of the chunks can truncate an episode, finish its run or the
 /// episode before its next evaluation (`Chunk::until`), or count more steps than a packed
-/// record holds within the next `BLOCK` steps.
+/// record holds within the next `BLOCK` steps (in which it ends at most
+/// `Layout::block_episodes` episodes).
 #[inline(always)]
 fn needs_checks<V: Simd<L>, const L: usize>(
     v: V,
@@ -363,11 +364,12 @@ fn needs_checks<V: Simd<L>, const L: usize>(
     for chunk in chunks {
         let active = v.m_from_bits(chunk.active);
         let safe_steps = v.lt_u(v.load_u(&chunk.steps), v.splat_u(steps_from));
-        // until − BLOCK, saturating at 0.
+        // until − the episodes a block can end, saturating at 0.
         let until = v.load_u(&chunk.until);
+        let ends = layout.block_episodes;
         let episodes_from = v.select_u(
-            v.lt_u(until, v.splat_u(block)),
-            v.add_u(until, v.splat_u(block.wrapping_neg())),
+            v.lt_u(until, v.splat_u(ends)),
+            v.add_u(until, v.splat_u(ends.wrapping_neg())),
             v.splat_u(0),
         );
         let safe_episodes = v.lt_u(v.load_u(&chunk.episode), episodes_from);
