@@ -737,8 +737,8 @@ impl<'l, V: Simd<L>, const L: usize, const S: usize, const ADVICE: bool>
         chunk.records.len = 0;
     }
 
-    /// `drain` of a block whose records are packed (`needs_checks` found no lane within
-    /// `BLOCK` episodes of its run's end or of an evaluation) and count no teaching: every
+    /// `drain` of a block whose records are packed (`needs_checks` found no lane that could
+    /// reach its run's end or an evaluation in the block) and count no teaching: every
     /// episode in it is plain.
     fn drain_plain(&mut self, c: usize, sink: &mut impl Sink) {
         let chunk = &mut *self.chunks[c];

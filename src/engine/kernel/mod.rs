@@ -70,7 +70,7 @@
 //! - **Evaluation episodes** take no draws and do not learn: the batch engine walks them in
 //!   plain code on a lane's compact rows after episodes K, 2K, …, reached by the same exit as a
 //!   run's end (`Chunk::until`, the nearer of the two; the block looks for it only where a lane
-//!   is within `BLOCK` episodes of it).
+//!   can reach it within the block: `Layout::block_episodes`, from the shortest episode).
 //!
 //! # Backends
 //! `Simd` is the set of lane-parallel operations; `Avx512`, `Avx2` and `Portable` implement
