@@ -483,24 +483,6 @@ impl Tallies {
         }
     }
 
-    pub fn rows(&self) -> impl Iterator<Item = EpisodeRow> + '_ {
-        self.episodes()
-            .enumerate()
-            .map(|(e, tally)| tally.row(e as u32 + 1))
-    }
-
-    /// The rows of `evals.csv`: the episodes after which runs were evaluated.
-    pub fn eval_rows(&self) -> impl Iterator<Item = EvalRow> + '_ {
-        self.episodes()
-            .enumerate()
-            .filter_map(|(e, tally)| tally.eval_row(e as u32 + 1))
-    }
-
-    /// Whether any run was evaluated (the experiment writes `evals.csv`).
-    pub fn has_evaluations(&self) -> bool {
-        self.episodes().any(|t| t.eval_runs > 0)
-    }
-
     /// The experiment in a few numbers (`summary.csv`); `threshold_steps` is the level of
     /// `episode_to_threshold`.
     pub fn summary(&self, threshold_steps: f64) -> SummaryRow {

@@ -631,7 +631,7 @@ fn evaluation_episodes_are_greedy_and_counted_per_run() {
     for r in 0..10 {
         reference::run(&exp, r, &mut tallies);
     }
-    let rows: Vec<_> = tallies.eval_rows().collect();
+    let rows = tallies.scan().evals;
     assert_eq!(
         rows.iter().map(|r| r.after_episode).collect::<Vec<_>>(),
         (1..=10).map(|k| 10 * k).collect::<Vec<_>>()

@@ -18,8 +18,8 @@ pub trait Simd<const L: usize>: Copy {
     type F: Copy;
     type M: Copy;
     /// The vector registers the backend's code has: 32 with AVX-512, 16 with AVX2 (and for
-    /// the portable backend, compiled for x86-64's baseline). `run_block` skews two chunks
-    /// only where both chunks' vectors fit.
+    /// the portable backend, compiled for x86-64's baseline). Two chunks share a block, and
+    /// `run_block` skews them, only where both chunks' vectors fit (`batch`, `run_block`).
     const REGISTERS: usize;
 
     fn splat_u(self, v: u32) -> Self::U;
