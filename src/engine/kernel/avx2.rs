@@ -601,5 +601,14 @@ unsafe fn block<const GATHER: bool, const N: usize, const S: usize, const ADVICE
     layout: &Layout,
     chunks: [&mut Chunk<L>; N],
 ) -> bool {
-    step::run_block::<Avx2<GATHER>, L, N, S, ADVICE, { step::shape::ANY }>(v, layout, chunks)
+    // Advised blocks of the paper's teacher with ε-greedy are compiled apart from the others
+    // (`step::shape::PLAIN`): their vectors overflow the 16 registers, and with the checks of
+    // every other rule gone they spill less. Other shapes compiled apart were no faster on
+    // AVX2, or slower (`rl`), so they share the general block (BENCHMARKS.md).
+    use step::shape;
+    if ADVICE && shape::of(layout) == shape::PLAIN {
+        step::run_block::<Avx2<GATHER>, L, N, S, ADVICE, { shape::PLAIN }>(v, layout, chunks)
+    } else {
+        step::run_block::<Avx2<GATHER>, L, N, S, ADVICE, { shape::ANY }>(v, layout, chunks)
+    }
 }
