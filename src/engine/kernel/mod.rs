@@ -77,8 +77,9 @@
 //! it, and `step` is written once over it, so every kernel makes the same decisions by the same
 //! operations. The AVX-512 backend compiles each shape of block apart (`step::shape`: the
 //! paper's experiments — ε-greedy, no teacher or the paper's — and each exploration rule), so
-//! that each steps without the branches and live values of the others; the other backends
-//! compile one block for all. `v1` is the previous AVX-512 kernel with its own batch engine, kept for one
+//! that each steps without the branches and live values of the others. AVX2 compiles apart
+//! only the advised blocks of the paper's experiments (its other shapes apart were measured no
+//! faster), the portable backend one block for all. `v1` is the previous AVX-512 kernel with its own batch engine, kept for one
 //! release as `avx512-v1` so that the gain is measured side by side.
 //!
 //! The AVX-512 and AVX2 backends read a step's rows (`Simd::gather_row`) in one of two ways,
