@@ -434,6 +434,40 @@ impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
         }
     }
     #[inline(always)]
+    fn state_facts(self, layout: &Layout, idx: __m256i, wide: bool) -> [__m256i; 3] {
+        // A 16-byte load of each lane's record and a 4 × 8 transpose: on Zen 3 a gather of 8
+        // costs about 11 cycles, three of them a third of a step of 8 lanes.
+        // SAFETY: see `sign`; indices masked below the table's 64 records.
+        unsafe {
+            let mut at = [0u32; L];
+            let idx = _mm256_and_si256(idx, _mm256_set1_epi32(TABLE as i32 - 1));
+            _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
+            let record = |k: usize| layout.facts.0[at[k] as usize].as_ptr().cast::<__m128i>();
+            // A loop, not a closure: see `avx512::load_rows`.
+            let mut r = [_mm256_setzero_si256(); 4];
+            for (k, r) in r.iter_mut().enumerate() {
+                *r = _mm256_loadu2_m128i(record(k + 4), record(k));
+            }
+            // Lanes k and k + 4 of r[k]: records k and k + 4.
+            let low = [
+                _mm256_unpacklo_epi32(r[0], r[1]),
+                _mm256_unpacklo_epi32(r[2], r[3]),
+            ];
+            let mut next = _mm256_setzero_si256();
+            if wide {
+                next = _mm256_unpacklo_epi64(
+                    _mm256_unpackhi_epi32(r[0], r[1]),
+                    _mm256_unpackhi_epi32(r[2], r[3]),
+                );
+            }
+            [
+                _mm256_unpacklo_epi64(low[0], low[1]),
+                _mm256_unpackhi_epi64(low[0], low[1]),
+                next,
+            ]
+        }
+    }
+    #[inline(always)]
     unsafe fn gather_u(self, base: *const u32, idx: __m256i) -> __m256i {
         // SAFETY: see `sign`; the caller guarantees the indices.
         unsafe { _mm256_i32gather_epi32::<4>(base.cast(), idx) }

@@ -30,6 +30,12 @@ pub const TABLE: usize = 64;
 #[repr(C, align(64))]
 pub struct StateTable(pub [u32; TABLE]);
 
+/// Per state, its words of `Layout::props`, `next[0]` and `next[1]` side by side (and a 0): the
+/// three read at once, where loads per lane are cheaper than gathers (`Simd::state_facts`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(C, align(64))]
+pub struct StateFacts(pub [[u32; 4]; TABLE]);
+
 /// Fields of `Layout::props`: what entering a state s' means, and the facts of the state where
 /// the next action is then chosen (s', or the initial state when s' stops).
 pub mod prop {
@@ -105,6 +111,8 @@ pub struct Layout {
     /// Per state s': the states the slots of the chosen-in state lead to, 8 bits each: slots
     /// 0–3 in `next[0][s']`, 4–7 in `next[1][s']`.
     pub next: [StateTable; 2],
+    /// `props` and `next` by state.
+    pub facts: StateFacts,
     /// n(s), 0 for a dead end and the stop states.
     pub count: [u8; ROWS],
     /// The action code of each slot of each state (slot 0 of a dead end: action 0).
@@ -289,6 +297,9 @@ impl Layout {
                 next[j / 4].0[s] |= (to as u32) << (8 * (j % 4));
             }
         }
+        let facts = StateFacts(std::array::from_fn(|s| {
+            [props.0[s], next[0].0[s], next[1].0[s], 0]
+        }));
         let mut reward = [0f32; 8];
         for (i, r) in reward.iter_mut().enumerate() {
             *r = match i as u32 & prop::KIND {
@@ -343,6 +354,7 @@ impl Layout {
             stride,
             props,
             next,
+            facts,
             rule,
             vdbe_d,
             vdbe_omd,

@@ -346,6 +346,15 @@ mod tests {
             v.store_f(&mut r, x);
             r.0
         };
+        // Layouts with rows of 3 and of 8 slots, for `state_facts`.
+        let layouts = [crate::engine::Method::Aff, crate::engine::Method::Rl].map(|method| {
+            let spec = crate::params::ExperimentSpec {
+                method,
+                ..Default::default()
+            };
+            let exp = spec.build(crate::affordances::Affordances::oracle(), None);
+            layout::Layout::new(&crate::engine::Tables::new(&exp.unwrap()))
+        });
         for trial in 0..2000 {
             // Small values make equalities and ties frequent.
             let small = trial % 2 == 0;
@@ -386,6 +395,13 @@ mod tests {
                 back_u(v, v.table_u(&table, u_of(v, states))),
                 p.table_u(&table, states)
             );
+            for (layout, wide) in layouts.iter().flat_map(|l| [(l, false), (l, true)]) {
+                let facts = v.state_facts(layout, u_of(v, states), wide);
+                assert_eq!(
+                    facts.map(|f| back_u(v, f)),
+                    p.state_facts(layout, states, wide)
+                );
+            }
             assert_eq!(back_u(v, v.inc_where(va, vm)), p.inc_where(a, m));
             assert_eq!(back_u(v, v.keep_u(vm, va)), p.keep_u(m, a));
             let small_b = p.and_u(b, [15; L]);

@@ -93,6 +93,23 @@ pub trait Simd<const L: usize>: Copy {
     /// `table[idx]` lane by lane, for a per-state table and states `idx < layout::ROWS`.
     fn table_u(self, table: &StateTable, idx: Self::U) -> Self::U;
 
+    /// The entered states' words of `layout.props`, `layout.next[0]` and, where `wide` (rows
+    /// of more than 4 slots), `layout.next[1]` (else 0), lane by lane, for states
+    /// `idx < layout::ROWS`: three `table_u`, or loads of `layout.facts` where they cost less.
+    #[inline(always)]
+    fn state_facts(self, layout: &Layout, idx: Self::U, wide: bool) -> [Self::U; 3] {
+        let next = if wide {
+            self.table_u(&layout.next[1], idx)
+        } else {
+            self.splat_u(0)
+        };
+        [
+            self.table_u(&layout.props, idx),
+            self.table_u(&layout.next[0], idx),
+            next,
+        ]
+    }
+
     /// `base[idx]` lane by lane.
     ///
     /// # Safety

@@ -490,17 +490,14 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
     ) -> Read<V, L, S> {
         let v = self.v;
         let layout = self.layout;
-        let props = v.table_u(&layout.props, l.next);
+        let [props, next_low, next_high] = v.state_facts(layout, l.next, S > 4);
         let stop = v.test_u(props, v.splat_u(prop::KIND));
         let row_rel = v.and_u(v.shr_u(props, prop::ROW_SHIFT), v.splat_u(prop::ROW_BITS));
         // SAFETY: a row start is at most 44 · stride, S ≤ stride (4, or 8 when S > 4), and
         // each lane's table has ROWS · stride floats from its base; row starts are multiples
         // of 4.
         let row = unsafe { v.gather_row::<S>(self.q[n], v.add_u(row_rel, self.c.base)) };
-        let mut nexts = [v.table_u(&layout.next[0], l.next), v.splat_u(0)];
-        if S > 4 {
-            nexts[1] = v.table_u(&layout.next[1], l.next);
-        }
+        let nexts = [next_low, next_high];
         // SAFETY: `draws` holds `BLOCK · k` pairs of rows (`Chunk::new`), and i < BLOCK.
         let d = unsafe { &*self.draws[n].add(self.k * i) };
         let x = (v.load_u(&d[0]), v.load_u(&d[1]));
