@@ -11,7 +11,9 @@
 //! leads to, and Q of the pair, read when the action was chosen.
 //!
 //! Everything else a step needs is per state and read from 48-entry tables held in registers
-//! (`Layout::props`, `Layout::next`; two permutes per lookup, no memory access per lane): for
+//! (`Layout::props`, `Layout::next`; on AVX-512 two permutes per lookup, no memory access per
+//! lane; AVX2, whose permutes take 8 entries, loads each lane's three words side by side from
+//! `Layout::facts` instead, `Simd::state_facts`): for
 //! the state s' a step enters, the kind of stop and reward, whether it sets `failure_q`, and the
 //! facts of the state where the next action is chosen — s', or the initial state when s' stops
 //! — : its row, n, the trainer's best and worst slot, and the states its slots lead to.
