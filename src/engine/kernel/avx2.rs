@@ -435,8 +435,9 @@ impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
     }
     #[inline(always)]
     fn state_facts(self, layout: &Layout, idx: __m256i, wide: bool) -> [__m256i; 3] {
-        // A 16-byte load of each lane's record and a 4 × 8 transpose: on Zen 3 a gather of 8
-        // costs about 11 cycles, three of them a third of a step of 8 lanes.
+        // A 16-byte load of each lane's record and a 4 × 8 transpose instead of two or three
+        // gathers of 8, which cost about 11 cycles of throughput each on Zen 3, where a step
+        // of 8 lanes takes 100–150 (BENCHMARKS.md).
         // SAFETY: see `sign`; indices masked below the table's 64 records.
         unsafe {
             let mut at = [0u32; L];

@@ -81,8 +81,9 @@
 //! paper's experiments — ε-greedy, no teacher or the paper's — and each exploration rule), so
 //! that each steps without the branches and live values of the others. AVX2 compiles apart
 //! only the advised blocks of the paper's experiments (its other shapes apart were measured no
-//! faster), the portable backend one block for all. `v1` is the previous AVX-512 kernel with its own batch engine, kept for one
-//! release as `avx512-v1` so that the gain is measured side by side.
+//! faster), the portable backend one block for all. `v1` is the previous AVX-512 kernel with
+//! its own batch engine, kept for one release as `avx512-v1` so that the gain is measured side
+//! by side.
 //!
 //! The AVX-512 and AVX2 backends read a step's rows (`Simd::gather_row`) in one of two ways,
 //! fixed by their `GATHER` parameter: by gathers of slot pairs, or by one load per lane and a
