@@ -53,8 +53,11 @@ for w in workloads:
             # A workload may measure one kernel twice (the strategies, into two sinks).
             seen = collections.Counter()
             for line in run.stdout.splitlines():
-                m = json.loads(line)
-                if "impl" in m and "msteps_per_s" in m:
+                try:
+                    m = json.loads(line)
+                except json.JSONDecodeError:
+                    continue  # not a measurement
+                if isinstance(m, dict) and "impl" in m and "msteps_per_s" in m:
                     imp = m["impl"] + (f" #{seen[m['impl']] + 1}" if seen[m["impl"]] else "")
                     seen[m["impl"]] += 1
                     rates[w, imp][binary].append(m["msteps_per_s"])
