@@ -483,12 +483,6 @@ impl Tallies {
         }
     }
 
-    /// The experiment in a few numbers (`summary.csv`); `threshold_steps` is the level of
-    /// `episode_to_threshold`.
-    pub fn summary(&self, threshold_steps: f64) -> SummaryRow {
-        self.scan().summary(threshold_steps)
-    }
-
     /// What the files need of these tallies, in one pass over the episodes: each episode's
     /// tally is put together from its two parts (336 bytes) once, not once per figure.
     pub fn scan(&self) -> Scan {
