@@ -1,9 +1,11 @@
 //! The AVX2 backend: 8 lanes in 256-bit registers, masks as vectors of all-ones lanes. Rows of 8
 //! are read with a load per lane and a transpose; rows of up to 4 the same way, or with 4 × 64-bit
-//! gathers split into slots by shuffles (`GATHER`: which is faster depends on the processor); AVX2 has neither scatter nor
+//! gathers split into slots by shuffles (`GATHER`: which is faster depends on the processor). The
+//! entered states' facts are read by loads too, with the rows: each lane's byte of
+//! `Layout::next`, taken out of the vector once, addresses both. AVX2 has neither scatter nor
 //! compress, so updates are stored lane by lane and records compressed through a permute table.
 
-use super::layout::{Layout, StateTable, TABLE};
+use super::layout::{Layout, ROWS, StateTable, TABLE, next};
 use super::simd::Simd;
 use super::step;
 use crate::engine::batch::{Chunk, Row};
@@ -135,24 +137,115 @@ fn in_order(v: __m256) -> __m256i {
     }
 }
 
-impl<const GATHER: bool> Avx2<GATHER> {
-    /// The 8 rows of 8 floats that start at `base + idx[k]`.
-    ///
-    /// # Safety
-    /// Every row must be readable. Rows that start 32-byte aligned are read fastest; the loads
-    /// do not require it, so a misplaced row costs time, never a fault.
-    #[inline(always)]
-    unsafe fn rows(self, base: *const f32, idx: __m256i) -> [__m256; 8] {
-        let mut at = [0u32; L];
-        // SAFETY: see `sign`; the caller guarantees the rows.
-        unsafe {
-            _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
-            let mut rows = [_mm256_setzero_ps(); 8];
-            for (row, &at) in rows.iter_mut().zip(&at) {
-                *row = _mm256_loadu_ps(base.add(at as usize));
-            }
-            rows
+/// The lanes of `idx`, in general registers.
+#[inline(always)]
+fn lanes(idx: __m256i) -> [u32; L] {
+    let mut at = [0u32; L];
+    // SAFETY: see `sign`.
+    unsafe { _mm256_storeu_si256(at.as_mut_ptr().cast(), idx) };
+    at
+}
+
+/// Slots 0–7 of the 8 rows of 8 floats at `rows[k]`, a vector per slot: a load per lane and an
+/// 8 × 8 transpose.
+///
+/// # Safety
+/// Every row must be readable. Rows that start 32-byte aligned are read fastest; the loads do
+/// not require it, so a misplaced row costs time, never a fault.
+#[inline(always)]
+unsafe fn rows8(rows: [*const f32; L]) -> [__m256; 8] {
+    // (Loops, not closures: a closure would not be compiled with the instructions.)
+    // SAFETY: see `sign`; the caller guarantees the rows.
+    unsafe {
+        let mut r = [_mm256_setzero_ps(); 8];
+        for (r, &row) in r.iter_mut().zip(&rows) {
+            *r = _mm256_loadu_ps(row);
         }
+        transpose8(r)
+    }
+}
+
+/// Slots 0–3 of the 8 rows of 4 floats at `rows[k]`: a load per pair of lanes, and an unpack
+/// and a shuffle per slot.
+///
+/// # Safety
+/// Every row of 4 must be readable.
+#[inline(always)]
+unsafe fn rows4(rows: [*const f32; L]) -> [__m256; 4] {
+    // SAFETY: see `sign`; the caller guarantees the rows.
+    unsafe {
+        let mut r = [_mm256_setzero_ps(); 4];
+        for (k, r) in r.iter_mut().enumerate() {
+            *r = _mm256_loadu2_m128(rows[k + 4], rows[k]);
+        }
+        let t = [
+            _mm256_unpacklo_ps(r[0], r[1]),
+            _mm256_unpackhi_ps(r[0], r[1]),
+            _mm256_unpacklo_ps(r[2], r[3]),
+            _mm256_unpackhi_ps(r[2], r[3]),
+        ];
+        [
+            _mm256_shuffle_ps::<0x44>(t[0], t[2]),
+            _mm256_shuffle_ps::<0xee>(t[0], t[2]),
+            _mm256_shuffle_ps::<0x44>(t[1], t[3]),
+            _mm256_shuffle_ps::<0xee>(t[1], t[3]),
+        ]
+    }
+}
+
+/// The first `S` slots of `rows4` or `rows8`.
+///
+/// # Safety
+/// As theirs: every row of 4 (`S ≤ 4`) or 8 must be readable.
+#[inline(always)]
+unsafe fn loaded_rows<const S: usize>(rows: [*const f32; L]) -> [__m256; S] {
+    // SAFETY: see `sign`; the caller guarantees the rows.
+    unsafe {
+        let mut out = [_mm256_setzero_ps(); S];
+        if S > 4 {
+            out.copy_from_slice(&rows8(rows)[..S]);
+        } else {
+            out.copy_from_slice(&rows4(rows)[..S]);
+        }
+        out
+    }
+}
+
+/// `props`, `next[0]` and, where `wide`, `next[1]` of the states `states[k]` (below `TABLE`):
+/// a 16-byte load of each lane's `Layout::facts` record and a 4 × 8 transpose, instead of two
+/// or three gathers of 8, which cost about 11 cycles of throughput each on Zen 3, where a step
+/// of 8 lanes takes 100–150 (BENCHMARKS.md).
+#[inline(always)]
+fn facts(layout: &Layout, states: [u32; L], wide: bool) -> [__m256i; 3] {
+    // SAFETY: see `sign`; every state is below the table's 64 records.
+    unsafe {
+        let record = |k: usize| {
+            layout.facts.0[states[k] as usize]
+                .as_ptr()
+                .cast::<__m128i>()
+        };
+        // A loop, not a closure: see `rows8`.
+        let mut r = [_mm256_setzero_si256(); 4];
+        for (k, r) in r.iter_mut().enumerate() {
+            *r = _mm256_loadu2_m128i(record(k + 4), record(k));
+        }
+        // Lanes k and k + 4 of r[k]: records k and k + 4.
+        let low = [
+            _mm256_unpacklo_epi32(r[0], r[1]),
+            _mm256_unpacklo_epi32(r[2], r[3]),
+        ];
+        let mut next = _mm256_setzero_si256();
+        if wide {
+            next = _mm256_unpacklo_epi64(
+                _mm256_unpackhi_epi32(r[0], r[1]),
+                _mm256_unpackhi_epi32(r[2], r[3]),
+            );
+        }
+        [
+            _mm256_unpacklo_epi64(low[0], low[1]),
+            _mm256_unpackhi_epi64(low[0], low[1]),
+            next,
+        ]
     }
 }
 
@@ -435,38 +528,44 @@ impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
     }
     #[inline(always)]
     fn state_facts(self, layout: &Layout, idx: __m256i, wide: bool) -> [__m256i; 3] {
-        // A 16-byte load of each lane's record and a 4 × 8 transpose instead of two or three
-        // gathers of 8, which cost about 11 cycles of throughput each on Zen 3, where a step
-        // of 8 lanes takes 100–150 (BENCHMARKS.md).
-        // SAFETY: see `sign`; indices masked below the table's 64 records.
-        unsafe {
-            let mut at = [0u32; L];
-            let idx = _mm256_and_si256(idx, _mm256_set1_epi32(TABLE as i32 - 1));
-            _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
-            let record = |k: usize| layout.facts.0[at[k] as usize].as_ptr().cast::<__m128i>();
-            // A loop, not a closure: see `avx512::load_rows`.
-            let mut r = [_mm256_setzero_si256(); 4];
-            for (k, r) in r.iter_mut().enumerate() {
-                *r = _mm256_loadu2_m128i(record(k + 4), record(k));
-            }
-            // Lanes k and k + 4 of r[k]: records k and k + 4.
-            let low = [
-                _mm256_unpacklo_epi32(r[0], r[1]),
-                _mm256_unpacklo_epi32(r[2], r[3]),
-            ];
-            let mut next = _mm256_setzero_si256();
-            if wide {
-                next = _mm256_unpacklo_epi64(
-                    _mm256_unpackhi_epi32(r[0], r[1]),
-                    _mm256_unpackhi_epi32(r[2], r[3]),
-                );
-            }
-            [
-                _mm256_unpacklo_epi64(low[0], low[1]),
-                _mm256_unpackhi_epi64(low[0], low[1]),
-                next,
-            ]
+        // SAFETY: see `sign`.
+        let idx = unsafe { _mm256_and_si256(idx, _mm256_set1_epi32(TABLE as i32 - 1)) };
+        facts(layout, lanes(idx), wide)
+    }
+    #[inline(always)]
+    unsafe fn facts_and_row<const S: usize>(
+        self,
+        layout: &Layout,
+        next: __m256i,
+        row: __m256i,
+        base: __m256i,
+        q: *const f32,
+    ) -> ([__m256i; 3], [__m256; S]) {
+        if GATHER && S <= 4 {
+            // SAFETY: the caller's guarantee.
+            let row = unsafe { self.gather_row::<S>(q, self.add_u(row, base)) };
+            return (self.state_facts(layout, next, false), row);
         }
+        // The lanes' bytes taken out once for both reads; each lane's row from its byte, as
+        // the caller computes `row`, and its table start k · ROWS · stride as `base` has it.
+        let (stride, shift) = if S > 4 { (8, 3) } else { (4, 2) };
+        let bytes = lanes(next);
+        let mut states = [0u32; L];
+        let mut rows = [q; L];
+        for k in 0..L {
+            states[k] = bytes[k] & next::STATE;
+            let row = if bytes[k] & next::STOPS != 0 {
+                0
+            } else {
+                states[k] << shift
+            };
+            // SAFETY: the caller guarantees the row (`row` and `base` as computed here).
+            rows[k] = unsafe { q.add(k * ROWS * stride + row as usize) };
+        }
+        // SAFETY: as above.
+        (facts(layout, states, S > 4), unsafe {
+            loaded_rows::<S>(rows)
+        })
     }
     #[inline(always)]
     unsafe fn gather_u(self, base: *const u32, idx: __m256i) -> __m256i {
@@ -476,44 +575,14 @@ impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
 
     #[inline(always)]
     unsafe fn gather_row<const S: usize>(self, base: *const f32, idx: __m256i) -> [__m256; S] {
-        if S == 8 {
+        if S > 4 || !GATHER {
             // Rows of 8 are one 256-bit load each (aligned in the engine's tables: rows of 8
             // start at multiples of 8 floats of a 64-byte aligned table): 8 loads and an 8 × 8
-            // transpose cost less here than 8 gathers of 4.
+            // transpose cost less here than 8 gathers of 4. Rows of 4 read by loads too,
+            // unless `GATHER`.
+            let at = lanes(idx);
             // SAFETY: the caller guarantees every row.
-            let rows = unsafe { transpose8(self.rows(base, idx)) };
-            let mut out = [rows[0]; S];
-            out.copy_from_slice(&rows[..S]);
-            return out;
-        }
-        if !GATHER {
-            // Rows of 4: a load per pair of lanes, and an unpack and a shuffle per slot.
-            // SAFETY: see `sign`; the caller guarantees the rows of 4 (S ≤ 4 here).
-            unsafe {
-                let mut at = [0u32; L];
-                _mm256_storeu_si256(at.as_mut_ptr().cast(), idx);
-                let row = |k: usize| base.add(at[k] as usize);
-                // A loop, not a closure: see `avx512::load_rows`.
-                let mut r = [_mm256_setzero_ps(); 4];
-                for (k, r) in r.iter_mut().enumerate() {
-                    *r = _mm256_loadu2_m128(row(k + 4), row(k));
-                }
-                let t = [
-                    _mm256_unpacklo_ps(r[0], r[1]),
-                    _mm256_unpackhi_ps(r[0], r[1]),
-                    _mm256_unpacklo_ps(r[2], r[3]),
-                    _mm256_unpackhi_ps(r[2], r[3]),
-                ];
-                let slots = [
-                    _mm256_shuffle_ps::<0x44>(t[0], t[2]),
-                    _mm256_shuffle_ps::<0xee>(t[0], t[2]),
-                    _mm256_shuffle_ps::<0x44>(t[1], t[3]),
-                    _mm256_shuffle_ps::<0xee>(t[1], t[3]),
-                ];
-                let mut out = [slots[0]; S];
-                out.copy_from_slice(&slots[..S]);
-                return out;
-            }
+            return unsafe { loaded_rows::<S>(std::array::from_fn(|k| base.add(at[k] as usize))) };
         }
         // SAFETY: see `sign`; the caller guarantees the indices. Slot pairs j, j + 1 are one
         // 64-bit element; gathering lanes 0, 1, 4, 5 and 2, 3, 6, 7 lets one shuffle per slot

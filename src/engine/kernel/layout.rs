@@ -59,6 +59,16 @@ pub mod prop {
     pub const COUNT_SHIFT: u32 = 28;
 }
 
+/// Bytes of `Layout::next`: the state a slot leads to, and whether it stops, so that a step
+/// knows where the next choice's row starts without reading the entered state's facts (the
+/// initial state's row, row 0, after a stop).
+pub mod next {
+    /// The state entered (`table_u` and `state_facts` read only these bits of an index).
+    pub const STATE: u32 = 0x3f;
+    /// Set where the state entered stops the episode.
+    pub const STOPS: u32 = 0x40;
+}
+
 /// Episode records as the kernels store them: one 32-bit value per ended episode, the steps in
 /// bits 0–25 and `meta` (the lane, and the kind of stop from bit 4) from bit 26; blocks where
 /// a count may not fit keep the two apart (`Records::packed`).
@@ -108,8 +118,8 @@ pub struct Layout {
     pub stride: usize,
     /// Per state s' (a step enters it): the fields of `prop`.
     pub props: StateTable,
-    /// Per state s': the states the slots of the chosen-in state lead to, 8 bits each: slots
-    /// 0–3 in `next[0][s']`, 4–7 in `next[1][s']`.
+    /// Per state s': the states the slots of the chosen-in state lead to, 8 bits each (the
+    /// fields of `next`): slots 0–3 in `next[0][s']`, 4–7 in `next[1][s']`.
     pub next: [StateTable; 2],
     /// `props` and `next` by state.
     pub facts: StateFacts,
@@ -264,15 +274,16 @@ impl Layout {
             );
             j as u32
         };
+        let kind_of = |s: usize| match s as u8 {
+            FINAL => 1,
+            FAILED => 2,
+            _ if s >= ROWS || t.stop[s] => 3,
+            _ => 0,
+        };
         let mut props = StateTable([0; TABLE]);
         let mut next = [StateTable([0; TABLE]); 2];
         for s in 0..TABLE {
-            let kind = match s as u8 {
-                FINAL => 1,
-                FAILED => 2,
-                _ if s >= ROWS || t.stop[s] => 3,
-                _ => 0,
-            };
+            let kind = kind_of(s);
             let choice = if kind == 0 { s } else { INITIAL as usize };
             let mut word = kind;
             if kind == 2 && t.failure_q.is_some() {
@@ -294,7 +305,12 @@ impl Layout {
                     to as usize != choice,
                     "a pair that leads to its own state breaks the kernels' update"
                 );
-                next[j / 4].0[s] |= (to as u32) << (8 * (j % 4));
+                let stops = if kind_of(to as usize) == 0 {
+                    0
+                } else {
+                    next::STOPS
+                };
+                next[j / 4].0[s] |= (to as u32 | stops) << (8 * (j % 4));
             }
         }
         let facts = StateFacts(std::array::from_fn(|s| {
@@ -471,7 +487,7 @@ impl Layout {
 
     /// The state slot `slot` of state `s` leads to.
     fn next_of(&self, s: usize, slot: usize) -> u32 {
-        self.next[slot / 4].0[s] >> (8 * (slot % 4)) & 0xff
+        self.next[slot / 4].0[s] >> (8 * (slot % 4)) & next::STATE
     }
 
     /// Advise's ln((1 − Ĉ) / Ĉ) when the teacher critiques (`Strategy::Advise`).
@@ -628,11 +644,11 @@ mod tests {
                 );
                 assert_eq!(word >> prop::COUNT_SHIFT, l.count[choice] as u32);
                 for j in 0..l.count[choice] as usize {
-                    let to = l.next[j / 4].0[s] >> (8 * (j % 4)) & 0xff;
-                    assert_eq!(
-                        to as u8,
-                        task::next_state(choice as u8, l.actions[choice][j])
-                    );
+                    let byte = l.next[j / 4].0[s] >> (8 * (j % 4)) & 0xff;
+                    let to = task::next_state(choice as u8, l.actions[choice][j]);
+                    assert_eq!(byte & next::STATE, to as u32);
+                    let to_stops = l.props.0[to as usize] & prop::KIND != 0;
+                    assert_eq!(byte & next::STOPS != 0, to_stops, "state {s}, slot {j}");
                 }
             }
             assert_eq!(l.props.0[FINAL as usize] & prop::KIND, 1);

@@ -13,18 +13,22 @@
 //! Everything else a step needs is per state and read from 48-entry tables held in registers
 //! (`Layout::props`, `Layout::next`; on AVX-512 two permutes per lookup, no memory access per
 //! lane; AVX2, whose permutes take 8 entries, loads each lane's three words side by side from
-//! `Layout::facts` instead, `Simd::state_facts`): for
-//! the state s' a step enters, the kind of stop and reward, whether it sets `failure_q`, and the
-//! facts of the state where the next action is chosen — s', or the initial state when s' stops
-//! — : its row, n, the trainer's best and worst slot, and the states its slots lead to.
+//! `Layout::facts` instead, `Simd::state_facts`, addressed together with the row,
+//! `Simd::facts_and_row`): for the state s' a step enters, the kind of stop and reward,
+//! whether it sets `failure_q`, and the facts of the state where the next action is chosen —
+//! s', or the initial state when s' stops — : its row, n, the trainer's best and worst slot,
+//! and the states its slots lead to.
 //!
-//! A step (`step`) per chunk: the row gather of the chosen-in state (the only memory read on
-//! the chain from one step to the next); the greedy slot by compares, the random slot by a
-//! 32 × 32 → 64-bit multiply (`pick_index`), both from the draws of a block generated 32 steps
-//! ahead with the streams in registers; the update of the pending pair, scattered; the next
-//! state by a byte shuffle. An episode that ends records itself by compress and the lane
-//! continues in the initial state with the same draws, inside the loop. Two chunks step half a
-//! step apart (rows of up to 4 slots), so the reads of one overlap the arithmetic of the other.
+//! A step (`step`) per chunk: the row gather of the chosen-in state, whose start the entered
+//! state's byte of `Layout::next` gives (`next::STOPS` set: the initial state's row), so that
+//! the row and the facts are read side by side, one read deep on the chain from one step to
+//! the next; the greedy slot by compares, the random slot by a 32 × 32 → 64-bit multiply
+//! (`pick_index`), both from the draws of a block generated 32 steps ahead with the streams in
+//! registers; the update of the pending pair, scattered; the next state by a byte shuffle. An
+//! episode that ends records itself by compress and the lane continues in the initial state
+//! with the same draws, inside the loop. Two chunks step half a step apart (rows of up to 4
+//! slots, where the backend has 32 registers), so the reads of one overlap the arithmetic of
+//! the other.
 //! Truncations and run ends leave the vector loop at the end of that step — only in blocks
 //! where some lane can reach one — and are handled in plain code (`batch`), with the streams
 //! wound back to where each lane stands.
@@ -390,7 +394,10 @@ mod tests {
                 back_u(v, v.shuffle_bytes_u(va, u_of(v, picks))),
                 p.shuffle_bytes_u(a, picks)
             );
-            let states: [u32; L] = std::array::from_fn(|k| a[k] % layout::ROWS as u32);
+            // States as bytes of `Layout::next`, some with the stop flag.
+            let states: [u32; L] = std::array::from_fn(|k| {
+                (a[k] % layout::ROWS as u32) | (b[k] & layout::next::STOPS)
+            });
             let table = layout::StateTable(std::array::from_fn(|i| {
                 (i as u32).wrapping_mul(0x9e37_79b9)
             }));
@@ -487,6 +494,47 @@ mod tests {
             row_gather!(3);
             row_gather!(4);
             row_gather!(8);
+            // The facts and rows of flagged bytes, read together, with tables laid out as the
+            // engine's: lane k's from k · ROWS · stride, a stop's row the initial state's.
+            for layout in &layouts {
+                let stride = layout.stride;
+                let tables: Vec<Row<f32, 16>> = (0..L * layout::ROWS * stride / 16)
+                    .map(|_| Row(std::array::from_fn(|_| (draw() % 9) as f32 - 4.0)))
+                    .collect();
+                let q = tables.as_ptr().cast::<f32>();
+                let row: [u32; L] = std::array::from_fn(|k| {
+                    let stops = states[k] & layout::next::STOPS != 0;
+                    if stops { 0 } else { states[k] * stride as u32 }
+                });
+                let table_start: [u32; L] =
+                    std::array::from_fn(|k| (k * layout::ROWS * stride) as u32);
+                macro_rules! facts_and_row {
+                    ($s:literal) => {
+                        // SAFETY: every row lies in its lane's table, as the engine's do.
+                        unsafe {
+                            let (facts, got) = v.facts_and_row::<$s>(
+                                layout,
+                                u_of(v, states),
+                                u_of(v, row),
+                                u_of(v, table_start),
+                                q,
+                            );
+                            let (want_facts, want) =
+                                p.facts_and_row::<$s>(layout, states, row, table_start, q);
+                            assert_eq!(facts.map(|f| back_u(v, f)), want_facts);
+                            for j in 0..$s {
+                                assert_eq!(back_f(v, got[j]), want[j], "slot {j} of {}", $s);
+                            }
+                        }
+                    };
+                }
+                if stride == 8 {
+                    facts_and_row!(8);
+                } else {
+                    facts_and_row!(3);
+                    facts_and_row!(4);
+                }
+            }
             let mut out_v = vec![0f32; 512];
             let mut out_p = vec![0f32; 512];
             let distinct: [u32; L] = std::array::from_fn(|k| (k as u32 * 31 + a[0] % 7) % 512);

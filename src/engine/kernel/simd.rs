@@ -90,12 +90,13 @@ pub trait Simd<const L: usize>: Copy {
     fn m_bits(self, m: Self::M) -> u32;
     fn m_from_bits(self, bits: u32) -> Self::M;
 
-    /// `table[idx]` lane by lane, for a per-state table and states `idx < layout::ROWS`.
+    /// `table[idx]` lane by lane, for a per-state table: only the bits of `layout::next::STATE` of an
+    /// index are read, so a byte of `Layout::next` reads its state's entry.
     fn table_u(self, table: &StateTable, idx: Self::U) -> Self::U;
 
     /// The entered states' words of `layout.props`, `layout.next[0]` and, where `wide` (rows
-    /// of more than 4 slots), `layout.next[1]` (else 0), lane by lane, for states
-    /// `idx < layout::ROWS`: three `table_u`, or loads of `layout.facts` where they cost less.
+    /// of more than 4 slots), `layout.next[1]` (else 0), lane by lane, indexed as `table_u`:
+    /// three `table_u`, or loads of `layout.facts` where they cost less.
     #[inline(always)]
     fn state_facts(self, layout: &Layout, idx: Self::U, wide: bool) -> [Self::U; 3] {
         let next = if wide {
@@ -108,6 +109,28 @@ pub trait Simd<const L: usize>: Copy {
             self.table_u(&layout.next[0], idx),
             next,
         ]
+    }
+
+    /// The facts of the states entered (`state_facts` of `layout::next` bytes `next`) and the
+    /// rows their lanes choose from next (`gather_row` at `base + row`), read together: a
+    /// backend may take the lanes' indices out once for both.
+    ///
+    /// # Safety
+    /// As `gather_row`; and `row` is the row of `next` (its state · stride, 0 where
+    /// `next::STOPS` is set) and `base` the lanes' table starts `k · ROWS · stride`, the stride
+    /// 8 for `S > 4`, else 4.
+    #[inline(always)]
+    unsafe fn facts_and_row<const S: usize>(
+        self,
+        layout: &Layout,
+        next: Self::U,
+        row: Self::U,
+        base: Self::U,
+        q: *const f32,
+    ) -> ([Self::U; 3], [Self::F; S]) {
+        // SAFETY: the caller's guarantee.
+        let row = unsafe { self.gather_row::<S>(q, self.add_u(row, base)) };
+        (self.state_facts(layout, next, S > 4), row)
     }
 
     /// `base[idx]` lane by lane.

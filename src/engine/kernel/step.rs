@@ -2,12 +2,13 @@
 //!
 //! A block draws `BLOCK` steps' worth of random numbers for every lane first (the streams stay
 //! in registers meanwhile), then steps: per step and chunk, the facts of the entered states from
-//! per-state tables held in registers (`Layout::props`, `Layout::next`: permutes, no memory),
-//! one row gather of the states where the next actions are chosen — the only read on the chain
-//! from one step to the next —, the choice, the update of Q(s, a) — whose old value the lane
-//! carries from the step that chose a — scattered back, and the records of the episodes that
-//! ended, compress-stored. The reads of a step are issued before the arithmetic that depends
-//! on them.
+//! per-state tables (`Layout::props`, `Layout::next`: permutes of registers where the backend
+//! has 32 of them, else loads), and beside them one row gather of the states where the next
+//! actions are chosen — whose starts the byte of `Layout::next` that names the entered state
+//! gives, so that the chain from one step to the next holds one read —, the choice, the update
+//! of Q(s, a) — whose old value the lane carries from the step that chose a — scattered back,
+//! and the records of the episodes that ended, compress-stored. The reads of a step are issued
+//! before the arithmetic that depends on them.
 //!
 //! Episode ends stay in the loop: a lane that enters a stop state chooses the first action of
 //! its next episode with the same draws (the stop state's entry names the initial state's
@@ -24,7 +25,7 @@
 //! from the initial state into a stop state puts its own update into the initial row it then
 //! chooses from (no pair leads to its own state, so no other read can meet a pending update).
 
-use super::layout::{BLOCK, Explore, Layout, ROWS, Recorded, TeachingLayout, prop, record};
+use super::layout::{BLOCK, Explore, Layout, ROWS, Recorded, TeachingLayout, next, prop, record};
 use super::simd::Simd;
 use crate::engine::Strategy;
 use crate::engine::batch::{Chunk, Row};
@@ -113,7 +114,7 @@ struct Consts<V: Simd<L>, const L: usize> {
 struct Lanes<V: Simd<L>, const L: usize> {
     /// The pending pair as a cell, `state * stride + slot`.
     cell: V::U,
-    /// The state it leads to.
+    /// The state it leads to, as a byte of `Layout::next`: with `next::STOPS` where it stops.
     next: V::U,
     /// Q of the pending pair, read when its action was chosen.
     q_sa: V::F,
@@ -490,13 +491,17 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
     ) -> Read<V, L, S> {
         let v = self.v;
         let layout = self.layout;
-        let [props, next_low, next_high] = v.state_facts(layout, l.next, S > 4);
-        let stop = v.test_u(props, v.splat_u(prop::KIND));
-        let row_rel = v.and_u(v.shr_u(props, prop::ROW_SHIFT), v.splat_u(prop::ROW_BITS));
+        // The row the next action is chosen from: the state entered, or the initial state
+        // (row 0) where it stops; known from `next` alone, so that its read does not wait for
+        // the read of the entered state's facts.
+        let goes_on = v.lt_u(l.next, v.splat_u(next::STOPS));
+        let row_rel = v.shl_u(v.keep_u(goes_on, l.next), if S > 4 { 3 } else { 2 });
         // SAFETY: a row start is at most 44 · stride, S ≤ stride (4, or 8 when S > 4), and
-        // each lane's table has ROWS · stride floats from its base; row starts are multiples
-        // of 4.
-        let row = unsafe { v.gather_row::<S>(self.q[n], v.add_u(row_rel, self.c.base)) };
+        // each lane's table has ROWS · stride floats from `c.base`, which is k · ROWS · stride
+        // in lane k; row starts are multiples of 4.
+        let ([props, next_low, next_high], row) =
+            unsafe { v.facts_and_row::<S>(layout, l.next, row_rel, self.c.base, self.q[n]) };
+        let stop = v.test_u(props, v.splat_u(prop::KIND));
         let nexts = [next_low, next_high];
         // SAFETY: `draws` holds `BLOCK · k` pairs of rows (`Chunk::new`), and i < BLOCK.
         let d = unsafe { &*self.draws[n].add(self.k * i) };
@@ -510,9 +515,10 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
                 z = (v.load_u(&e[0]), v.load_u(&e[1]));
             }
             if self.predictive() {
+                let state = v.and_u(l.next, v.splat_u(next::STATE));
                 // SAFETY: each lane's table has `ROWS` entries from its base, and a state
                 // entered is below `ROWS`.
-                seen = unsafe { v.gather_u(self.seen[n], v.add_u(self.c.seen_base, l.next)) };
+                seen = unsafe { v.gather_u(self.seen[n], v.add_u(self.c.seen_base, state)) };
             }
             let advice = layout.advice.as_ref().expect("irl");
             // SAFETY: as above, the second draw of the step.
@@ -957,8 +963,9 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
         if self.predictive() {
             // The slot the teacher sees taken in the state entered; a stop lane writes into its
             // stop state's entry, which no choice reads.
+            let state = v.and_u(l.next, v.splat_u(next::STATE));
             // SAFETY: as the gather in `read`; lanes' tables do not overlap.
-            unsafe { v.scatter_u(self.seen[n], v.add_u(c.seen_base, l.next), slot) };
+            unsafe { v.scatter_u(self.seen[n], v.add_u(c.seen_base, state), slot) };
         }
         slot
     }
@@ -1055,7 +1062,10 @@ pub fn run_block<
     }; N];
     for (l, chunk) in lanes.iter_mut().zip(&chunks) {
         l.cell = v.load_u(&chunk.cell);
-        l.next = v.load_u(&chunk.next);
+        // As a byte of `Layout::next`, which `chunk.next` keeps without the flag.
+        let state = v.load_u(&chunk.next);
+        let stops = v.test_u(v.table_u(&layout.props, state), v.splat_u(prop::KIND));
+        l.next = v.select_u(stops, state, v.or_u(state, v.splat_u(next::STOPS)));
         l.q_sa = v.load_f(&chunk.q_sa);
         l.eps_sa = v.load_f(&chunk.eps_sa);
         l.steps = v.load_u(&chunk.steps);
@@ -1171,7 +1181,7 @@ pub fn run_block<
     for (n, chunk) in chunks.iter_mut().enumerate() {
         let l = &lanes[n];
         v.store_u(&mut chunk.cell, l.cell);
-        v.store_u(&mut chunk.next, l.next);
+        v.store_u(&mut chunk.next, v.and_u(l.next, v.splat_u(next::STATE)));
         v.store_f(&mut chunk.q_sa, l.q_sa);
         v.store_f(&mut chunk.eps_sa, l.eps_sa);
         v.store_u(&mut chunk.steps, l.steps);
