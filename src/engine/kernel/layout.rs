@@ -67,6 +67,11 @@ pub mod next {
     pub const STATE: u32 = 0x3f;
     /// Set where the state entered stops the episode.
     pub const STOPS: u32 = 0x40;
+
+    const _: () = assert!(
+        super::INITIAL == 0 && super::ROWS <= STATE as usize + 1,
+        "a stop's row is row 0, the initial state's, and every state fits in STATE"
+    );
 }
 
 /// Episode records as the kernels store them: one 32-bit value per ended episode, the steps in
