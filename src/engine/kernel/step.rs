@@ -997,6 +997,8 @@ pub fn run_block<
     debug_assert_eq!(k >= 2, ADVICE);
     let teaching = layout.advice.as_ref().and_then(|a| a.teaching);
     debug_assert!(S == layout.slots && S <= layout.stride);
+    // A row starts at state · stride = state << 2 or << 3 (`Stepper::read`).
+    debug_assert_eq!(layout.stride, if S > 4 { 8 } else { 4 });
     let checked = needs_checks(v, layout, &chunks);
     let table_len = layout.table_len() as u32;
     let c = Consts::<V, L> {
