@@ -554,13 +554,13 @@ impl<const GATHER: bool> Simd<L> for Avx2<GATHER> {
         let mut rows = [q; L];
         for k in 0..L {
             states[k] = bytes[k] & next::STATE;
-            let row = if bytes[k] & next::STOPS != 0 {
+            let start = if bytes[k] & next::STOPS != 0 {
                 0
             } else {
                 states[k] << shift
             };
             // SAFETY: the caller guarantees the row (`row` and `base` as computed here).
-            rows[k] = unsafe { q.add(k * ROWS * stride + row as usize) };
+            rows[k] = unsafe { q.add(k * ROWS * stride + start as usize) };
         }
         // SAFETY: as above.
         (facts(layout, states, S > 4), unsafe {

@@ -90,8 +90,9 @@ pub trait Simd<const L: usize>: Copy {
     fn m_bits(self, m: Self::M) -> u32;
     fn m_from_bits(self, bits: u32) -> Self::M;
 
-    /// `table[idx]` lane by lane, for a per-state table: only the bits of `layout::next::STATE` of an
-    /// index are read, so a byte of `Layout::next` reads its state's entry.
+    /// `table[idx]` lane by lane, for a per-state table: only the bits of
+    /// `layout::next::STATE` of an index are read, so a byte of `Layout::next` reads its
+    /// state's entry.
     fn table_u(self, table: &StateTable, idx: Self::U) -> Self::U;
 
     /// The entered states' words of `layout.props`, `layout.next[0]` and, where `wide` (rows
