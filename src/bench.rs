@@ -200,8 +200,10 @@ fn run_once_counting(exp: &Experiment, runs: u64, kernel: Kernel, batch_size: us
 /// The core's clock right after some work, in GHz, or `None` off x86-64.
 ///
 /// Processors without cycle counters in a virtual machine still run a chain of dependent
-/// integer additions at one per cycle (on every x86-64 core), so timing such a chain gives the
-/// clock. Timed just after the work, it reads the clock the work left the core at: AVX-512
+/// register-to-register additions at one per cycle (on every x86-64 core), so timing such a
+/// chain gives the clock. Not additions of an immediate: cores of the Golden Cove line fold
+/// those into one another before they execute, and ran the chain at 12.9–14.4 "GHz" on a
+/// 3.4 GHz core (a chain of multiplies, 3 cycles each, read 3.40–3.50 GHz there). Timed just after the work, it reads the clock the work left the core at: AVX-512
 /// arithmetic lowers the clock on some processors, and the lower clock holds for milliseconds
 /// after it. Best of 5 rounds of 200 000 cycles (0.1 ms at 2 GHz): an interruption only makes a
 /// round slower.
@@ -213,18 +215,19 @@ pub fn clock_ghz() -> Option<f64> {
     {
         let mut best = f64::INFINITY;
         for _ in 0..ROUNDS {
-            let (mut sum, mut loops) = (0u64, LOOPS);
+            let (mut sum, mut loops, one) = (0u64, LOOPS, 1u64);
             let start = Instant::now();
             // SAFETY: registers only; the loop ends when `loops` reaches 0 (it starts above 0).
             unsafe {
                 std::arch::asm!(
                     "2:",
-                    "add {sum}, 1", "add {sum}, 1", "add {sum}, 1", "add {sum}, 1",
-                    "add {sum}, 1", "add {sum}, 1", "add {sum}, 1", "add {sum}, 1",
+                    "add {sum}, {one}", "add {sum}, {one}", "add {sum}, {one}", "add {sum}, {one}",
+                    "add {sum}, {one}", "add {sum}, {one}", "add {sum}, {one}", "add {sum}, {one}",
                     "dec {loops}",
                     "jnz 2b",
                     sum = inout(reg) sum,
                     loops = inout(reg) loops,
+                    one = in(reg) one,
                     options(nomem, nostack),
                 );
             }
@@ -996,4 +999,16 @@ pub fn memory_per_environment() -> serde_json::Value {
         "q_table_bytes_rl": q_rl,
         "bytes_per_environment_rl": total_rl,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    /// No x86-64 core has run at 7 GHz, and an interruption only makes the chain slower: a
+    /// clock above that is a chain the core did not execute one addition per cycle.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn clock_is_a_clock() {
+        let ghz = super::clock_ghz().expect("x86-64 has a clock");
+        assert!(ghz > 0.0 && ghz < 7.0, "{ghz} GHz");
+    }
 }
