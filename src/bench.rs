@@ -203,10 +203,10 @@ fn run_once_counting(exp: &Experiment, runs: u64, kernel: Kernel, batch_size: us
 /// register-to-register additions at one per cycle (on every x86-64 core), so timing such a
 /// chain gives the clock. Not additions of an immediate: cores of the Golden Cove line fold
 /// those into one another before they execute, and ran the chain at 12.9–14.4 "GHz" on a
-/// 3.4 GHz core (a chain of multiplies, 3 cycles each, read 3.40–3.50 GHz there). Timed just after the work, it reads the clock the work left the core at: AVX-512
-/// arithmetic lowers the clock on some processors, and the lower clock holds for milliseconds
-/// after it. Best of 5 rounds of 200 000 cycles (0.1 ms at 2 GHz): an interruption only makes a
-/// round slower.
+/// 3.4 GHz core (a chain of multiplies, 3 cycles each, read 3.40–3.50 GHz there). Timed just
+/// after the work, it reads the clock the work left the core at: AVX-512 arithmetic lowers the
+/// clock on some processors, and the lower clock holds for milliseconds after it. Best of 5
+/// rounds of 200 000 cycles (0.1 ms at 2 GHz): an interruption only makes a round slower.
 pub fn clock_ghz() -> Option<f64> {
     const ROUNDS: usize = 5;
     const LOOPS: u64 = 25_000;
