@@ -1003,8 +1003,9 @@ pub fn memory_per_environment() -> serde_json::Value {
 
 #[cfg(test)]
 mod tests {
-    /// No x86-64 core has run at 7 GHz, and an interruption only makes the chain slower: a
-    /// clock above that is a chain the core did not execute one addition per cycle.
+    /// Server and desktop x86-64 cores run below 7 GHz, and an interruption only makes the
+    /// chain slower: a clock above that means the core did not execute the chain one addition
+    /// per cycle (as with additions of an immediate on Golden Cove-class cores).
     #[test]
     #[cfg(target_arch = "x86_64")]
     fn clock_is_a_clock() {
