@@ -26,9 +26,8 @@
 //! (`pick_index`), both from the draws of a block generated 32 steps ahead with the streams in
 //! registers; the update of the pending pair, scattered; the next state by a byte shuffle. An
 //! episode that ends records itself by compress and the lane continues in the initial state
-//! with the same draws, inside the loop. Two chunks step half a step apart (rows of up to 4
-//! slots, where the backend has 32 registers), so the reads of one overlap the arithmetic of
-//! the other.
+//! with the same draws, inside the loop. Two chunks step half a step apart (where the backend
+//! has 32 registers), so the reads of one overlap the arithmetic of the other.
 //! Truncations and run ends leave the vector loop at the end of that step — only in blocks
 //! where some lane can reach one — and are handled in plain code (`batch`), with the streams
 //! wound back to where each lane stands.

@@ -974,11 +974,11 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
 /// Steps the `N` chunks (1 or 2) through up to `BLOCK` steps (see the module documentation);
 /// true if a lane of the group needs the slow path after the last step taken.
 ///
-/// Two chunks with rows of up to 4 slots step half a step apart: the reads of one are issued
-/// before the arithmetic of the other, so each chunk's row gather runs while the other
-/// computes. That needs both chunks' vectors in registers: with rows of 8, or with AVX2's 16
-/// registers, the skew spills more than it hides (AVX2 on an AMD EPYC: `aff` 6 % and `irl` 3 %
-/// faster without it), and the chunks step in turn.
+/// Two chunks step half a step apart: the reads of one are issued before the arithmetic of
+/// the other, so each chunk's row reads run while the other computes. That needs both chunks'
+/// vectors in registers: with AVX2's 16 the skew spills more than it hides (AVX2 on an AMD
+/// EPYC: `aff` 6 % and `irl` 3 % faster without it), and the chunks step in turn. AVX-512's 32
+/// hold them even for rows of 8 (`rl` on Zen 5: 2–7 % faster in the best repetitions).
 #[inline(always)]
 pub fn run_block<
     V: Simd<L>,
@@ -1151,8 +1151,8 @@ pub fn run_block<
     }
 
     let (mut taken, mut rare) = (BLOCK, false);
-    // Rows of 8 slots keep too many vectors live for the skew to pay, and so do 16 registers.
-    let skew = N == 2 && S <= 4 && V::REGISTERS >= 32;
+    // 16 registers cannot hold both chunks' vectors.
+    let skew = N == 2 && V::REGISTERS >= 32;
     if !skew {
         for i in 0..BLOCK {
             let mut found = 0;
