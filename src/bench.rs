@@ -171,7 +171,7 @@ pub fn run_once(
         ),
     }
     let seconds = start.elapsed().as_secs_f64();
-    (tallies.total().steps, seconds)
+    (tallies.steps(), seconds)
 }
 
 /// A sink that only adds up the steps: what the engine costs without the per-episode tallies.

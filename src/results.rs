@@ -472,6 +472,13 @@ impl Tallies {
         total
     }
 
+    /// `total().steps` without the rest of the total: the env-steps of every episode.
+    pub fn steps(&self) -> u64 {
+        let others: u64 = self.others.iter().map(|t| t.steps).sum();
+        let plain: u64 = self.plain.iter().flat_map(|t| t.steps).sum();
+        others + plain
+    }
+
     /// Adds `tally` to episode `episode` (0-based).
     pub fn merge_episode(&mut self, episode: usize, tally: &EpisodeTally) {
         self.others[episode].merge(tally);
@@ -1338,6 +1345,7 @@ mod tests {
             }
             proptest::prop_assert_eq!(&fast, &records);
             proptest::prop_assert_eq!(fast.total(), records.total());
+            proptest::prop_assert_eq!(fast.steps(), records.total().steps);
         }
     }
 

@@ -6,6 +6,7 @@ use super::run_job;
 use crate::advice::AdviceClient;
 use crate::engine::external::AdviceChannel;
 use crate::ipc::{self, EVENT_REQUEST, Ipc, Scope};
+use crate::results::Tallies;
 use anyhow::{anyhow, bail};
 use iceoryx2::pending_response::PendingResponse;
 use iceoryx2::port::subscriber::Subscriber;
@@ -127,13 +128,21 @@ fn serve(dir: &Path, scope: &Scope, timeout: Option<Duration>) -> anyhow::Result
         .attach_notification(&wake_me)
         .map_err(|e| anyhow!("waitset: {e:?}"))?;
 
-    let send = |report: &WorkerReport, sums: &[EpisodeSums]| -> anyhow::Result<Pending> {
-        let mut request = client
-            .loan_slice_uninit(sums.len())
+    // The sums are written straight into the loaned request: no copy of them is made (and
+    // no buffer of a few hundred kilobytes allocated, faulted in and freed per job).
+    let send = |report: &WorkerReport, tallies: Option<&Tallies>| -> anyhow::Result<Pending> {
+        let len = tallies.map_or(0, |t| t.episodes().len());
+        let request = client
+            .loan_slice_uninit(len)
             .map_err(|e| anyhow!("cannot loan a request: {e:?}"))?;
+        let mut sums = tallies.into_iter().flat_map(|t| t.episodes());
+        let mut request = request.write_from_fn(|_| {
+            sums.next()
+                .expect("as many tallies as the request holds")
+                .to_sums()
+        });
         *request.user_header_mut() = *report;
         let pending = request
-            .write_from_slice(sums)
             .send()
             .map_err(|e| anyhow!("cannot send a request: {e:?}"))?;
         wake_coordinator
@@ -153,7 +162,7 @@ fn serve(dir: &Path, scope: &Scope, timeout: Option<Duration>) -> anyhow::Result
     let mut jobs: VecDeque<JobSpec> = VecDeque::new();
     let mut stop = false;
     for _ in 0..IN_FLIGHT {
-        pending.push_back(send(&ready, &[])?);
+        pending.push_back(send(&ready, None)?);
     }
     loop {
         // Take in every answer that has arrived; each request gets exactly one.
@@ -176,11 +185,11 @@ fn serve(dir: &Path, scope: &Scope, timeout: Option<Duration>) -> anyhow::Result
                 advice = Some(AdviceClient::new(&node, scope, job.batch as usize, false)?);
             }
             let channel = advice.as_mut().map(|c| c as &mut dyn AdviceChannel);
-            let Some((report, sums)) = run_one(&node, &mut trainers, channel, &job, pid) else {
+            let Some((report, tallies)) = run_one(&node, &mut trainers, channel, &job, pid) else {
                 return Ok(()); // stopped by a signal; the job is redone elsewhere
             };
             // The results ask for the next job; the answer arrives while the next one runs.
-            pending.push_back(send(&report, &sums)?);
+            pending.push_back(send(&report, tallies.as_ref())?);
             continue;
         }
         if stop || pending.is_empty() {
@@ -214,14 +223,15 @@ fn serve(dir: &Path, scope: &Scope, timeout: Option<Duration>) -> anyhow::Result
 
 type Pending = PendingResponse<Ipc, [EpisodeSums], WorkerReport, Assignment, ()>;
 
-/// Runs one job: the report and sums to send back, or `None` if a signal stopped it.
+/// Runs one job: the report and the tallies to send back (none if it failed), or `None` if a
+/// signal stopped it.
 fn run_one(
     node: &Node<Ipc>,
     trainers: &mut HashMap<u32, Trainer>,
     channel: Option<&mut dyn AdviceChannel>,
     job: &JobSpec,
     pid: u32,
-) -> Option<(WorkerReport, Vec<EpisodeSums>)> {
+) -> Option<(WorkerReport, Option<Tallies>)> {
     let mut report = WorkerReport {
         worker: pid as u64,
         plan_hash: job.plan_hash,
@@ -245,19 +255,19 @@ fn run_one(
     match outcome {
         Ok(Some((tallies, traffic))) => {
             report.kind = REPORT_DONE;
-            report.env_steps = tallies.total().steps;
+            report.env_steps = tallies.steps();
             report.engine_seconds = start.elapsed().as_secs_f64();
             report.late_or_duplicate = traffic.late_or_duplicate;
             for (out, &n) in report.latency.iter_mut().zip(&traffic.latencies.buckets) {
                 *out = n.min(u32::MAX as u64) as u32;
             }
-            Some((report, tallies.episodes().map(|t| t.to_sums()).collect()))
+            Some((report, Some(tallies)))
         }
         Ok(None) => None,
         Err(message) => {
             report.kind = REPORT_FAILED;
             report.set_message(&message);
-            Some((report, Vec::new()))
+            Some((report, None))
         }
     }
 }
