@@ -273,11 +273,21 @@ fn temporary_name(path: &Path) -> PathBuf {
 
 /// A file being written under a temporary name; `commit` renames it into place. Dropping it
 /// without committing removes the temporary file.
+///
+/// A long file is handed to the disk as it is written (`WRITEBACK`), so that the sync of
+/// `commit` waits for its last few megabytes, not for all of it: a sweep's `episodes.csv` of
+/// 33 MB took 68 ms to sync after its last row, the largest part of the sweep's end.
 pub struct AtomicFile {
     path: PathBuf,
     tmp: PathBuf,
     file: Option<io::BufWriter<fs::File>>,
+    /// Bytes written, and the bytes before this offset already handed to the disk.
+    written: u64,
+    handed: u64,
 }
+
+/// Bytes written between two hand-overs of a file's new pages to the disk.
+const WRITEBACK: u64 = 1 << 20;
 
 impl AtomicFile {
     pub fn create(path: &Path) -> Result<AtomicFile, OutputError> {
@@ -287,6 +297,8 @@ impl AtomicFile {
             path: path.to_path_buf(),
             tmp,
             file: Some(io::BufWriter::new(file)),
+            written: 0,
+            handed: 0,
         })
     }
 
@@ -299,11 +311,38 @@ impl AtomicFile {
         file.sync_all().map_err(|e| OutputError::io(&self.tmp, e))?;
         fs::rename(&self.tmp, &self.path).map_err(|e| OutputError::io(&self.path, e))
     }
+
+    /// Starts the disk writing the pages written since the last call, without waiting for it.
+    /// Only a hint: where it fails or is not offered, `commit`'s sync writes them (and reports
+    /// what went wrong).
+    fn hand_to_disk(&mut self) {
+        let file = self.file.as_ref().expect("not committed");
+        let in_file = self.written - file.buffer().len() as u64;
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::fd::AsRawFd;
+            // SAFETY: sync_file_range reads its integer arguments and touches no memory of ours.
+            unsafe {
+                libc::sync_file_range(
+                    file.get_ref().as_raw_fd(),
+                    self.handed as libc::off64_t,
+                    (in_file - self.handed) as libc::off64_t,
+                    libc::SYNC_FILE_RANGE_WRITE,
+                )
+            };
+        }
+        self.handed = in_file;
+    }
 }
 
 impl Write for AtomicFile {
     fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
-        self.file.as_mut().expect("not committed").write(buf)
+        let n = self.file.as_mut().expect("not committed").write(buf)?;
+        self.written += n as u64;
+        if self.written - self.handed >= WRITEBACK {
+            self.hand_to_disk();
+        }
+        Ok(n)
     }
     fn flush(&mut self) -> io::Result<()> {
         self.file.as_mut().expect("not committed").flush()
@@ -530,6 +569,32 @@ pub fn write_toml(path: &std::path::Path, value: &impl serde::Serialize) -> anyh
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A file longer than `WRITEBACK`, written in pieces of odd lengths, is handed to the disk
+    /// up to what left the buffer, and commits to exactly the bytes written.
+    #[test]
+    fn a_long_file_is_handed_to_the_disk_as_written_and_commits_whole() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("long.csv");
+        let mut file = AtomicFile::create(&path).unwrap();
+        let mut expected = Vec::new();
+        let mut piece = 0u32;
+        while expected.len() as u64 <= 2 * WRITEBACK + 12_345 {
+            piece += 1;
+            let text = format!("{piece},{}\n", "x".repeat(piece as usize % 9_000));
+            file.write_all(text.as_bytes()).unwrap();
+            expected.extend_from_slice(text.as_bytes());
+        }
+        // At most the buffer (8 KiB) and the last piece (under 9 000 bytes) past a hand-over.
+        assert!(file.handed <= file.written && file.written == expected.len() as u64);
+        let pending = file.written - file.handed;
+        assert!(
+            pending < WRITEBACK + 20_000,
+            "{pending} bytes not handed over"
+        );
+        file.commit().unwrap();
+        assert_eq!(fs::read(&path).unwrap(), expected);
+    }
 
     #[test]
     fn floats_have_ryus_text() {
