@@ -375,7 +375,7 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
         "sweep",
         &format!("engine alone ({})", kernel.name()),
         steps,
-        engine_times,
+        engine_times.clone(),
     );
     // Two threads taking whole points in turn: what two cores of this machine step without
     // processes, messages or files.
@@ -383,7 +383,7 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
         "sweep",
         &format!("engine alone ({})", kernel.name()),
         steps,
-        engine_2_times,
+        engine_2_times.clone(),
     );
     let mut out = vec![
         Measurement {
@@ -416,6 +416,21 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
             // Against the engine alone on as many threads as there are workers.
             let alone = if workers == 1 { &engine } else { &engine_2 };
             let overhead = m.seconds / alone.seconds - 1.0;
+            // The same, repetition by repetition: each sweep against the engine alone measured
+            // just before it, so that a machine whose speed drifts from one repetition to the
+            // next (busy neighbours) shifts both sides of each ratio alike.
+            let alone_times = if workers == 1 {
+                &engine_times
+            } else {
+                &engine_2_times
+            };
+            let paired = median(
+                sweep_times[i]
+                    .iter()
+                    .zip(alone_times)
+                    .map(|(sweep, alone)| sweep / alone - 1.0)
+                    .collect(),
+            );
             let vs_engine = m.msteps_per_s / (engine.msteps_per_s * workers as f64);
             m = m
                 .with("points", points)
@@ -433,7 +448,8 @@ pub fn sweep(points: usize, runs: u64, repetitions: usize) -> anyhow::Result<Vec
                 .with("seconds_outside_serving", median(output_seconds[i].clone()))
                 .with("speedup_vs_1_worker", speedup)
                 .with("vs_engine_rate_times_workers", vs_engine)
-                .with("overhead_vs_engine_alone", overhead);
+                .with("overhead_vs_engine_alone", overhead)
+                .with("overhead_paired", paired);
             out.push(m);
         }
     }
