@@ -5,11 +5,11 @@
 //! episode. Chunks are stepped a block at a time, two chunks together (`kernel::step`; one at a
 //! time where two chunks' vectors overflow the registers: advised runs on AVX2); episode
 //! ends stay inside the vector loop. After a block this module hands the compress-stored episode
-//! records to the sink and, when the block ended early, does in plain code what the vector loop
-//! leaves out: evaluation episodes (on the lane's table as the episode before them left it: the
-//! block ends right after that episode), a truncated episode (whose next first action takes
-//! fresh draws), a run's end (its table goes to the sink, the lane takes the next run from the
-//! queue or goes idle). Once the
+//! records to the sink and, when the block ended early or a run ended in it, does in plain code
+//! what the vector loop leaves out: evaluation episodes (on the lane's table as the episode
+//! before them left it: the block ends right after that episode), a truncated episode (whose
+//! next first action takes fresh draws), a run's end (the lane went quiet in the block; its
+//! table goes to the sink, the lane takes the next run from the queue or goes idle). Once the
 //! queue is empty, idle lanes are squeezed out so that fewer chunks step. After set-up the
 //! stepping does not allocate.
 
@@ -67,8 +67,9 @@ pub struct Chunk<const L: usize> {
     pub(crate) steps: Row<u32, L>,
     /// Episodes the lane's run has finished (and reported to the sink).
     pub(crate) episode: Row<u32, L>,
-    /// Finished episodes at which the kernel ends the block: the run's last episode, or the
-    /// one after which the lane's next evaluation is due if that comes first.
+    /// Finished episodes at which the kernel stops the lane: the run's last episode (the lane
+    /// goes quiet for the rest of the block), or the one after which the lane's next
+    /// evaluation is due if that comes first (the block ends after it).
     pub(crate) until: Row<u32, L>,
     /// The advice followed in the episode.
     pub(crate) advised: Row<u32, L>,

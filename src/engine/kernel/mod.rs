@@ -73,9 +73,10 @@
 //!   weights) times πF = 1 / (1 + `exp_f32`(Δ · ln ratio)), then draws as softmax does.
 //!
 //! - **Evaluation episodes** take no draws and do not learn: the batch engine walks them in
-//!   plain code on a lane's compact rows after episodes K, 2K, …, reached by the same exit as a
-//!   run's end (`Chunk::until`, the nearer of the two; the block looks for it only where a lane
-//!   can reach it within the block: `Layout::block_episodes`, from the shortest episode).
+//!   plain code on a lane's compact rows after episodes K, 2K, …: the block ends after the
+//!   episode before them (`Chunk::until`, the nearer of that and the run's end, where the lane
+//!   only goes quiet; the block looks for either only where a lane can reach it within the
+//!   block: `Layout::block_episodes`, from the shortest episode).
 //!
 //! # Backends
 //! `Simd` is the set of lane-parallel operations; `Avx512`, `Avx2` and `Portable` implement

@@ -12,13 +12,17 @@
 //!
 //! Episode ends stay in the loop: a lane that enters a stop state chooses the first action of
 //! its next episode with the same draws (the stop state's entry names the initial state's
-//! row). What leaves it — a truncation (the next first action takes fresh draws), the last
-//! episode of a run, an episode after which evaluation episodes are due (they read the table as
-//! that episode left it) — ends the block after that step: `run_block` then winds every stream
-//! back to where its lane stands and returns `true`, and the batch engine handles those lanes in
-//! plain code. Only a block in which some lane can get there (`BLOCK` steps from `max_steps`,
-//! or episodes from `Chunk::until`) looks for them at all: one well-predicted branch per step
-//! elsewhere.
+//! row). What leaves it — a truncation (the next first action takes fresh draws), an episode
+//! after which evaluation episodes are due (they read the table as that episode left it) —
+//! ends the block after that step: `run_block` then winds every stream back to where its lane
+//! stands and returns `true`, and the batch engine handles those lanes in plain code. The last
+//! episode of a run does not end the block: the lane goes quiet for the rest of it (no steps,
+//! no records; its writes put back the value its cell holds, so that its table stays the run's
+//! final one), and `run_block` returns `true` so that the batch engine hands the table on and
+//! starts the lane's next run, which draws from a stream of its own. Only a block in which some
+//! lane can get there (`BLOCK` steps from `max_steps`, or episodes from `Chunk::until`) looks
+//! for them at all, and such blocks are compiled apart (`CHECKED`), so that their checks take
+//! no registers from the others.
 //!
 //! Two orderings keep the values exact where a read could see a stale table: the row a step
 //! reads is gathered after the previous step's scatter (program order), and a lane that steps
@@ -101,6 +105,8 @@ struct Consts<V: Simd<L>, const L: usize> {
     inv_sigma: V::F,
     ln_ratio: V::F,
     max_steps: V::U,
+    /// Episodes per run: a lane whose `until` is this finishes its run there.
+    episodes: V::U,
     /// The last float of a row: a cell at most this is in the initial state's row.
     row_last: V::U,
     /// Per lane, the byte shuffle that takes byte 0 of its own 32 bits (slot j: byte j, from
@@ -406,7 +412,7 @@ struct Read<V: Simd<L>, const L: usize, const S: usize> {
 }
 
 /// A block's constants and the chunks' buffers.
-struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize, const E: u8> {
+struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize, const E: u8, const C: bool> {
     v: V,
     c: Consts<V, L>,
     layout: &'l Layout,
@@ -421,7 +427,6 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize, const E: u8> {
     /// The teacher labels (Advise): the choice is shaped by the labels.
     advise: bool,
     explore: Explore,
-    checked: bool,
     /// The experiment sets `failure_q` / bootstraps from the row's maximum.
     failure_q: bool,
     q_learning: bool,
@@ -444,9 +449,13 @@ struct Stepper<'l, V: Simd<L>, const L: usize, const N: usize, const E: u8> {
     /// feedback, right.
     records: [[*mut u32; 9]; N],
     recorded: [usize; N],
+    /// Lanes (of either chunk) whose run ended in the block (checked blocks).
+    runs_over: u32,
 }
 
-impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, N, E> {
+impl<V: Simd<L>, const L: usize, const N: usize, const E: u8, const C: bool>
+    Stepper<'_, V, L, N, E, C>
+{
     // What the block's shape `E` fixes at compile time (`shape`), else the layout's values.
 
     #[inline(always)]
@@ -479,7 +488,9 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
     }
 }
 
-impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, N, E> {
+impl<V: Simd<L>, const L: usize, const N: usize, const E: u8, const C: bool>
+    Stepper<'_, V, L, N, E, C>
+{
     /// The reads of step `i` for chunk `n`: the entered state's facts from the per-state tables,
     /// the draws, feedback thresholds, then the chosen-in state's rows.
     #[inline(always)]
@@ -581,8 +592,10 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
             .failure_q
             .then(|| v.test_u(word, v.splat_u(prop::FAILURE_Q)));
         // A lane that stepped from the initial state into a stop state chooses its next first
-        // action from the row its update is about to change: put the update in first.
-        let from_initial = v.le_u_where(stop, l.cell, c.row_last);
+        // action from the row its update is about to change: put the update in first. (Not a
+        // lane whose run is over: its writes leave the table as it is, see below.)
+        let live_stop = if C { v.m_and(stop, l.active) } else { stop };
+        let from_initial = v.le_u_where(live_stop, l.cell, c.row_last);
         let mut eps_choice = r.eps_choice;
         if self.initial_may_stop && v.m_bits(from_initial) != 0 {
             let mut updated = v.add_f(l.q_sa, v.mul_f(c.alpha, v.sub_f(reward, l.q_sa)));
@@ -668,6 +681,12 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
         if let Some(fixed) = fixed {
             updated = v.select_f(fixed, updated, c.failure_q);
         }
+        if C {
+            // A lane whose run ended earlier in the block writes back the value its cell holds:
+            // its table stays the run's final one (`q_sa` is what the table held when the lane
+            // read it, and nothing else writes there).
+            updated = v.select_f(l.active, l.q_sa, updated);
+        }
         // SAFETY: a cell is below the table length, as above, and lanes' tables do not
         // overlap, so the indices are distinct.
         unsafe { v.scatter_f(self.q[n], v.add_u(l.cell, c.base), updated) };
@@ -695,7 +714,12 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
             v.shuffle_bytes_u(r.nexts[0], v.or_u(slot, c.own_byte))
         };
         l.q_sa = q_next;
-        let steps = v.add_u(l.steps, v.splat_u(1));
+        // (A lane whose run is over counts no steps: its 0 from the run's last stop stays.)
+        let steps = if C {
+            v.inc_where(l.steps, l.active)
+        } else {
+            v.add_u(l.steps, v.splat_u(1))
+        };
         let ended = v.m_and(stop, l.active);
         let [s_out, m_out, a_out, ..] = self.records[n];
         let at = self.recorded[n];
@@ -703,7 +727,7 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
         // records are added per step.
         unsafe {
             let kind = v.shl_u(word, 32 - 2);
-            if self.checked {
+            if C {
                 let meta = v.or_u(c.lane_ids, v.shr_u(kind, 32 - 2 - record::KIND_SHIFT));
                 v.compress_store(ended, steps, s_out.add(at));
                 v.compress_store(ended, meta, m_out.add(at));
@@ -747,19 +771,27 @@ impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, 
             l.feedback = v.keep_u(going_on, l.feedback);
             l.right = v.keep_u(going_on, l.right);
         }
-        if (ADVICE && self.feedback_on.is_none()) || self.checked {
+        if (ADVICE && self.feedback_on.is_none()) || C {
             l.episode = v.inc_where(l.episode, ended);
         }
-        if !self.checked {
+        if !C {
             return 0;
         }
         let truncated = v.m_andnot(stop, v.eq_u(steps, c.max_steps));
         let over = v.m_and(ended, v.eq_u(l.episode, l.until));
+        // The last episode of a run does not end the block: the lane goes quiet for the rest
+        // of it (no records, no steps, no change to its table), and the batch engine starts
+        // its next run after the block. An evaluation due, or a truncation, ends the block.
+        let run_over = v.m_and(over, v.eq_u(l.until, c.episodes));
+        l.active = v.m_andnot(run_over, l.active);
+        self.runs_over |= v.m_bits(run_over);
         v.m_bits(v.m_and(l.active, v.m_or(truncated, over)))
     }
 }
 
-impl<V: Simd<L>, const L: usize, const N: usize, const E: u8> Stepper<'_, V, L, N, E> {
+impl<V: Simd<L>, const L: usize, const N: usize, const E: u8, const C: bool>
+    Stepper<'_, V, L, N, E, C>
+{
     /// VDBE's new ε of the state of `cell` (`explore::vdbe_update`): from its ε `epsilon` and
     /// the TD error `delta` of the update of Q at `cell`.
     #[inline(always)]
@@ -990,6 +1022,30 @@ pub fn run_block<
 >(
     v: V,
     layout: &Layout,
+    chunks: [&mut Chunk<L>; N],
+) -> bool {
+    // Blocks with and without checks compiled apart: the checks' values do not take
+    // registers from the common case.
+    if needs_checks(v, layout, &chunks) {
+        steps::<V, L, N, S, ADVICE, E, true>(v, layout, chunks)
+    } else {
+        steps::<V, L, N, S, ADVICE, E, false>(v, layout, chunks)
+    }
+}
+
+/// `run_block` of a block that needs checks (`CHECKED`) or not.
+#[inline(always)]
+fn steps<
+    V: Simd<L>,
+    const L: usize,
+    const N: usize,
+    const S: usize,
+    const ADVICE: bool,
+    const E: u8,
+    const CHECKED: bool,
+>(
+    v: V,
+    layout: &Layout,
     mut chunks: [&mut Chunk<L>; N],
 ) -> bool {
     assert!(N == 1 || N == 2, "groups of one or two chunks");
@@ -999,7 +1055,6 @@ pub fn run_block<
     debug_assert!(S == layout.slots && S <= layout.stride);
     // A row starts at state · stride = state << 2 or << 3 (`Stepper::read`).
     debug_assert_eq!(layout.stride, if S > 4 { 8 } else { 4 });
-    let checked = needs_checks(v, layout, &chunks);
     let table_len = layout.table_len() as u32;
     let c = Consts::<V, L> {
         base: v.load_u(&Row(std::array::from_fn(|k| k as u32 * table_len))),
@@ -1029,6 +1084,7 @@ pub fn run_block<
         inv_sigma: v.splat_f(layout.rule.inv_sigma),
         ln_ratio: v.splat_f(layout.advise().unwrap_or(0.0)),
         max_steps: v.splat_u(layout.max_steps),
+        episodes: v.splat_u(layout.episodes),
         row_last: v.splat_u(layout.stride as u32 - 1),
         own_byte: v.load_u(&Row(std::array::from_fn(|k| {
             (4 * (k as u32 % 4)) | 0x8080_8000
@@ -1042,7 +1098,7 @@ pub fn run_block<
         end[n] = chunk.rng;
         v.draw_block(&mut end[n], &mut chunk.draws, BLOCK * k);
         chunk.records.len = 0;
-        chunk.records.packed = !checked;
+        chunk.records.packed = !CHECKED;
     }
     // (Loops, not closures: see `greedy`.)
     let mut lanes = [Lanes::<V, L> {
@@ -1072,10 +1128,10 @@ pub fn run_block<
         l.eps_sa = v.load_f(&chunk.eps_sa);
         l.steps = v.load_u(&chunk.steps);
         l.active = v.m_from_bits(chunk.active);
-        if ADVICE || checked {
+        if ADVICE || CHECKED {
             l.episode = v.load_u(&chunk.episode);
         }
-        if checked {
+        if CHECKED {
             l.until = v.load_u(&chunk.until);
         }
         if ADVICE {
@@ -1094,7 +1150,7 @@ pub fn run_block<
         E == shape::ANY || E == shape::of(layout),
         "a block of another shape"
     );
-    let mut st = Stepper::<V, L, N, E> {
+    let mut st = Stepper::<V, L, N, E, CHECKED> {
         v,
         c,
         layout,
@@ -1105,7 +1161,6 @@ pub fn run_block<
         predictive: teaching.is_some_and(|t| t.strategy == Strategy::Predictive),
         advise: layout.advise().is_some(),
         explore: layout.exploration(),
-        checked,
         failure_q: layout.props.0.iter().any(|p| p & prop::FAILURE_Q != 0),
         q_learning: layout.q_learning,
         initial_may_stop: layout.initial_may_stop(),
@@ -1129,6 +1184,7 @@ pub fn run_block<
         labels: [std::ptr::null_mut(); N],
         records: [[std::ptr::null_mut(); 9]; N],
         recorded: [0; N],
+        runs_over: 0,
     };
     for (n, chunk) in chunks.iter_mut().enumerate() {
         st.q[n] = chunk.q.as_mut_ptr().cast::<f32>();
@@ -1205,5 +1261,6 @@ pub fn run_block<
             v.advance(&mut chunk.rng, taken * k);
         }
     }
-    rare
+    // Lanes whose run ended in the block take their next runs in the batch engine.
+    rare || st.runs_over != 0
 }
